@@ -16,7 +16,7 @@ import numpy as np
 
 from tracker.skeleton import Proportions, SkeletonSpec, body_geometry, keypoint_offsets, skeleton
 
-_FMT = "{:.9g}"
+_FMT = "{:.17g}"
 
 
 def _vec(v) -> str:
