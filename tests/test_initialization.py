@@ -1,0 +1,154 @@
+"""Three-stage initialization: synthetic clicks from a known pose, the contour term's derivatives,
+and (slow, needs GL) initialization from generated ci-arm / ci-body sequences."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from tracker.body_model import BodyModel
+from tracker.camera import Camera, intrinsics_from_fovy, look_at
+from tracker.features import FeatureExtractor
+from tracker.initialization import InitConfig, StageStatus, _FitObjective, _stage_bounds, _volumetric_index, initialize
+from tracker.optimizer import Status
+from tracker.sequence_input import InitClicks, load_sequence_input
+from tracker.skeleton import SKELETONS, Proportions
+
+CAMERA = Camera(intrinsics_from_fovy(np.deg2rad(45), (640, 480)),
+                look_at(np.array([4.0, -0.5, 1.2]), np.array([0.0, 0.0, 0.9])), (640, 480))
+
+
+def _body_pose(spec, heading: float) -> np.ndarray:
+    q = np.zeros(spec.ndof)
+    n = spec.dof_names
+    for name, v in [("root_tx", 0.2), ("root_tz", 0.98), ("root_rz", heading), ("l_shoulder_abd", 0.6),
+                    ("r_shoulder_flex", 0.8), ("r_elbow", 1.0), ("l_hip_flex", 0.5), ("l_knee", 0.7),
+                    ("spine_flex", 0.1)]:
+        q[n.index(name)] = v
+    return q
+
+
+def _clicks(model: BodyModel, q: np.ndarray, noise_px: float, rng) -> InitClicks:
+    uv = CAMERA.project(model.keypoints(model.forward(q)))
+    return InitClicks(model.spec.name, model.joint_names, uv + rng.normal(0.0, noise_px, uv.shape))
+
+
+def _heading_error(a: float, b: float) -> float:
+    return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
+
+
+@pytest.mark.parametrize("heading", [0.4, 0.4 + np.pi])  # facing the camera, facing away
+def test_body_init_from_synthetic_clicks(heading):
+    spec = SKELETONS["body34"]
+    truth = BodyModel(spec, Proportions(1.80, {"thigh": 1.05, "upper_arm": 0.96}))
+    q_true = _body_pose(spec, heading)
+    clicks = _clicks(truth, q_true, 1.0, np.random.default_rng(3))
+    res = initialize(BodyModel(spec), CAMERA, clicks, None, rng=np.random.default_rng(1))
+    assert res.stages[0].outcome is StageStatus.RAN and len(res.stages[0].start_costs) == 16
+    assert [s.outcome for s in res.stages[1:]] == [StageStatus.SKIPPED] * 2
+    assert np.sqrt(np.mean(res.reprojection_px ** 2)) < 3.0 and res.reprojection_px.max() < 5.0
+    # The left/right labels of the clicks decide between facing toward and away from the camera.
+    assert _heading_error(res.q[spec.dof_names.index("root_rz")], heading) < 0.4
+    assert np.all(res.q >= res.model.lower) and np.all(res.q <= res.model.upper)
+    x = res.model.tree.proportion_vector()
+    assert np.all(np.abs(x / np.r_[1.75, np.ones(x.size - 1)] - 1) <= 0.1 + 1e-9)
+    # Covariance: symmetric, positive semi-definite, a real (positive) depth uncertainty.
+    np.testing.assert_allclose(res.covariance, res.covariance.T, atol=1e-12)
+    eig = np.linalg.eigvalsh(res.covariance)
+    assert eig.min() > -1e-9 * eig.max() and np.all(np.isfinite(eig))
+    assert res.depth_sd_m is not None and res.depth_sd_m > 0.01
+
+
+def test_arm_init_from_synthetic_clicks():
+    spec = SKELETONS["arm8"]
+    model = BodyModel(spec)
+    q_true = np.array([0.1, 0.1, 0.5, 0.9, 0.3, 1.2, 0.2, 0.1])
+    camera = Camera(intrinsics_from_fovy(np.deg2rad(45), (320, 240)),
+                    look_at(np.array([1.9, -0.45, 1.35]), np.array([0.0, -0.3, 1.15])), (320, 240))
+    uv = camera.project(model.keypoints(model.forward(q_true)))
+    clicks = InitClicks("arm8", model.joint_names, uv + np.random.default_rng(4).normal(0, 1.0, uv.shape))
+    res = initialize(model, camera, clicks, None, rng=np.random.default_rng(2))
+    assert np.sqrt(np.mean(res.reprojection_px ** 2)) < 3.0 and res.reprojection_px.max() < 5.0
+    assert res.depth_sd_m is None and res.covariance.shape == (8, 8)
+
+
+def test_mismatched_clicks_raise():
+    model = BodyModel(SKELETONS["arm8"])
+    clicks = InitClicks("arm8", tuple(reversed(model.joint_names)), np.zeros((len(model.joint_names), 2)))
+    with pytest.raises(ValueError, match="clicks name joints"):
+        initialize(model, CAMERA, clicks, None, rng=np.random.default_rng(0))
+
+
+def _silhouette_image(model: BodyModel, q: np.ndarray, camera: Camera) -> np.ndarray:
+    """A dark body blob (every projected node as a disc) on a light background: edges at the contour."""
+    w, h = camera.image_size
+    img = np.full((h, w, 3), 200, np.uint8)
+    for u, v in camera.project(model.nodes_world(model.forward(q))[0]):
+        cv2.circle(img, (int(round(u)), int(round(v))), 4, (40, 40, 40), -1)
+    return img
+
+
+def test_contour_term_gradient_and_hessian_with_associations_held_fixed():
+    spec = SKELETONS["arm8"]
+    model = BodyModel(spec)
+    camera = Camera(intrinsics_from_fovy(np.deg2rad(45), (320, 240)),
+                    look_at(np.array([1.9, -0.45, 1.35]), np.array([0.0, -0.3, 1.15])), (320, 240))
+    q = np.array([0.1, 0.1, 0.5, 0.9, 0.3, 1.2, 0.2, 0.1])
+    features = FeatureExtractor().extract(None, _silhouette_image(model, q, camera))
+    clicks = camera.project(model.keypoints(model.forward(q)))
+    config = dataclasses.replace(InitConfig(), interpenetration_weight=0.0)
+    z_std = np.concatenate([np.zeros(model.ndof), model.param_vector()])
+    z = z_std.copy()
+    z[:model.ndof] = q + 0.02
+    shape = _volumetric_index(model)
+    z[shape] *= 1.05
+    lo, hi = _stage_bounds(model, z, z_std, config, True, True, shape)
+    obj = _FitObjective(model, camera, clicks, config, lo, hi, z_std, z, shape, features)
+    frozen = obj._contour.associate
+    cache = {}
+
+    def fixed(state):  # hold the edge matches of the linearisation point
+        if "a" not in cache:
+            cache["a"] = frozen(state)
+        return cache["a"]
+
+    obj._contour.associate = fixed
+    f, g, H = obj._contour_term(z, True)
+    assert f > 0 and np.abs(g).max() > 0
+    check = np.r_[np.arange(model.ndof), shape[:6]]
+    eps = 1e-6
+    for i in check:
+        e = np.zeros(z.size)
+        e[i] = eps
+        fd = (obj._contour_term(z + e, False)[0] - obj._contour_term(z - e, False)[0]) / (2 * eps)
+        assert fd == pytest.approx(g[i], rel=1e-4, abs=1e-6 * np.abs(g).max())
+    assert np.linalg.eigvalsh(H[np.ix_(check, check)]).min() > -1e-9 * np.abs(H).max()
+
+
+def _generated(tmp_path_factory, scene: str):
+    from simbench.generate import generate
+    from simbench.scenes import load_scene
+
+    spec = load_scene(scene)
+    spec = dataclasses.replace(spec, sequence=dataclasses.replace(spec.sequence, duration_s=0.08))
+    return generate(spec, tmp_path_factory.mktemp(scene) / "seq", seed=0, progress=False)
+
+
+@pytest.mark.slow
+@pytest.mark.render
+@pytest.mark.parametrize("scene", ["ci-arm", "ci-body"])
+def test_init_from_generated_sequence(tmp_path_factory, scene):
+    seq = load_sequence_input(_generated(tmp_path_factory, scene))
+    model = BodyModel(SKELETONS[seq.body_model])
+    res = initialize(model, seq.camera, seq.init, seq.frame(0), rng=np.random.default_rng(0))
+    assert [s.outcome for s in res.stages] == [StageStatus.RAN] * 3
+    assert all(s.status is not Status.NOT_FINITE for s in res.stages)
+    # Reprojection error of the recovered 3D joints against the clicks (2 px click noise).
+    assert np.sqrt(np.mean(res.reprojection_px ** 2)) < 3.0
+    # Stages 2-3 keep the volumetric parameters inside their box around the standard shape.
+    x, x_std = res.model.param_vector(), model.param_vector()
+    a = [i for i, n in enumerate(model.param_names) if n.endswith((".a1", ".a2"))]
+    assert np.all(np.abs(x[a] / x_std[a] - 1) <= 0.25 + 1e-9)

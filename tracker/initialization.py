@@ -1,0 +1,370 @@
+"""Model initialization from 2D joint clicks in the first frame (paper section 5): pose and body model.
+
+Three stages, each a run of the constrained optimizer (tracker.optimizer) on one parameter vector
+z = (q (D,), x (P,)) with x the body model's flat parameters (internal proportions x_i, then the
+superquadric shapes x_d, left and right tied: BodyModel.param_names). Parameters a stage does not
+estimate are held by equal lower and upper bounds. Hard joint limits apply throughout.
+
+1. Joint angles q and proportions x_i under the joint reprojection cost (tracker.joint_reprojection),
+   the anthropometric prior and the +-10% box around the standard humanoid, the stabiliser prior and
+   the interpenetration term. Several starts: the root is placed on the pelvis click's viewing ray at
+   the depth where the standard body's least foreshortened keypoint pair matches its clicked length,
+   upright, facing toward the camera, away from it, and in both profiles, each with the limbs at
+   rest and with perturbations of the limb angles drawn from `rng` (`starts` in all). The lowest final cost wins. Flesh shape does
+   not affect joint positions, so clicks say nothing about it: stage 1 leaves x_d at the standard.
+2. Volumetric parameters (cross-section semi-axes a1, a2 and tapers of every part) from the image
+   contour: contour nodes (tracker.visibility) matched to edges along their normals
+   (tracker.likelihood's association) with a robust potential, plus the joint reprojection term and
+   a Gaussian prior on the shape; q and x_i fixed.
+3. Everything of stages 1-2 refined together under the same terms.
+
+Stages 2-3 need the frame (its features); with clicks only they are skipped (status SKIPPED).
+
+The contour term of initialization is sum over contour nodes of rho(W r^2) / (2 nu) (matched nodes)
+or 1/2 (unmatched), times `contour_weight`: the observation likelihood's contour part without its
+1 / N normalisation, so that one contour node weighs like one robust pixel residual, comparable to
+a click. The interpenetration term uses the body model at the start of the stage (its geometry
+changes little within a stage).
+
+Monocular initialization is ambiguous in depth (overall scale against distance; each limb's
+forward/backward slope): the result reports the pose covariance, the root's standard deviation along
+the viewing ray (`depth_sd_m`) and every start's final cost, so near-ties are visible.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracker.body_model import BodyModel
+from tracker.camera import Camera, cam_to_world, project_cam
+from tracker.features import FeatureExtractor, FrameFeatures
+from tracker.interpenetration import InterpenetrationTerm
+from tracker.joint_reprojection import JointReprojectionCost, projection_jacobian
+from tracker.kinematics import PROPORTION_NAMES, point_jacobian
+from tracker.likelihood import ObservationLikelihood, ObservationParams, node_state
+from tracker.optimizer import OptimizeResult, Status, minimize
+from tracker.priors import (AnthropometricPrior, anthropometric_prior, proportion_bounds, stabiliser_prior,
+                            standard_proportions)
+from tracker.robust import make_potential
+from tracker.sequence_input import InitClicks
+from tracker.superquadric import NPARAM, PARAM_NAMES
+from tracker.visibility import NodeLabel, view_nodes
+
+_ROOT_T = ("root_tx", "root_ty", "root_tz")
+_MIN_PAIR_M = 0.3    # keypoint pairs shorter than this are too noisy for the depth guess
+_VOLUMETRIC = ("a1", "a2", "taper_x", "taper_y")
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    """Settings of `initialize`.
+
+    sigma_px: click noise scale of the joint reprojection term (pixels). proportion_tolerance: the
+    box around the standard proportions (0.1 = +-10%). shape_tolerance: box on cross-section
+    semi-axes (relative); taper_limit: box on tapers; shape_sd: prior sd of semi-axes (relative)
+    and tapers (absolute). contour_sigma_px, contour_weight: the robust contour term.
+    starts: stage-1 starts in all, shared among the root headings (the first per heading with the
+    limbs at rest, the others with limb angles ~ N(0, start_sd_rad)). lam0: the optimizer's initial
+    damping; far from the solution a cautious first step lands in a bad joint-limit corner less often.
+    stabiliser_sigma_rad, stabiliser_weight: the sticky prior. interpenetration_weight: 0 disables.
+    max_iter: per optimization.
+    """
+
+    sigma_px: float = 2.0
+    proportion_tolerance: float = 0.1
+    shape_tolerance: float = 0.25
+    taper_limit: float = 0.3
+    shape_sd: float = 0.1
+    contour_sigma_px: float = 3.0
+    contour_weight: float = 1.0
+    starts: int = 16
+    start_sd_rad: float = 0.4
+    stabiliser_sigma_rad: float = 0.1
+    stabiliser_weight: float = 1.0
+    interpenetration_weight: float = 1.0
+    max_iter: int = 200
+    lam0: float = 1.0
+
+
+class StageStatus(enum.Enum):
+    RAN = "ran"
+    SKIPPED = "skipped"     # no frame features given: stages 2-3 need the image contour
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """One stage: its name, whether it ran, the optimizer's final cost/status/iterations/evaluations
+    (status None when skipped), and for stage 1 the final cost of every start (S,)."""
+
+    name: str
+    outcome: StageStatus
+    cost: float
+    status: Status | None
+    iterations: int
+    cost_evals: int
+    start_costs: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class InitResult:
+    """The initial pose and body model.
+
+    model: BodyModel with the estimated proportions and shapes. q: (D,) joint vector (MuJoCo qpos
+    order, metres/radians). covariance: (D, D) pose covariance (marginal over the estimated body
+    parameters; zero rows/columns for DOFs on a limit): the spread of the first mixture. stages:
+    per-stage outcomes. reprojection_px: (J,) pixel distance of each projected joint from its click.
+    depth_sd_m: standard deviation of the root along the camera ray through it (None without root
+    DOFs): the monocular depth ambiguity, not hidden.
+    """
+
+    model: BodyModel
+    q: np.ndarray
+    covariance: np.ndarray
+    stages: tuple[StageResult, ...]
+    reprojection_px: np.ndarray
+    depth_sd_m: float | None
+
+
+class _FitObjective:
+    """Objective over z = (q, x) for one stage: clicks, priors, interpenetration and optionally contour."""
+
+    def __init__(self, base: BodyModel, camera: Camera, joints_2d: np.ndarray, config: InitConfig,
+                 lower: np.ndarray, upper: np.ndarray, z_std: np.ndarray, z_start: np.ndarray,
+                 shape_index: np.ndarray, features: FrameFeatures | None):
+        D, npr = base.ndof, len(PROPORTION_NAMES)
+        self.base, self.camera, self.config = base, camera, config
+        self.dim = D + len(base.param_names)
+        self.lower, self.upper = lower, upper
+        self._D = D
+        self._jrc = JointReprojectionCost(base, camera, joints_2d, config.sigma_px, fit_proportions=True,
+                                          proportion_tolerance=config.proportion_tolerance)
+        self._priors = [
+            anthropometric_prior(self.dim, np.arange(D, D + npr), PROPORTION_NAMES),
+            stabiliser_prior(base.spec, sigma=config.stabiliser_sigma_rad, weight=config.stabiliser_weight,
+                             dim=self.dim),
+        ]
+        if shape_index.size:
+            sd = _shape_sd(base, z_std, shape_index, config)
+            self._priors.append(AnthropometricPrior(self.dim, shape_index, z_std[shape_index], np.diag(sd ** -2.0)))
+        self._collide = None
+        if config.interpenetration_weight > 0:
+            self._collide = InterpenetrationTerm(base.with_param_vector(z_start[D:]),
+                                                 weight=config.interpenetration_weight, dim=self.dim)
+        self._contour = None
+        if features is not None:
+            potential = make_potential("lorentzian", config.contour_sigma_px, 1.0)
+            self._contour = ObservationLikelihood(camera, features, base.tree.ancestor, ObservationParams(potential))
+
+    def _terms(self, z: np.ndarray, want: bool):
+        D = self._D
+        if want:
+            f, gj, Hj = self._jrc.cost_grad_hess(z[:D + len(PROPORTION_NAMES)])
+            g = np.zeros(self.dim)
+            H = np.zeros((self.dim, self.dim))
+            n = gj.size
+            g[:n] += gj
+            H[:n, :n] += Hj
+        else:
+            f, g, H = self._jrc.cost(z[:D + len(PROPORTION_NAMES)]), None, None
+        terms = list(self._priors) + ([self._collide] if self._collide is not None else [])
+        for term in terms:
+            if want:
+                ft, gt, Ht = term.evaluate(z)
+                f, g, H = f + ft, g + gt, H + Ht
+            else:
+                f += term.cost(z)
+        if self._contour is not None:
+            fc, gc, Hc = self._contour_term(z, want)
+            f += fc
+            if want:
+                g, H = g + gc, H + Hc
+        return f, g, H
+
+    def _contour_term(self, z: np.ndarray, want: bool):
+        D, cfg = self._D, self.config
+        model = self.base.with_param_vector(z[D:])
+        pose = model.forward(z[:D])
+        view = view_nodes(model, pose, self.camera)
+        assoc = self._contour.associate(node_state(view, pose, model.node_body, self.camera))
+        contour = view.labels == NodeLabel.CONTOUR
+        idx = np.flatnonzero(contour & (assoc.n_match > 0))
+        unmatched = int(np.count_nonzero(contour)) - idx.size
+        pot = self._contour.params.potential
+        uv = project_cam(self.camera.K, view.positions_cam[idx])                       # (k, 2)
+        nrm = assoc.match_nrm[idx]                                                     # (k, 2)
+        valid = np.arange(assoc.match_uv.shape[1])[None, :] < assoc.n_match[idx, None]  # (k, M)
+        r = np.einsum("kc,kmc->km", nrm, uv[:, None, :] - assoc.match_uv[idx])
+        w = np.where(valid, assoc.match_w[idx], 0.0)
+        s = w * r * r
+        scale = cfg.contour_weight / pot.nu
+        f = scale * (0.5 * float(np.sum(np.where(valid, pot.rho(s), 0.0))) + 0.5 * pot.nu * unmatched)
+        if not want:
+            return f, None, None
+        d1 = np.where(valid, pot.drho(s), 0.0)
+        force = np.sum(d1 * w * r, axis=1)                                            # (k,)
+        weight = np.sum(d1 * w, axis=1)
+        # d r / d p_world, shared by all matches of a node: n^T d(pixel)/d(p_cam) R.
+        qn = np.einsum("kc,kcj->kj", nrm, projection_jacobian(self.camera.K, view.positions_cam[idx])) @ self.camera.R
+        pos_w = model.nodes_world(pose)[0][idx]
+        jac = np.concatenate([point_jacobian(pose, model.node_body[idx], pos_w),
+                              model.node_param_jacobian(pose)[idx]], axis=2)          # (k, 3, dim)
+        drdz = np.einsum("kj,kjd->kd", qn, jac)
+        g = scale * drdz.T @ force
+        H = scale * (drdz.T * weight) @ drdz
+        return f, g, H
+
+    def cost(self, z: np.ndarray) -> float:
+        return float(self._terms(np.asarray(z, dtype=float), False)[0])
+
+    def cost_grad_hess(self, z: np.ndarray):
+        return self._terms(np.asarray(z, dtype=float), True)
+
+
+def _shape_sd(base: BodyModel, z_ref: np.ndarray, index: np.ndarray, config: InitConfig) -> np.ndarray:
+    """Prior sd of shape parameters: relative for semi-axes, absolute for tapers."""
+    names = [base.param_names[i - base.ndof].split(".")[1] for i in index]
+    return np.array([config.shape_sd * (z_ref[i] if n.startswith("a") else 1.0) for i, n in zip(index, names)])
+
+
+def _volumetric_index(model: BodyModel) -> np.ndarray:
+    """Positions in z of every part key's cross-section semi-axes and tapers."""
+    D, npr = model.ndof, len(PROPORTION_NAMES)
+    cols = [PARAM_NAMES.index(n) for n in _VOLUMETRIC]
+    return np.array([D + npr + k * NPARAM + c for k in range(len(model.shape_keys)) for c in cols], dtype=np.int64)
+
+
+def _stage_bounds(model: BodyModel, z: np.ndarray, z_std: np.ndarray, config: InitConfig, free_q: bool,
+                  free_props: bool, shape_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on z: joint limits, the boxes around the standard proportions and shapes (z_std);
+    parameters the stage does not estimate are fixed at z."""
+    D, npr = model.ndof, len(PROPORTION_NAMES)
+    p_lo, p_hi = model.param_bounds()
+    lo = np.concatenate([model.lower, p_lo])
+    hi = np.concatenate([model.upper, p_hi])
+    box_lo, box_hi = proportion_bounds(standard_proportions(PROPORTION_NAMES), config.proportion_tolerance)
+    lo[D:D + npr] = np.maximum(lo[D:D + npr], box_lo)
+    hi[D:D + npr] = np.minimum(hi[D:D + npr], box_hi)
+    for i in shape_index:
+        if model.param_names[i - D].endswith((".a1", ".a2")):
+            lo[i] = max(lo[i], z_std[i] * (1 - config.shape_tolerance))
+            hi[i] = min(hi[i], z_std[i] * (1 + config.shape_tolerance))
+        else:
+            lo[i], hi[i] = max(lo[i], -config.taper_limit), min(hi[i], config.taper_limit)
+    fixed = np.ones(z.size, dtype=bool)
+    fixed[shape_index] = False
+    if free_q:
+        fixed[:D] = False
+    if free_props:
+        fixed[D:D + npr] = False
+    lo[fixed], hi[fixed] = z[fixed], z[fixed]
+    return lo, hi
+
+
+def _root_starts(model: BodyModel, camera: Camera, joints_2d: np.ndarray) -> list[np.ndarray]:
+    """Upright root placements: depth from the least foreshortened keypoint pair, four headings."""
+    q = np.zeros(model.ndof)
+    names = model.dof_names
+    if not all(n in names for n in _ROOT_T + ("root_rz",)) or "pelvis" not in model.joint_names:
+        return [q]
+    rest = model.keypoints(model.forward(q))
+    ok = np.all(np.isfinite(joints_2d), axis=1)
+    d3 = np.linalg.norm(rest[:, None] - rest[None], axis=-1)
+    d2 = np.linalg.norm(joints_2d[:, None] - joints_2d[None], axis=-1)
+    pair = ok[:, None] & ok[None] & (d3 > _MIN_PAIR_M) & (d2 > 1.0)
+    focal = float(np.sqrt(camera.K[0, 0] * camera.K[1, 1]))
+    # Foreshortening only shortens image lengths, so the smallest depth estimate is the best one.
+    depth = float(np.min(focal * d3[pair] / d2[pair])) if pair.any() else 3.0
+    u = joints_2d[model.joint_names.index("pelvis")]
+    ray = np.linalg.solve(camera.K, np.array([u[0], u[1], 1.0]))
+    root = cam_to_world(camera.T_cam_world, depth * ray / ray[2])
+    to_cam = camera.center_world - root
+    toward = float(np.arctan2(to_cam[1], to_cam[0]))
+    starts = []
+    for heading in (0.0, np.pi, 0.5 * np.pi, -0.5 * np.pi):
+        s = q.copy()
+        s[[names.index(n) for n in _ROOT_T]] = root
+        s[names.index("root_rz")] = toward + heading
+        starts.append(s)
+    return starts
+
+
+def _run(objective: _FitObjective, z0: np.ndarray, config: InitConfig) -> OptimizeResult:
+    return minimize(objective, z0, max_iter=config.max_iter, gtol=1e-8, xtol=1e-10, ftol=1e-10, lam0=config.lam0)
+
+
+def _stage_result(name: str, res: OptimizeResult, start_costs: tuple[float, ...] = ()) -> StageResult:
+    return StageResult(name, StageStatus.RAN, res.cost, res.status, res.iterations, res.cost_evals, start_costs)
+
+
+def initialize(model: BodyModel, camera: Camera, clicks: InitClicks,
+               frame: FrameFeatures | np.ndarray | None = None, *, rng: np.random.Generator,
+               config: InitConfig | None = None) -> InitResult:
+    """Initial pose, body model and pose covariance from the first frame's joint clicks.
+
+    model: the standard-humanoid BodyModel of the sequence's skeleton (its node grid is kept).
+    clicks: InitClicks in model.joint_names order. frame: the first frame's FrameFeatures, or its
+    (H, W, 3) uint8 RGB image (features are extracted), or None (clicks only: stages 2-3 skipped).
+    rng: the tracker's random stream (stage-1 start perturbations).
+    """
+    config = config or InitConfig()
+    if tuple(clicks.joint_names) != tuple(model.joint_names):
+        raise ValueError(f"clicks name joints {clicks.joint_names}, the model has {model.joint_names}")
+    features = frame
+    if isinstance(frame, np.ndarray):
+        features = FeatureExtractor(image_size=camera.image_size).extract(None, frame, source="initial frame")
+    joints_2d = np.asarray(clicks.joints_2d, dtype=float)
+    D = model.ndof
+    z_std = np.concatenate([np.zeros(D), model.param_vector()])
+    none = np.array([], dtype=np.int64)
+
+    # Stage 1: pose and proportions from the clicks, several starts.
+    lo, hi = _stage_bounds(model, z_std, z_std, config, True, True, none)
+    stage1 = _FitObjective(model, camera, joints_2d, config, lo, hi, z_std, z_std, none, None)
+    non_root = np.array([not n.startswith("root_") for n in model.dof_names])
+    best, costs = None, []
+    roots = _root_starts(model, camera, joints_2d)
+    for q0 in roots:
+        for k in range(max(1, config.starts // len(roots))):
+            q = q0.copy()
+            if k:
+                q[non_root] += rng.normal(0.0, config.start_sd_rad, int(non_root.sum()))
+            res = _run(stage1, np.concatenate([q, z_std[D:]]), config)
+            costs.append(res.cost)
+            if best is None or res.cost < best.cost:
+                best = res
+    stages = [_stage_result("pose_and_proportions", best, tuple(costs))]
+    final = best
+
+    if features is None:
+        stages += [StageResult(n, StageStatus.SKIPPED, final.cost, None, 0, 0) for n in ("volumetric", "full")]
+    else:
+        z1 = best.x
+        shape_index = _volumetric_index(model)
+        lo, hi = _stage_bounds(model, z1, z_std, config, False, False, shape_index)
+        res2 = _run(_FitObjective(model, camera, joints_2d, config, lo, hi, z_std, z1, shape_index, features),
+                    z1, config)
+        stages.append(_stage_result("volumetric", res2))
+        lo, hi = _stage_bounds(model, res2.x, z_std, config, True, True, shape_index)
+        res3 = _run(_FitObjective(model, camera, joints_2d, config, lo, hi, z_std, res2.x, shape_index, features),
+                    res2.x, config)
+        stages.append(_stage_result("full", res3))
+        final = res3
+
+    fitted = model.with_param_vector(final.x[D:])
+    q = final.x[:D]
+    cov = final.covariance[:D, :D]
+    reproj = np.linalg.norm(camera.project(fitted.keypoints(fitted.forward(q))) - joints_2d, axis=1)
+    return InitResult(fitted, q, cov, tuple(stages), reproj, _depth_sd(model, camera, q, cov))
+
+
+def _depth_sd(model: BodyModel, camera: Camera, q: np.ndarray, cov: np.ndarray) -> float | None:
+    names = model.dof_names
+    if not all(n in names for n in _ROOT_T):
+        return None
+    i = [names.index(n) for n in _ROOT_T]
+    ray = q[i] - camera.center_world
+    ray /= np.linalg.norm(ray)
+    return float(np.sqrt(max(ray @ cov[np.ix_(i, i)] @ ray, 0.0)))

@@ -1,0 +1,299 @@
+"""Body-part interpenetration avoidance (paper section 3.2.4): repulsive potentials between parts.
+
+For every pair of parts (A, B) that may touch (not parent/child, not in SkeletonSpec.adjacent), the
+inside-outside function of A is evaluated at B's surface nodes and vice versa, both moving with the
+pose. Part A's signed function f = F^(e1/2) - 1 (tracker.superquadric: < 0 inside, a relative
+radial distance) is turned into an approximate metric depth by A's smallest semi-axis a_min and
+scaled by the decay length `delta`:
+
+    h = f a_min / delta,    P(h) = exp(-h |h|^(p - 1)).
+
+P = 1 on A's surface, exp(-h^p) outside and exp(|h|^p) inside. With the defaults (delta = 1 cm,
+p = 2) a node 3 cm outside contributes 1e-4, 4 cm outside (h > H_FAR) is dropped as exactly 0, and
+a node 2 cm deep contributes e^4 = 55. Beyond a depth of H_CAP delta the potential continues as its
+second-order Taylor expansion, so deep overlaps keep a steep, convex push without overflowing. The
+term is E = weight * sum P / N with N the model's node count, a per-node average like the
+observation cost.
+
+Derivatives are with respect to the joint DOFs. A node p of B moves relative to A's frame with
+velocity (ancestor[B, d] - ancestor[A, d]) * (axis_d x (p - anchor_d)) for a hinge (axis_d for a
+slide): DOFs moving both parts cancel. dh/dq = grad_world(h) . velocity; the gradient is
+P'(h) dh/dq and the Gauss-Newton Hessian max(P''(h), 0) dh/dq dh/dq^T (the second derivative of h
+itself is dropped). A bounding-sphere test per part pair and per node, inside the numba kernel,
+skips everything farther than the cutoff.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from tracker.body_model import BodyModel
+from tracker.kinematics import Pose
+from tracker.skeleton import SkeletonSpec
+from tracker.superquadric import angular_grid, deform, surface, undeform
+
+H_FAR = 4.0   # P(h) < exp(-16) beyond: not evaluated
+H_CAP = 3.0   # quadratic continuation of P below h = -H_CAP
+_EPS = 1e-9
+
+
+def interpenetration_pairs(spec: SkeletonSpec) -> np.ndarray:
+    """(P, 2) int64 body-index pairs (i < j) checked for interpenetration: all pairs except
+    parent/child and `spec.adjacent` (flesh that touches by construction)."""
+    names = [b.name for b in spec.bodies]
+    excluded = {frozenset(p) for p in spec.adjacent}
+    excluded |= {frozenset((b.name, b.parent)) for b in spec.bodies if b.parent}
+    pairs = [(i, j) for i in range(len(names)) for j in range(i + 1, len(names))
+             if frozenset((names[i], names[j])) not in excluded]
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
+@numba.njit(cache=True)
+def signed_f_grad_point(prm, x, y, z):
+    """Signed inside-outside f (< 0 inside) of one part-frame point and df/dp (part frame).
+
+    prm: (9,) superquadric parameters (tracker.superquadric.PARAM_NAMES). Returns (f, gx, gy, gz,
+    ok); ok is False where the inverse deformation is undefined (far beyond a taper's apex or the
+    bend centre): such points are treated as outside.
+    """
+    a1, a2, a3, e1, e2, kx, ky, k = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7]
+    if e1 == 1.0 and e2 == 1.0 and kx == 0.0 and ky == 0.0 and k == 0.0:
+        # Plain ellipsoid (the standard flesh): f = sqrt(F) - 1.
+        F = (x / a1) ** 2 + (y / a2) ** 2 + (z / a3) ** 2
+        if F <= 0.0:
+            return -1.0, 0.0, 0.0, 0.0, True
+        r = math.sqrt(F)
+        return r - 1.0, x / (a1 * a1 * r), y / (a2 * a2 * r), z / (a3 * a3 * r), True
+    c, s = 1.0, 0.0
+    x1, y1, z1 = x, y, z
+    if k != 0.0:
+        c, s = math.cos(prm[8]), math.sin(prm[8])
+        rb = c * x + s * y
+        one = 1.0 - k * rb
+        if one <= _EPS:
+            return 1e30, 0.0, 0.0, 0.0, False
+        u = math.hypot(one, k * z)
+        dr = rb - (2.0 * rb - k * rb * rb - k * z * z) / (1.0 + u)
+        x1, y1, z1 = x - dr * c, y - dr * s, math.atan2(k * z, one) / k
+    zr = z1 / a3
+    tx, ty = 1.0 + kx * zr, 1.0 + ky * zr
+    if tx <= _EPS or ty <= _EPS:
+        return 1e30, 0.0, 0.0, 0.0, False
+    x0, y0, z0 = x1 / tx, y1 / ty, z1
+    ax, ay, az = abs(x0) / a1, abs(y0) / a2, abs(z0) / a3
+    gg = ax ** (2.0 / e2) + ay ** (2.0 / e2)
+    F = az ** (2.0 / e1)
+    lead = 0.0
+    if gg > 0.0:
+        F += gg ** (e2 / e1)
+        lead = (2.0 / e1) * gg ** (e2 / e1 - 1.0)
+    if F <= 0.0:
+        return -1.0, 0.0, 0.0, 0.0, True
+    g0x = lead * ax ** (2.0 / e2 - 1.0) * np.sign(x0) / a1
+    g0y = lead * ay ** (2.0 / e2 - 1.0) * np.sign(y0) / a2
+    g0z = (2.0 / e1) * az ** (2.0 / e1 - 1.0) * np.sign(z0) / a3
+    # The gradient in p is J^-T g0 with J = d(deformed)/d(base) = Jb(tapered) Jt(base): first
+    # Jt^-T (lower triangular), then Jb^-T = E Jl^-T E^T in the bend plane's (r, w, z) axes.
+    vx = g0x / tx
+    vy = g0y / ty
+    vz = g0z - (kx * x0 / a3) * vx - (ky * y0 / a3) * vy
+    if k != 0.0:
+        ub = 1.0 - k * (c * x1 + s * y1)
+        if ub <= _EPS:
+            return 1e30, 0.0, 0.0, 0.0, False
+        cg, sg = math.cos(k * z1), math.sin(k * z1)
+        wr, ww = c * vx + s * vy, -s * vx + c * vy
+        ur, uz = cg * wr + sg * vz / ub, -sg * wr + cg * vz / ub
+        vx, vy, vz = c * ur - s * ww, s * ur + c * ww, uz
+    fe = F ** (0.5 * e1)
+    sc = 0.5 * e1 * fe / F
+    return fe - 1.0, vx * sc, vy * sc, vz * sc, True
+
+
+@numba.njit(cache=True)
+def potential(h, power):
+    """P(h), P'(h), P''(h) of the repulsive potential exp(-h |h|^(p-1)), continued quadratically
+    below -H_CAP."""
+    hh = max(h, -H_CAP)
+    a = abs(hh)
+    gp = -power * a ** (power - 1.0)
+    gpp = -power * (power - 1.0) * a ** (power - 2.0) * (1.0 if hh > 0 else -1.0) if a > 0 else 0.0
+    P = math.exp(-hh * a ** (power - 1.0))
+    P1, P2 = P * gp, P * (gpp + gp * gp)
+    if h < -H_CAP:
+        t = h + H_CAP
+        return P + P1 * t + 0.5 * P2 * t * t, P1 + P2 * t, P2
+    return P, P1, P2
+
+
+@numba.njit(cache=True)
+def _kernel(pairs, node_start, node_order, nodes, part_R, part_c, prm, depth_scale, radius, reach, box,
+            axes, anchors, is_hinge, ancestor, power, want, g, H, depths):
+    """Sum of P over all checked (part, node) couples; accumulates g (D,) and H (D, D) if `want`.
+
+    depths (optional, size > 0): collects (inside part, node, h) rows for tests, -1-terminated.
+    """
+    D = axes.shape[0]
+    total = 0.0
+    jac = np.empty(D)
+    nz = np.empty(D, np.int64)
+    nrec = 0
+    for pi in range(pairs.shape[0]):
+        for side in range(2):
+            A = pairs[pi, side]
+            B = pairs[pi, 1 - side]
+            cA = part_c[A]
+            dc = part_c[B] - cA
+            if math.sqrt(dc[0] ** 2 + dc[1] ** 2 + dc[2] ** 2) > reach[A] + radius[B]:
+                continue
+            RA = part_R[A]
+            for kk in range(node_start[B], node_start[B + 1]):
+                n = node_order[kk]
+                px, py, pz = nodes[n, 0] - cA[0], nodes[n, 1] - cA[1], nodes[n, 2] - cA[2]
+                if px * px + py * py + pz * pz > reach[A] * reach[A]:
+                    continue
+                lx = RA[0, 0] * px + RA[1, 0] * py + RA[2, 0] * pz
+                ly = RA[0, 1] * px + RA[1, 1] * py + RA[2, 1] * pz
+                lz = RA[0, 2] * px + RA[1, 2] * py + RA[2, 2] * pz
+                if abs(lx) > box[A, 0] or abs(ly) > box[A, 1] or abs(lz) > box[A, 2]:
+                    continue
+                f, gx, gy, gz, ok = signed_f_grad_point(prm[A], lx, ly, lz)
+                h = f * depth_scale[A]
+                if not ok or h > H_FAR:
+                    continue
+                if depths.shape[0] > 0 and nrec < depths.shape[0] - 1:
+                    depths[nrec, 0], depths[nrec, 1], depths[nrec, 2] = A, n, h
+                    nrec += 1
+                P, P1, P2 = potential(h, power)
+                total += P
+                if not want:
+                    continue
+                # World gradient of h at the node.
+                wx = depth_scale[A] * (RA[0, 0] * gx + RA[0, 1] * gy + RA[0, 2] * gz)
+                wy = depth_scale[A] * (RA[1, 0] * gx + RA[1, 1] * gy + RA[1, 2] * gz)
+                wz = depth_scale[A] * (RA[2, 0] * gx + RA[2, 1] * gy + RA[2, 2] * gz)
+                m = 0
+                for d in range(D):
+                    sgn = (1.0 if ancestor[B, d] else 0.0) - (1.0 if ancestor[A, d] else 0.0)
+                    if sgn == 0.0:
+                        continue
+                    ax_, ay_, az_ = axes[d, 0], axes[d, 1], axes[d, 2]
+                    if is_hinge[d]:
+                        rx = nodes[n, 0] - anchors[d, 0]
+                        ry = nodes[n, 1] - anchors[d, 1]
+                        rz = nodes[n, 2] - anchors[d, 2]
+                        # axis . (r x w)
+                        val = ax_ * (ry * wz - rz * wy) + ay_ * (rz * wx - rx * wz) + az_ * (rx * wy - ry * wx)
+                    else:
+                        val = ax_ * wx + ay_ * wy + az_ * wz
+                    jac[m] = sgn * val
+                    nz[m] = d
+                    m += 1
+                curv = max(P2, 0.0)
+                for i in range(m):
+                    g[nz[i]] += P1 * jac[i]
+                    if curv > 0.0:
+                        for j in range(m):
+                            H[nz[i], nz[j]] += curv * jac[i] * jac[j]
+    if depths.shape[0] > 0:
+        depths[nrec, 0] = -1.0
+    return total
+
+
+def _cutoff_geometry(model: BodyModel, depth_scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per part: the radius (B,) of its sampled surface, and the bounding radius (B,) and part-frame
+    half-extents (B, 3) of the level set h = H_FAR, beyond which nodes are not evaluated.
+
+    The level set f = c is the deformation of the base superquadric scaled by 1 + c (F0^(e1/2) is
+    homogeneous of degree 1), so it is sampled as deform((1 + c) undeform(s)) over a dense angular
+    grid of surface points s; 10% slack covers the gaps between samples.
+    """
+    nb = len(model.body_names)
+    radius, reach, box = np.zeros(nb), np.zeros(nb), np.zeros((nb, 3))
+    eta, omega, _ = angular_grid(32, 64)
+    for b in range(nb):
+        sel = model.node_body == b
+        local = (model.node_local[sel] - model.part_offset[b]) @ model.part_rotation[b]
+        sq = model.shape.part(b)
+        level = deform(sq, (1.0 + H_FAR / depth_scale[b]) * undeform(sq, surface(sq, eta, omega)[0]))
+        radius[b] = np.linalg.norm(local, axis=1).max()
+        reach[b] = 1.1 * np.linalg.norm(level, axis=1).max()
+        box[b] = 1.1 * np.abs(level).max(axis=0)
+    return radius, reach, box
+
+
+class InterpenetrationTerm:
+    """Interpenetration prior E(q) = weight * sum P / N over the joint vector of `model`.
+
+    The joint vector sits at `offset` in an objective vector of length `dim` (default: the joint
+    vector itself). `delta`: decay length (m); `power`: the exponent p. Evaluate with
+    `evaluate(x)` / `cost(x)`, or `evaluate_pose(pose, nodes_world)` to reuse a forward pass.
+    """
+
+    def __init__(self, model: BodyModel, *, delta: float = 0.01, power: float = 2.0, weight: float = 1.0,
+                 dim: int | None = None, offset: int = 0):
+        if not (delta > 0 and power >= 2.0 and weight >= 0):
+            raise ValueError("InterpenetrationTerm: need delta > 0, power >= 2 and weight >= 0")
+        self.model, self.delta, self.power, self.weight = model, float(delta), float(power), float(weight)
+        self.dim = model.ndof if dim is None else int(dim)
+        self.offset = int(offset)
+        self.pairs = interpenetration_pairs(model.spec)
+        order = np.argsort(model.node_body, kind="stable")
+        self._node_order = order.astype(np.int64)
+        self._node_start = np.searchsorted(model.node_body[order], np.arange(len(model.body_names) + 1)).astype(np.int64)
+        self._prm = np.ascontiguousarray(model.shape.values, dtype=float)
+        a_min = self._prm[:, :3].min(axis=1)
+        self._depth_scale = a_min / self.delta
+        self._radius, self._reach, self._box = _cutoff_geometry(model, self._depth_scale)
+        self._norm = self.weight / model.nnodes
+
+    def _frames(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+        R = np.ascontiguousarray(pose.rotations @ self.model.part_rotation)
+        c = np.einsum("bij,bj->bi", pose.rotations, self.model.part_offset) + pose.origins
+        return R, c
+
+    def _run(self, pose: Pose, nodes: np.ndarray, want: bool, depths: np.ndarray):
+        D = self.model.ndof
+        g = np.zeros(D if want else 0)
+        H = np.zeros((D, D) if want else (0, 0))
+        R, c = self._frames(pose)
+        total = _kernel(self.pairs, self._node_start, self._node_order, np.ascontiguousarray(nodes), R, c,
+                        self._prm, self._depth_scale, self._radius, self._reach, self._box, pose.axes, pose.anchors,
+                        pose.is_hinge, pose.ancestor, self.power, want, g, H, depths)
+        return total, g, H
+
+    def _joints(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=float)[self.offset:self.offset + self.model.ndof]
+
+    def cost_pose(self, pose: Pose, nodes_world: np.ndarray) -> float:
+        return self._norm * self._run(pose, nodes_world, False, np.empty((0, 3)))[0]
+
+    def evaluate_pose(self, pose: Pose, nodes_world: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """(E, g (dim,), H (dim, dim)) at a pose whose world node positions (N, 3) are known."""
+        total, gq, Hq = self._run(pose, nodes_world, True, np.empty((0, 3)))
+        g = np.zeros(self.dim)
+        H = np.zeros((self.dim, self.dim))
+        sl = slice(self.offset, self.offset + self.model.ndof)
+        g[sl] = self._norm * gq
+        H[sl, sl] = self._norm * Hq
+        return self._norm * total, g, H
+
+    def cost(self, x: np.ndarray) -> float:
+        pose = self.model.forward(self._joints(x))
+        return self.cost_pose(pose, self.model.nodes_world(pose)[0])
+
+    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        pose = self.model.forward(self._joints(x))
+        return self.evaluate_pose(pose, self.model.nodes_world(pose)[0])
+
+    def depths(self, x: np.ndarray, max_records: int = 100000) -> np.ndarray:
+        """(K, 3) rows (inside part index, node index, depth h) of every couple within the cutoff;
+        h < 0 means the node is inside the part (in units of delta)."""
+        pose = self.model.forward(self._joints(x))
+        rec = np.full((max_records + 1, 3), -1.0)
+        self._run(pose, self.model.nodes_world(pose)[0], False, rec)
+        end = int(np.argmax(rec[:, 0] < 0))
+        return rec[:end]
