@@ -1,0 +1,227 @@
+"""`simbench bench tracker`: the speed of the tracker's inner loop on a real frame.
+
+For body34 (~1000 nodes) and arm8 on a 640x480 frame: median time of per-frame feature extraction,
+one cost evaluation, one cost + gradient + Gauss-Newton Hessian (the fused kernel alone and the
+whole frame objective with forward kinematics and visibility), and one full local optimisation;
+plus the same observation derivatives through a plain numpy path (`reference_observation`, kept
+here only as the benchmark's and the tests' yardstick) and the numpy/numba ratio.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from simbench.generate import generate
+from simbench.scenes import load_scene
+from simbench.sequence import load_ground_truth
+from tracker.body_model import BodyModel
+from tracker.features import FeatureExtractor
+from tracker.likelihood import NodeState, ObservationLikelihood
+from tracker.likelihood_kernel import MAX_MATCHES
+from tracker.objective import FrameObjective, ObjectiveConfig
+from tracker.optimizer import minimize
+from tracker.sequence_input import load_sequence_input
+from tracker.skeleton import skeleton
+from tracker.visibility import NodeLabel
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    h, w = img.shape
+    inside = (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1)
+    xc, yc = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
+    x0 = np.minimum(xc.astype(np.int64), w - 2)
+    y0 = np.minimum(yc.astype(np.int64), h - 2)
+    ax, ay = xc - x0, yc - y0
+    top = img[y0, x0] + ax * (img[y0, x0 + 1] - img[y0, x0])
+    bot = img[y0 + 1, x0] + ax * (img[y0 + 1, x0 + 1] - img[y0 + 1, x0])
+    return np.where(inside, top + ay * (bot - top), np.nan)
+
+
+def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor: np.ndarray):
+    """(f, g, H) of `lik` at `state` computed the plain way: dense per-node Jacobians (N, 2, D), a
+    vectorised edge search, and explicit J^T W J sums. Same definition as the fused kernel."""
+    K, prm, F = lik.camera.K, lik.params, lik.features
+    pot = prm.potential
+    P, labels = state.positions, state.labels
+    n, nd = len(P), len(state.axes)
+    z = P[:, 2]
+    front = z > 1e-6
+    uv = (P @ K.T)[:, :2] / np.where(front, z, 1.0)[:, None]
+    Ju = np.zeros((n, 2, 3))
+    Ju[:, 0, 0], Ju[:, 0, 1], Ju[:, 0, 2] = K[0, 0] / z, K[0, 1] / z, -(uv[:, 0] - K[0, 2]) / z
+    Ju[:, 1, 1], Ju[:, 1, 2] = K[1, 1] / z, -(uv[:, 1] - K[1, 2]) / z
+    rel = P[:, None, :] - state.anchors[None]
+    cols = np.where(state.is_hinge[None, :, None], np.cross(state.axes[None], rel), state.axes[None])
+    Jp = (cols * np.asarray(ancestor, bool)[state.node_body][:, :, None]).transpose(0, 2, 1)   # (N, 3, D)
+    J = Ju @ Jp                                                                                 # (N, 2, D)
+
+    cost, g, H = 0.0, np.zeros(nd), np.zeros((nd, nd))
+    measured = np.zeros(n, bool)
+
+    # Edge matches of contour nodes (every local maximum along the normal, nearest first).
+    contour = np.nonzero((labels == NodeLabel.CONTOUR) & front)[0]
+    nimg = np.einsum("nij,nj->ni", Ju[contour], state.normals[contour])
+    norm = np.linalg.norm(nimg, axis=1)
+    keep = norm > 1e-12
+    contour, nimg = contour[keep], nimg[keep] / norm[keep, None]
+    win = prm.window_px
+    t = np.arange(-win, win + 1)
+    sx = uv[contour, 0, None] + t * nimg[:, 0, None]
+    sy = uv[contour, 1, None] + t * nimg[:, 1, None]
+    E = _bilinear(F.edge.astype(np.float64), sx, sy)
+    e0, e1, e2 = E[:, :-2], E[:, 1:-1], E[:, 2:]
+    with np.errstate(invalid="ignore"):
+        peak = (e1 > prm.edge_threshold) & (e1 >= e0) & (e1 > e2)
+        curv = e0 - 2 * e1 + e2
+        sub = np.where(curv < 0, 0.5 * (e0 - e2) / np.where(curv < 0, curv, 1.0), 0.0)
+    toff = t[1:-1][None, :] + sub
+    mx = uv[contour, 0, None] + toff * nimg[:, 0, None]
+    my = uv[contour, 1, None] + toff * nimg[:, 1, None]
+    xi = np.rint(np.where(peak, mx, 0)).astype(np.int64)
+    yi = np.rint(np.where(peak, my, 0)).astype(np.int64)
+    theta = F.edge_dir[yi, xi].astype(np.float64)
+    cos_tol = np.cos(np.deg2rad(prm.orientation_tol_deg))
+    peak &= np.abs(np.cos(theta) * nimg[:, 0, None] + np.sin(theta) * nimg[:, 1, None]) >= cos_tol
+    tt = t[1:-1]
+    order = np.argsort(2 * np.abs(tt) - (tt > 0), kind="stable")
+    for row, i in enumerate(contour):
+        sel = order[peak[row, order]][:MAX_MATCHES]
+        if sel.size == 0:
+            continue
+        measured[i] = True
+        W = 1.0 - prm.k_motion * _bilinear(F.motion_potential.astype(np.float64), mx[row, sel], my[row, sel])
+        r = nimg[row, 0] * (uv[i, 0] - mx[row, sel]) + nimg[row, 1] * (uv[i, 1] - my[row, sel])
+        s = W * r * r
+        d1 = pot.drho(s)
+        wh = W * (pot.second_order_weight(s) if prm.second_order_hessian else d1)
+        Jr = nimg[row] @ J[i]
+        cost += 0.5 * pot.rho(s).sum()
+        g += np.sum(d1 * W * r) * Jr
+        H += wh.sum() * np.outer(Jr, Jr)
+
+    # Flow residuals of visible interior nodes.
+    if lik.flow is not None:
+        vis = np.nonzero((labels == NodeLabel.VISIBLE) & lik.flow.valid & front)[0]
+        d = uv[vis] - lik.flow.target[vis]
+        s = (d * d).sum(axis=1)
+        d1 = pot.drho(s)
+        w_par = pot.second_order_weight(s) if prm.second_order_hessian else d1
+        rn = np.sqrt(s)
+        e = np.where(rn[:, None] > 0, d / np.where(rn > 0, rn, 1.0)[:, None], [1.0, 0.0])
+        A = (w_par[:, None, None] * e[:, :, None] * e[:, None, :]
+             + d1[:, None, None] * (np.eye(2)[None] - e[:, :, None] * e[:, None, :]))
+        Jv = J[vis]
+        cost += 0.5 * pot.rho(s).sum()
+        g += np.einsum("n,ni,nid->d", d1, d, Jv)
+        H += np.einsum("nid,nij,nje->de", Jv, A, Jv)
+        measured[vis] = True
+
+    back = labels == NodeLabel.BACK_FACING
+    occ = labels == NodeLabel.OCCLUDED
+    w, h = F.image_size
+    with np.errstate(invalid="ignore"):
+        off = ~front | (uv[:, 0] < 0) | (uv[:, 1] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] > h - 1)
+    off &= ~(back | occ | measured)
+    missed = (labels == NodeLabel.CONTOUR) & ~measured & ~off
+    cost += pot.nu * (back.sum() + off.sum()) + prm.k_occ * pot.nu * occ.sum() + lik.miss_cost * missed.sum()
+    scale = 1.0 / (n * pot.nu)
+    return cost * scale, g * scale, H * scale
+
+
+DESCRIPTION = "tracker inner loop: features, cost, cost+gradient+Hessian (numba vs numpy), local optimisation"
+RESULTS_FILE = "results/bench_tracker.md"
+SCENES = (("body-complex-dark", "body34"), ("arm-clutter", "arm8"))
+
+
+def _median_s(fn, repeats: int, inner: int) -> float:
+    """Median over `repeats` rounds of the mean time of `inner` calls, seconds."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        times.append((time.perf_counter() - t0) / inner)
+    return float(np.median(times))
+
+
+def _real_frames(scene_name: str, tmp: Path):
+    """Two consecutive rendered frames of `scene_name` with its camera and ground-truth poses."""
+    scene = load_scene(scene_name)
+    seq = dataclasses.replace(scene.sequence, duration_s=3.0 / scene.sequence.fps)
+    out = generate(dataclasses.replace(scene, sequence=seq), tmp / scene_name, seed=3, progress=False)
+    return load_sequence_input(out), load_ground_truth(out)
+
+
+def _measure(scene_name: str, expected_body: str, repeats: int, tmp: Path) -> list[tuple[str, str]]:
+    seq, gt = _real_frames(scene_name, tmp)
+    if seq.body_model != expected_body:
+        raise ValueError(f"scene {scene_name} uses {seq.body_model}, the benchmark expects {expected_body}")
+    cam = seq.camera
+    model = BodyModel(skeleton(seq.body_model), nodes_total=1000)
+    f0, f1 = seq.frame(0), seq.frame(1)
+    extractor = FeatureExtractor(image_size=cam.image_size)
+    extractor.extract(f0, f1)
+    t_feat = _median_s(lambda: extractor.extract(f0, f1), repeats, 10)
+    feats = extractor.extract(f0, f1)
+    obj = FrameObjective(model, cam, feats, gt.qpos[0], ObjectiveConfig())
+    x = gt.qpos[1].copy()
+    obj.cost_grad_hess(x)
+    state = obj._state(x)[0]
+    lik = obj.likelihood
+    t_kernel = _median_s(lambda: lik.cost_grad_hess(state), repeats, 200)
+    t_kernel_cost = _median_s(lambda: lik.cost(state), repeats, 200)
+    t_numpy = _median_s(lambda: reference_observation(lik, state, model.tree.ancestor), repeats, 5)
+    t_cost = _median_s(lambda: obj.cost(x), repeats, 50)
+    t_cgh = _median_s(lambda: obj.cost_grad_hess(x), repeats, 50)
+    rng = np.random.default_rng(0)
+    lim = np.isfinite(model.lower)
+    x0 = x.copy()
+    x0[lim] = np.clip(x[lim] + rng.normal(0.0, 0.03, lim.sum()), model.lower[lim], model.upper[lim])
+    results = []
+
+    def fit():
+        results.append(minimize(obj, x0, max_iter=30))
+
+    t_fit = _median_s(fit, repeats, 1)
+    labels = np.bincount(state.labels, minlength=len(NodeLabel))
+    iters = int(np.median([r.iterations for r in results]))
+    return [
+        ("nodes (visible/contour/back/occluded)", f"{model.nnodes} ({'/'.join(map(str, labels))}), {model.ndof} DOFs"),
+        ("feature extraction, 640x480 (edges + DIS flow fwd/bwd + checks)", f"{t_feat * 1e3:.1f} ms"),
+        ("observation cost, kernel (association + cost)", f"{t_kernel_cost * 1e6:.0f} us"),
+        ("observation cost + gradient + GN Hessian, fused numba kernel", f"{t_kernel * 1e6:.0f} us"),
+        ("same, plain numpy reference", f"{t_numpy * 1e6:.0f} us"),
+        ("numpy / numba ratio", f"{t_numpy / t_kernel:.0f}x"),
+        ("FrameObjective.cost (FK + nodes + visibility + kernel + priors)", f"{t_cost * 1e6:.0f} us"),
+        ("FrameObjective.cost_grad_hess", f"{t_cgh * 1e6:.0f} us"),
+        (f"local optimisation (minimize, {iters} iterations median)", f"{t_fit * 1e3:.1f} ms"),
+    ]
+
+
+def run(repeats: int) -> str:
+    rows = {}
+    with tempfile.TemporaryDirectory(prefix="bench_tracker_") as tmp:
+        for scene_name, body in SCENES:
+            rows[body] = _measure(scene_name, body, repeats, Path(tmp))
+    names = [r[0] for r in rows["body34"]]
+    lines = [
+        "# simbench bench tracker",
+        "",
+        f"Medians of {repeats} rounds on a real rendered frame pair (scenes {', '.join(s for s, _ in SCENES)}, "
+        "ground-truth pose of frame 1, default ObjectiveConfig; flow anchored at frame 0's pose).",
+        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; "
+        f"load average at the end {os.getloadavg()[0]:.1f} (other jobs inflate every number).",
+        "",
+        "| measurement | body34 | arm8 |",
+        "|---|---|---|",
+    ]
+    for i, name in enumerate(names):
+        lines.append(f"| {name} | {rows['body34'][i][1]} | {rows['arm8'][i][1]} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,130 @@
+"""Image features: edge energy and direction, DIS flow with its forward-backward outlier map,
+motion boundaries, and input validation."""
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+from tracker.errors import InputError
+from tracker.features import FeatureConfig, FeatureExtractor
+
+SIZE = (640, 480)
+
+
+def photo(name="astronaut"):
+    img = getattr(skimage.data, name)()
+    if img.ndim == 2:
+        img = np.dstack([img] * 3)
+    return cv2.resize(img[..., :3], SIZE)
+
+
+def shifted(img, dx, dy):
+    return cv2.warpAffine(img, np.float32([[1, 0, dx], [0, 1, dy]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+
+
+def test_edge_energy_peaks_on_a_step_edge():
+    img = np.full((SIZE[1], SIZE[0], 3), 30, np.uint8)
+    img[:, 400:] = 200  # dark -> bright along +x, edge between columns 399 and 400
+    f = FeatureExtractor(image_size=SIZE).extract(None, img)
+    assert f.edge.dtype == np.float32 and f.edge.shape == (SIZE[1], SIZE[0])
+    row = f.edge[240]
+    assert set(np.argsort(row)[-2:]) == {399, 400}
+    assert row[399] > 0.8 and row.max() < 1.0
+    assert np.abs(row[:390]).max() < 1e-3 and np.abs(row[410:]).max() < 1e-3, "no side lobes"
+    # intensity gradient points along +x (direction 0 mod 2 pi); the reversed step points along -x
+    d = f.edge_dir[240, 400]
+    assert min(d, 2 * np.pi - d) < 1e-3
+    f2 = FeatureExtractor(image_size=SIZE).extract(None, 255 - img)
+    assert abs(f2.edge_dir[240, 400] - np.pi) < 1e-3
+    np.testing.assert_allclose(f2.edge, f.edge, atol=1e-6)
+
+
+def test_edge_energy_is_contrast_normalised():
+    img = np.full((SIZE[1], SIZE[0], 3), 100, np.uint8)
+    img[:, 200:] = 110   # faint edge
+    img[:, 450:] = 250   # strong edge (far from the faint one)
+    f = FeatureExtractor(image_size=SIZE).extract(None, img)
+    faint, strong = f.edge[240, 195:205].max(), f.edge[240, 445:455].max()
+    assert faint > 0.5 and strong > faint  # a 10-grey-level edge still counts, but less
+
+
+def test_first_frame_has_no_flow_and_uniform_potential():
+    f = FeatureExtractor(image_size=SIZE).extract(None, photo())
+    assert not f.has_flow and f.flow is None and f.flow_outlier is None
+    np.testing.assert_array_equal(f.motion_potential, 1.0)
+    np.testing.assert_allclose(f.edge_weight(0.3), 0.7)
+
+
+def test_flow_recovers_a_known_translation():
+    a = photo()
+    f = FeatureExtractor(image_size=SIZE).extract(a, shifted(a, 3.0, -2.0))
+    assert f.flow.shape == (SIZE[1], SIZE[0], 2) and f.flow.dtype == np.float32
+    inner = (slice(40, -40), slice(40, -40))
+    ok = ~f.flow_outlier[inner]
+    assert ok.mean() > 0.9
+    err = np.linalg.norm(f.flow[inner][ok] - [3.0, -2.0], axis=1)
+    assert np.median(err) < 0.2
+    assert np.mean(err < 0.5) > 0.9
+
+
+def test_outliers_and_motion_boundaries_at_an_occlusion():
+    """A textured square slides 8 px right over a static photograph: the covered and uncovered
+    strips fail the forward-backward check, and the motion potential dips along the square's sides."""
+    bg = photo("astronaut")
+    patch = cv2.resize(photo("chelsea"), (160, 160))
+    y0, x0, dx = 160, 240, 8
+    prev, cur = bg.copy(), bg.copy()
+    prev[y0:y0 + 160, x0:x0 + 160] = patch
+    cur[y0:y0 + 160, x0 + dx:x0 + dx + 160] = patch
+    f = FeatureExtractor(image_size=SIZE).extract(prev, cur)
+    rows = slice(y0 + 20, y0 + 140)
+    covered = f.flow_outlier[rows, x0 + 160:x0 + 160 + dx]      # background hidden in the new frame
+    far = f.flow_outlier[rows, 40:200]                           # static background, far away
+    inside = f.flow_outlier[rows, x0 + 30:x0 + 130]
+    assert covered.mean() > 0.3
+    assert far.mean() < 0.1 and inside.mean() < 0.1
+    moving = f.flow[rows, x0 + 30:x0 + 130][~inside]
+    assert np.median(np.abs(moving[:, 0] - dx)) < 0.5
+    sp = f.motion_potential
+    assert sp.dtype == np.float32 and 0.0 <= sp.min() and sp.max() <= 1.0
+    uncovered = (rows, slice(x0, x0 + dx))              # the strip revealed in the new frame
+    leading = (rows, slice(x0 + 160, x0 + 180))         # the side where the square covers background
+    assert sp[uncovered].mean() < 0.2 and sp[leading].mean() < 0.7 and sp[rows, 40:200].mean() > 0.95
+    w = f.edge_weight(0.3)
+    assert w[rows, 40:200].mean() < w[uncovered].mean()  # edges on motion boundaries weigh more
+
+
+@pytest.mark.parametrize("bad,field", [
+    (np.zeros((240, 320, 3), np.uint8), "image_size"),
+    (np.zeros((480, 640, 3), np.uint16), "dtype"),
+    (np.zeros((480, 640), np.uint8), "channels"),
+    (np.zeros((480, 640, 4), np.uint8), "channels"),
+    (np.full((480, 640, 3), np.nan, np.float32), "pixels"),
+    (np.zeros((480, 640, 3), np.float64), "dtype"),
+    ([[1, 2, 3]], "image"),
+])
+def test_bad_frames_raise_input_error(bad, field):
+    ex = FeatureExtractor(image_size=SIZE)
+    with pytest.raises(InputError, match=field) as info:
+        ex.extract(None, bad, source="frames/000003.png")
+    assert "frames/000003.png" in str(info.value)
+    with pytest.raises(InputError, match=field):
+        ex.extract(bad, photo())
+
+
+def test_previous_frame_must_match_size_without_a_fixed_size():
+    ex = FeatureExtractor()
+    with pytest.raises(InputError, match="image_size"):
+        ex.extract(np.zeros((100, 100, 3), np.uint8), photo())
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(flow_preset="slow"), "flow_preset"),
+    (dict(contrast_window_px=4), "contrast_window_px"),
+    (dict(smooth_sigma_px=0.0), "smooth_sigma_px"),
+    (dict(fb_relative=1.5), "fb_relative"),
+])
+def test_bad_config_raises_input_error(kwargs, field):
+    with pytest.raises(InputError, match=field):
+        FeatureConfig(**kwargs)

@@ -1,0 +1,211 @@
+"""Observation likelihood: edge association, eq. 5 constants, flow targets, and the fused kernel's
+gradient and Gauss-Newton Hessian against finite differences and a plain numpy implementation."""
+
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+from simbench.benchmarks.tracker import reference_observation
+from tracker.body_model import BodyModel
+from tracker.camera import Camera, intrinsics_from_fovy, look_at
+from tracker.features import FeatureExtractor
+from tracker.likelihood import (
+    NodeState, ObservationLikelihood, ObservationParams, dof_structure, flow_targets, node_state,
+)
+from tracker.robust import make_potential
+from tracker.skeleton import skeleton
+from tracker.visibility import NodeLabel, view_nodes
+
+SIZE = (640, 480)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """body34 in front of a real photograph, a camera 3.5 m away, features with a known flow."""
+    model = BodyModel(skeleton("body34"), nodes_total=1000)
+    K = intrinsics_from_fovy(np.deg2rad(45), SIZE)
+    cam = Camera(K, look_at(np.array([3.5, 0.6, 1.1]), np.array([0.0, 0.0, 0.9])), SIZE)
+    rng = np.random.default_rng(7)
+    lo, hi = model.lower, model.upper
+    q = np.zeros(model.ndof)
+    q[2] = 0.93
+    lim = np.isfinite(lo)
+    q[lim] = np.clip(rng.normal(0, 0.25, lim.sum()), lo[lim], hi[lim])
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    moved = cv2.warpAffine(photo, np.float32([[1, 0, 2.0], [0, 1, 1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    feats = FeatureExtractor(image_size=SIZE).extract(photo, moved)
+    return model, cam, q, feats
+
+
+def state_at(model, cam, q, labels=None):
+    pose = model.forward(q)
+    view = view_nodes(model, pose, cam)
+    st = node_state(view, pose, model.node_body, cam)
+    return st if labels is None else replace(st, labels=labels)
+
+
+def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", **kw):
+    params = ObservationParams(make_potential(name, 4.0, 1.0), **kw)
+    flow = None
+    if q_prev is not None:
+        prev = state_at(model, cam, q_prev)
+        flow = flow_targets(cam, feats, prev.positions, prev.labels)
+    return ObservationLikelihood(cam, feats, model.tree.ancestor, params, flow)
+
+
+def fd_gradient(f, x, h=1e-6):
+    g = np.zeros_like(x)
+    for d in range(len(x)):
+        e = np.zeros_like(x)
+        e[d] = h
+        g[d] = (f(x + e) - f(x - e)) / (2 * h)
+    return g
+
+
+def test_dof_structure_of_a_chain_and_a_fork():
+    # bodies: 0 root, 1 child of 0, 2 child of 0; DOFs: d0 on body 0, d1 on body 1, d2 on body 2
+    anc = np.array([[1, 0, 0], [1, 1, 0], [1, 0, 1]], dtype=bool)
+    s = dof_structure(anc)
+    assert s.pair_set[0, 1] == s.dof_set[1] and s.pair_set[1, 0] == s.dof_set[1]
+    assert s.pair_set[0, 0] == s.dof_set[0] and s.pair_set[1, 2] == -1
+    with pytest.raises(ValueError):
+        dof_structure(np.array([[1, 0], [1, 1], [0, 1]], dtype=bool))
+
+
+@pytest.mark.parametrize("name", ["lorentzian", "leclerc", "gaussian"])
+def test_gradient_matches_finite_differences_with_fixed_matches(scene, name):
+    model, cam, q, feats = scene
+    lik = make_likelihood(model, cam, feats, q_prev=q - 0.01, name=name)
+    st0 = state_at(model, cam, q)
+    assoc = lik.associate(st0)
+    assert assoc.n_match.sum() > 50, "the photograph should give many edge matches"
+    assert lik.flow.valid.sum() > 100
+    f0, g, H = lik.evaluate(st0, assoc)
+
+    def fixed(x):
+        return lik.evaluate(state_at(model, cam, x, st0.labels), assoc, derivs=False)
+
+    assert fixed(q) == pytest.approx(f0)
+    np.testing.assert_allclose(g, fd_gradient(fixed, q), rtol=1e-5, atol=1e-8 * np.abs(g).max())
+    np.testing.assert_allclose(H, H.T)
+    assert np.linalg.eigvalsh(H).min() > -1e-10 * np.abs(H).max()
+
+
+def test_gauss_newton_hessian_is_exact_at_zero_residual(scene):
+    """With every residual zero at q (matches and flow targets at the projections), the
+    fixed-association cost is locally quadratic with Hessian J^T W J: compare with finite differences."""
+    model, cam, q, feats = scene
+    lik = make_likelihood(model, cam, feats, q_prev=q)
+    st0 = state_at(model, cam, q)
+    assoc = lik.associate(st0)
+    uv = st0.positions @ cam.K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    assoc.match_uv[:] = uv[:, None, :]
+    lik.flow.target[:] = uv
+    f0, g, H = lik.evaluate(st0, assoc)
+    np.testing.assert_allclose(g, 0.0, atol=1e-12)
+
+    def grad(x):
+        return lik.evaluate(state_at(model, cam, x, st0.labels), assoc)[1]
+
+    h = 1e-6
+    H_fd = np.stack([(grad(q + h * e) - grad(q - h * e)) / (2 * h) for e in np.eye(len(q))])
+    np.testing.assert_allclose(H, H_fd, rtol=1e-4, atol=1e-6 * np.abs(H).max())
+
+
+def test_second_order_hessian_is_weaker_for_outliers(scene):
+    model, cam, q, feats = scene
+    st = state_at(model, cam, q)
+    irls = make_likelihood(model, cam, feats, q_prev=q - 0.02)
+    second = make_likelihood(model, cam, feats, q_prev=q - 0.02, second_order_hessian=True)
+    _, _, H1 = irls.cost_grad_hess(st)
+    _, _, H2 = second.cost_grad_hess(st)
+    assert np.linalg.eigvalsh(H1 - H2).min() > -1e-10 * np.abs(H1).max()  # H1 - H2 is PSD
+    assert not np.allclose(H1, H2)
+    ls = [make_likelihood(model, cam, feats, q_prev=q - 0.02, name="gaussian", second_order_hessian=s) for s in (0, 1)]
+    np.testing.assert_allclose(ls[0].cost_grad_hess(st)[2], ls[1].cost_grad_hess(st)[2])
+
+
+def test_kernel_agrees_with_numpy_reference(scene):
+    model, cam, q, feats = scene
+    for q_prev, name in ((q - 0.01, "lorentzian"), (None, "leclerc")):
+        lik = make_likelihood(model, cam, feats, q_prev=q_prev, name=name)
+        st = state_at(model, cam, q)
+        f, g, H = lik.cost_grad_hess(st)
+        fr, gr, Hr = reference_observation(lik, st, model.tree.ancestor)
+        assert f == pytest.approx(fr, rel=1e-9)
+        np.testing.assert_allclose(g, gr, rtol=1e-7, atol=1e-9 * np.abs(gr).max())
+        np.testing.assert_allclose(H, Hr, rtol=1e-7, atol=1e-9 * np.abs(Hr).max())
+        assert lik.cost(st) == pytest.approx(f, rel=1e-12)
+
+
+def test_eq5_constants_for_unmatched_nodes(scene):
+    model, cam, q, feats = scene
+    lik = make_likelihood(model, cam, feats, k_occ=1.7)
+    st = state_at(model, cam, q)
+    n = len(st.labels)
+    for label, expected in ((NodeLabel.BACK_FACING, 1.0), (NodeLabel.OCCLUDED, 1.7), (NodeLabel.VISIBLE, 0.0)):
+        # normalised by N nu: every node back-facing costs 1, every node occluded costs k_occ, and
+        # interior nodes without flow carry no information
+        assert lik.cost(replace(st, labels=np.full(n, label, np.int8))) == pytest.approx(expected)
+    # an unmatched contour node costs what a match at the end of the search window would
+    assert lik.miss_cost == pytest.approx(0.5 * np.log1p(15.0**2 / 4.0**2))
+
+
+def _single_node_scene(step_cols, k_motion=0.3):
+    """One contour node at the image centre with its normal along +x, facing vertical step edges."""
+    w, h = SIZE
+    img = np.full((h, w, 3), 40, np.uint8)
+    for c in step_cols:
+        img[:, c:] = 255 - img[:, c:]
+    K = intrinsics_from_fovy(np.deg2rad(45), SIZE)
+    cam = Camera(K, np.eye(4), SIZE)
+    feats = FeatureExtractor(image_size=SIZE).extract(None, img)
+    anc = np.ones((1, 1), bool)
+    lik = ObservationLikelihood(cam, feats, anc, ObservationParams(make_potential("gaussian", 2.0, 1.0),
+                                                                    k_motion=k_motion))
+    st = NodeState(np.array([[0.0, 0.0, 3.0]]), np.array([[1.0, 0.0, 0.0]]), np.zeros(1, np.int64),
+                   np.array([NodeLabel.CONTOUR], np.int8), np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 3)),
+                   np.array([False]))
+    return lik, st, K
+
+
+def test_every_edge_in_the_window_is_matched():
+    cx = (SIZE[0] - 1) / 2
+    lik, st, K = _single_node_scene([int(cx) + 6, int(cx) - 9])
+    assoc = lik.associate(st)
+    assert assoc.n_match[0] == 2
+    np.testing.assert_allclose(assoc.match_nrm[0], [1.0, 0.0], atol=1e-12)
+    found = np.sort(assoc.match_uv[0, :2, 0])
+    # the step between columns c-1 and c has its edge at c - 0.5
+    np.testing.assert_allclose(found, [int(cx) - 9.5, int(cx) + 5.5], atol=0.3)
+    np.testing.assert_allclose(assoc.match_uv[0, :2, 1], K[1, 2], atol=1e-9)
+    # no motion evidence (first frame): W = 1 - k everywhere
+    np.testing.assert_allclose(assoc.match_w[0, :2], 0.7, atol=1e-6)
+    # cost: two Gaussian terms 0.5 nu/sigma^2 * W * d^2 (N = 1, nu = 1)
+    d = found - cx
+    assert lik.evaluate(st, assoc, derivs=False) == pytest.approx(np.sum(0.5 * 0.7 * d**2 / 4.0), rel=1e-6)
+
+
+def test_edges_outside_the_window_are_not_matched():
+    cx = (SIZE[0] - 1) / 2
+    lik, st, _ = _single_node_scene([int(cx) + 25])
+    assoc = lik.associate(st)
+    assert assoc.n_match[0] == 0
+    assert lik.cost(st) == pytest.approx(lik.miss_cost)  # N = 1, nu = 1
+    assert lik.miss_cost == pytest.approx(0.5 * 15.0**2 / 2.0**2)  # Gaussian potential, sigma 2
+
+
+def test_flow_targets_follow_a_known_translation(scene):
+    model, cam, q, feats = scene
+    prev = state_at(model, cam, q)
+    ft = flow_targets(cam, feats, prev.positions, prev.labels)
+    uv = prev.positions @ cam.K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    assert ft.valid.sum() > 0.3 * len(uv)
+    assert not ft.valid[prev.labels == NodeLabel.BACK_FACING].any()
+    shift = ft.target[ft.valid] - uv[ft.valid]
+    assert np.median(np.abs(shift - [2.0, 1.0])) < 0.1

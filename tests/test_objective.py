@@ -1,0 +1,135 @@
+"""The frame objective: protocol, configuration, its terms, and a local fit on a synthetic frame."""
+
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+
+from tracker.body_model import BodyModel
+from tracker.camera import Camera, intrinsics_from_fovy, look_at
+from tracker.errors import InputError
+from tracker.features import FeatureExtractor
+from tracker.objective import FrameObjective, ObjectiveConfig
+from tracker.optimizer import minimize
+from tracker.skeleton import skeleton
+
+SIZE = (640, 480)
+
+
+def paint(model, cam, q, background):
+    """A synthetic frame: every part's projected node hull, far parts first (painter's algorithm)."""
+    pose = model.forward(q)
+    pw, _ = model.nodes_world(pose)
+    depth, uv = cam.world_to_cam(pw)[:, 2], cam.project(pw)
+    img = background.copy()
+    parts = np.unique(model.node_body)
+    for b in sorted(parts, key=lambda b: -depth[model.node_body == b].mean()):
+        hull = cv2.convexHull(np.round(uv[model.node_body == b] * 4).astype(np.int32))
+        colour = tuple(int(c) for c in ((70 + 37 * b) % 200 + 40, (200 - 23 * b) % 180 + 40, (90 + 51 * b) % 190 + 40))
+        cv2.fillConvexPoly(img, hull, colour, lineType=cv2.LINE_AA, shift=2)
+    return img
+
+
+@pytest.fixture(scope="module")
+def arm():
+    model = BodyModel(skeleton("arm8"), nodes_total=500)
+    K = intrinsics_from_fovy(np.deg2rad(40), SIZE)
+    cam = Camera(K, look_at(np.array([2.2, -0.8, 1.3]), np.array([0.0, -0.3, 1.25])), SIZE)
+    q = np.clip([0.1, 0.1, 0.6, 0.4, 0.2, 0.8, 0.2, 0.1], model.lower, model.upper)
+    frame = paint(model, cam, q, np.full((SIZE[1], SIZE[0], 3), 110, np.uint8))
+    return model, cam, q, frame
+
+
+def keypoint_error_mm(model, x, q):
+    return 1000 * np.linalg.norm(model.keypoints(model.forward(x)) - model.keypoints(model.forward(q)), axis=1).mean()
+
+
+def test_protocol_bounds_and_eval_count(arm):
+    model, cam, q, frame = arm
+    feats = FeatureExtractor(image_size=SIZE).extract(None, frame)
+    obj = FrameObjective(model, cam, feats, None, ObjectiveConfig())
+    assert obj.dim == model.ndof
+    np.testing.assert_array_equal(obj.lower, model.lower)
+    np.testing.assert_array_equal(obj.upper, model.upper)
+    free = FrameObjective(model, cam, feats, None, ObjectiveConfig(use_limits=False))
+    assert np.all(np.isneginf(free.lower)) and np.all(np.isposinf(free.upper))
+    f = obj.cost(q)
+    f2, g, H = obj.cost_grad_hess(q)
+    assert obj.n_evals == 2 and f == pytest.approx(f2, rel=1e-12)
+    assert g.shape == (obj.dim,) and H.shape == (obj.dim, obj.dim)
+    with pytest.raises(ValueError):
+        obj.cost(np.zeros(obj.dim + 1))
+
+
+def test_cost_is_the_sum_of_its_terms(arm):
+    model, cam, q, frame = arm
+    feats = FeatureExtractor(image_size=SIZE).extract(None, frame)
+    x = q.copy()
+    x[5] = 2.4  # a strongly bent elbow brings the hand close to the upper arm and torso
+    full = FrameObjective(model, cam, feats, None, ObjectiveConfig(stabiliser_weight=0.3))
+    bare = FrameObjective(model, cam, feats, None,
+                          ObjectiveConfig(use_interpenetration=False, use_stabiliser=False))
+    parts = full.likelihood.cost(full._state(x)[0])
+    assert bare.cost(x) == pytest.approx(parts, rel=1e-12)
+    prior = sum(p.cost(x) for p in full.priors) + full.interpenetration.cost(x)
+    assert prior > 0
+    assert full.cost(x) == pytest.approx(parts + prior, rel=1e-12)
+    fb, gb, Hb = bare.cost_grad_hess(x)
+    ff, gf, Hf = full.cost_grad_hess(x)
+    gp = sum(p.evaluate(x)[1] for p in full.priors) + full.interpenetration.evaluate(x)[1]
+    np.testing.assert_allclose(gf, gb + gp, rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(potential="huber"), "potential"),
+    (dict(k_occ=0.5), "k_occ"),
+    (dict(k_motion=1.5), "k_motion"),
+    (dict(sigma=0.0), "sigma"),
+])
+def test_bad_config_is_input_error(kwargs, field):
+    with pytest.raises(InputError, match=field):
+        ObjectiveConfig(**kwargs)
+
+
+def test_flow_term_anchors_to_the_previous_pose(arm):
+    """Identical consecutive frames: zero flow, so the flow targets are the previous projections and
+    the flow term is minimal, with zero gradient, at the previous pose."""
+    model, cam, q, frame = arm
+    textured = frame.copy()
+    rng = np.random.default_rng(0)
+    noise = rng.integers(-40, 40, frame.shape[:2])
+    textured = np.clip(textured.astype(int) + noise[..., None], 0, 255).astype(np.uint8)
+    feats = FeatureExtractor(image_size=SIZE).extract(textured, textured)
+    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False)
+    with_flow = FrameObjective(model, cam, feats, q, cfg)
+    assert with_flow.likelihood.flow is not None and with_flow.likelihood.flow.valid.sum() > 50
+    no_flow = FrameObjective(model, cam, feats, q, replace(cfg, use_flow=False))
+    assert no_flow.likelihood.flow is None
+    st = with_flow._state(q)[0]
+    assoc = with_flow.likelihood.associate(st)
+    _, g_with, _ = with_flow.likelihood.evaluate(st, assoc)
+    _, g_without, _ = no_flow.likelihood.evaluate(st, assoc)
+    np.testing.assert_allclose(g_with, g_without, atol=1e-12)   # flow residuals vanish at x_prev
+    x = q + 0.03
+    assert with_flow.cost(x) - no_flow.cost(x) > with_flow.cost(q) - no_flow.cost(q) + 1e-3
+
+
+def test_the_true_pose_is_a_minimum_along_every_dof(arm):
+    model, cam, q, frame = arm
+    feats = FeatureExtractor(image_size=SIZE).extract(None, frame)
+    obj = FrameObjective(model, cam, feats, None, ObjectiveConfig(use_stabiliser=False, use_interpenetration=False))
+    f_true = obj.cost(q)
+    for d in range(model.ndof):
+        for step in (0.08, -0.08):
+            assert obj.cost(q + step * np.eye(model.ndof)[d]) > f_true + 1e-3, (model.dof_names[d], step)
+
+
+def test_local_optimisation_lowers_the_cost(arm):
+    model, cam, q, frame = arm
+    feats = FeatureExtractor(image_size=SIZE).extract(None, frame)
+    obj = FrameObjective(model, cam, feats, None, ObjectiveConfig())
+    x0 = q + np.array([0.0, 0.0, 0.05, -0.05, 0.0, 0.06, 0.0, 0.0])
+    res = minimize(obj, x0, max_iter=60)
+    assert res.cost < obj.cost(x0) - 1e-3
+    assert np.all(res.x >= obj.lower) and np.all(res.x <= obj.upper)

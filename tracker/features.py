@@ -1,0 +1,238 @@
+"""Per-frame image features, computed once per frame so the likelihood's inner loop only does lookups.
+
+Paper section 3.1.2: the image is smoothed with a Gaussian and passed through a Sobel operator;
+the gradient magnitude is contrast normalised by the local RMS gradient and saturated into an edge
+energy in [0, 1) (with the gradient direction beside it); a robust dense optical flow (OpenCV's DIS
+with forward-backward consistency and brightness-constancy checks) gives a flow field and an
+outlier map; the outlier map
+is smoothed into the motion-boundary potential S_p that weights edges, W = 1 - k S_p.
+
+S_p is a *potential*: 0 on motion boundaries, rising to 1 away from them. With that reading the
+paper's formula and its text agree: k = 0 weights all edges alike, k = 1 excludes every edge
+response that is not on a motion boundary, and 0 < k < 1 focuses attention on motion boundaries.
+Without a previous frame there is no motion evidence: S_p = 1 everywhere (uniform W = 1 - k).
+
+Image frame: pixel (0, 0) is the centre of the top-left pixel, x right, y down (tracker.camera).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numba
+import numpy as np
+
+from tracker.errors import InputError
+from tracker.sequence_input import validate_frame
+
+_DIS_PRESETS = {
+    "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+    "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+    "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Feature-extraction settings (pixels and grey levels of the 8-bit image).
+
+    smooth_sigma_px: Gaussian smoothing before the Sobel operator.
+    contrast_window_px: side of the box window of the local RMS gradient (odd).
+    contrast_floor: grey levels per pixel added to the local RMS gradient, so flat noisy regions
+        are not amplified into edges.
+    edge_scale: contrast-normalised gradient n = |grad| / (local RMS + floor) at which the edge
+        energy n / sqrt(n^2 + edge_scale^2) reaches 1/sqrt(2).
+    flow_preset: DIS preset, 'ultrafast' | 'fast' | 'medium'.
+    fb_threshold_px, fb_relative: a flow vector f is an outlier where the forward-backward error
+        |f(x) + b(x + f(x))|^2 > fb_threshold_px^2 + fb_relative * (|f|^2 + |b|^2).
+    brightness_threshold: grey levels (of the smoothed images) by which a flow correspondence may
+        violate brightness constancy before it is an outlier.
+    boundary_sigma_px: Gaussian smoothing of the outlier map into motion boundaries.
+    boundary_saturation: smoothed outlier density at which the boundary strength reaches 1.
+    """
+
+    smooth_sigma_px: float = 1.0
+    contrast_window_px: int = 15
+    contrast_floor: float = 2.0
+    edge_scale: float = 1.0
+    flow_preset: str = "fast"
+    fb_threshold_px: float = 1.0
+    fb_relative: float = 0.05
+    brightness_threshold: float = 10.0
+    boundary_sigma_px: float = 3.0
+    boundary_saturation: float = 0.3
+
+    def __post_init__(self):
+        src = "feature config"
+        positive = ("smooth_sigma_px", "contrast_floor", "edge_scale", "fb_threshold_px", "brightness_threshold",
+                    "boundary_sigma_px", "boundary_saturation")
+        for name in positive:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise InputError(src, name, f"a positive number, got {v!r}")
+        if not (isinstance(self.fb_relative, (int, float)) and 0 <= self.fb_relative < 1):
+            raise InputError(src, "fb_relative", f"a number in [0, 1), got {self.fb_relative!r}")
+        w = self.contrast_window_px
+        if not (isinstance(w, int) and w >= 3 and w % 2 == 1):
+            raise InputError(src, "contrast_window_px", f"an odd integer >= 3, got {w!r}")
+        if self.flow_preset not in _DIS_PRESETS:
+            raise InputError(src, "flow_preset", f"one of {', '.join(_DIS_PRESETS)}, got {self.flow_preset!r}")
+
+
+@dataclass(frozen=True)
+class FrameFeatures:
+    """Feature maps of one frame, all float32 on this frame's pixel grid unless stated.
+
+    edge: (H, W) edge energy in [0, 1), the normalised Sobel magnitude.
+    edge_dir: (H, W) direction of the intensity gradient, radians in [0, 2 pi), image axes.
+    flow: (H, W, 2) pixels, forward flow from the previous frame to this one, on the *previous*
+        frame's grid: a point at x in frame t-1 is at x + flow[x] in frame t. None for a first frame.
+    flow_outlier: (H, W) bool on the previous frame's grid, True where the flow failed the
+        forward-backward or the brightness-constancy check or leaves the image. None for a first frame.
+    motion_potential: (H, W) S_p in [0, 1]: 0 on motion boundaries, 1 far from them.
+    """
+
+    edge: np.ndarray
+    edge_dir: np.ndarray
+    flow: np.ndarray | None
+    flow_outlier: np.ndarray | None
+    motion_potential: np.ndarray
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(W, H) pixels."""
+        return self.edge.shape[1], self.edge.shape[0]
+
+    @property
+    def has_flow(self) -> bool:
+        return self.flow is not None
+
+    def edge_weight(self, k_motion: float) -> np.ndarray:
+        """(H, W) float32 edge weights W = 1 - k S_p (eq. 8's W_ie at a matched pixel)."""
+        return (1.0 - np.float32(k_motion) * self.motion_potential).astype(np.float32)
+
+
+def check_rgb(img, source: str, image_size: tuple[int, int] | None) -> np.ndarray:
+    """`img` as a contiguous (H, W, 3) uint8 RGB array, or an InputError naming `source` and the field."""
+    if not isinstance(img, np.ndarray):
+        raise InputError(source, "image", f"a numpy array of shape (H, W, 3), got {type(img).__name__}")
+    if np.issubdtype(img.dtype, np.floating) and np.isnan(img).any():
+        raise InputError(source, "pixels", "finite values (no NaN); frames are 8-bit RGB")
+    if img.ndim < 2:
+        raise InputError(source, "channels", f"RGB images of shape (H, W, 3), got {img.shape}")
+    return validate_frame(img, image_size or (img.shape[1], img.shape[0]), source)
+
+
+class FeatureExtractor:
+    """Computes FrameFeatures for consecutive frames; holds one DIS instance (not thread-safe).
+
+    `image_size` (W, H), when given, is enforced on every frame.
+    """
+
+    def __init__(self, config: FeatureConfig | None = None, image_size: tuple[int, int] | None = None):
+        self.config = config or FeatureConfig()
+        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
+        self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.flow_preset])
+
+    def extract(self, prev_rgb: np.ndarray | None, rgb: np.ndarray, source: str = "frame") -> FrameFeatures:
+        """Features of `rgb` (H, W, 3) uint8; flow from `prev_rgb` (same size) when it is given."""
+        rgb = check_rgb(rgb, source, self.image_size)
+        grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        smooth = self._smooth(grey)
+        edge, edge_dir = self._edges(smooth)
+        if prev_rgb is None:
+            return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge))
+        prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
+        prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
+        flow, outlier_prev, outlier_cur = self._flow(prev_grey, self._smooth(prev_grey), grey, smooth)
+        return FrameFeatures(edge, edge_dir, flow, outlier_prev,
+                             self._motion_potential(outlier_cur, (rgb.shape[1], rgb.shape[0])))
+
+    def _smooth(self, grey: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.smooth_sigma_px)
+
+    def _edges(self, smooth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = self.config
+        # Sobel scaled by 1/8: a derivative estimate in grey levels per pixel.
+        gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+        edge = cv2.magnitude(gx, gy)
+        win = (c.contrast_window_px, c.contrast_window_px)
+        _normalise_energy(edge, cv2.blur(cv2.multiply(edge, edge), win), np.float32(c.contrast_floor),
+                          np.float32(c.edge_scale**2))
+        return edge, cv2.phase(gx, gy)
+
+    def _flow(self, prev_grey, prev_smooth, grey, smooth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward flow, its outliers (previous grid), and this frame's outliers at half resolution."""
+        c = self.config
+        fwd = self._dis.calc(prev_grey, grey, None)
+        bwd = self._dis.calc(grey, prev_grey, None)
+        outlier_prev = np.empty(fwd.shape[:2], np.bool_)
+        _flow_outliers(fwd, bwd, prev_smooth, smooth, c.fb_threshold_px**2, c.fb_relative,
+                       c.brightness_threshold, outlier_prev)
+        # The motion boundaries are blurred by several pixels anyway: half resolution quarters their cost.
+        h, w = grey.shape
+        half = (w // 2, h // 2)
+
+        def down(a):
+            return cv2.resize(a, half, interpolation=cv2.INTER_AREA)
+
+        outlier_cur = np.empty((half[1], half[0]), np.bool_)
+        _flow_outliers(down(bwd) * np.float32(0.5), down(fwd) * np.float32(0.5), down(smooth), down(prev_smooth),
+                       0.25 * c.fb_threshold_px**2, c.fb_relative, c.brightness_threshold, outlier_cur)
+        return fwd, outlier_prev, outlier_cur
+
+    def _motion_potential(self, outlier_half: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        c = self.config
+        density = cv2.GaussianBlur(outlier_half.astype(np.float32), (0, 0), 0.5 * c.boundary_sigma_px)
+        density = cv2.resize(density, size, interpolation=cv2.INTER_LINEAR)
+        boundary = np.minimum(density / np.float32(c.boundary_saturation), 1.0)
+        return (1.0 - boundary).astype(np.float32)
+
+
+@numba.njit(cache=True, fastmath=True, boundscheck=False)
+def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
+    """out[y, x] = True where the flow f (H, W, 2) from image a to image b is unreliable.
+
+    Unreliable: x + f leaves the image; or b (the flow back) sampled at x + f does not undo f
+    (|f + b|^2 > thr2 + rel (|f|^2 + |b|^2)); or brightness constancy fails,
+    |img_b(x + f) - img_a(x)| > brightness. The last catches occlusions that a smooth flow field
+    (DIS interpolates across boundaries) keeps consistent.
+    """
+    h, w = f.shape[:2]
+    # float32 throughout: mixing in float64 costs a fifth of the time here.
+    wm, hm, zero = np.float32(w - 1), np.float32(h - 1), np.float32(0.0)
+    t2, r, br = np.float32(thr2), np.float32(rel), np.float32(brightness)
+    for y in range(h):
+        for x in range(w):
+            fx, fy = f[y, x, 0], f[y, x, 1]
+            tx, ty = np.float32(x) + fx, np.float32(y) + fy
+            inside = (tx >= zero) & (ty >= zero) & (tx <= wm) & (ty <= hm)
+            tx, ty = min(max(tx, zero), wm), min(max(ty, zero), hm)
+            x0, y0 = min(np.int32(tx), w - 2), min(np.int32(ty), h - 2)
+            ax, ay = tx - np.float32(x0), ty - np.float32(y0)
+            bx0 = b[y0, x0, 0] + ax * (b[y0, x0 + 1, 0] - b[y0, x0, 0])
+            bx1 = b[y0 + 1, x0, 0] + ax * (b[y0 + 1, x0 + 1, 0] - b[y0 + 1, x0, 0])
+            by0 = b[y0, x0, 1] + ax * (b[y0, x0 + 1, 1] - b[y0, x0, 1])
+            by1 = b[y0 + 1, x0, 1] + ax * (b[y0 + 1, x0 + 1, 1] - b[y0 + 1, x0, 1])
+            i0 = img_b[y0, x0] + ax * (img_b[y0, x0 + 1] - img_b[y0, x0])
+            i1 = img_b[y0 + 1, x0] + ax * (img_b[y0 + 1, x0 + 1] - img_b[y0 + 1, x0])
+            bx, by = bx0 + ay * (bx1 - bx0), by0 + ay * (by1 - by0)
+            ex, ey = fx + bx, fy + by
+            inconsistent = ex * ex + ey * ey > t2 + r * (fx * fx + fy * fy + bx * bx + by * by)
+            mismatch = abs(i0 + ay * (i1 - i0) - img_a[y, x]) > br
+            out[y, x] = inconsistent or mismatch or not inside
+
+
+@numba.njit(cache=True, fastmath=True, error_model="numpy")
+def _normalise_energy(mag, local_sq, floor, scale2) -> None:
+    """mag <- n / sqrt(n^2 + scale2) in place, n = mag / (local RMS gradient + floor).
+
+    Normalising the gradient (not the image) by the local contrast leaves no side lobes beside an
+    edge, and the final map is strictly increasing in n, so maxima along a search line survive.
+    """
+    a, q = mag.ravel(), local_sq.ravel()
+    for i in range(a.size):
+        n = a[i] / (np.sqrt(max(q[i], np.float32(0.0))) + floor)  # a running-sum blur can dip below 0
+        a[i] = n / np.sqrt(n * n + scale2)

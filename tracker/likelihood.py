@@ -1,0 +1,227 @@
+"""The robust observation likelihood of one frame (paper eqs. 5-9), over the model's surface nodes.
+
+Nodes are labelled by tracker.visibility. Contour nodes are matched to image edges by a search
+along their projected normal: every local maximum of edge energy above a threshold within the
+window is kept, each weighted by the motion-boundary weight W = 1 - k S_p at the match (eq. 8;
+the residual is the displacement along the normal, multiple assignments summed). Visible interior
+nodes are matched through the optical flow: the node's image position at the previous pose,
+transported by the flow, is where it should project now (eq. 9). Back-facing nodes cost nu,
+occluded ones k nu; the total is normalised by 1 / (N nu) (eq. 5). Two cases the paper leaves open:
+a contour node with no edge in its window costs what a match at the window's end would (so an
+edge leaving the window changes nothing), and an interior node without a flow measurement (first
+frame, flow outlier, not visible before) costs nothing, since any constant there would only reward
+poses for turning interior nodes into contour nodes.
+
+Cost, gradient and Gauss-Newton Hessian come from the fused kernel in tracker.likelihood_kernel.
+The associations (edge matches) and labels found at the linearisation point are held fixed while
+forming the gradient and Hessian (standard IRLS / Gauss-Newton), so `cost_grad_hess` is exact for
+the locally fixed-association cost that `evaluate` computes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracker import likelihood_kernel as kern
+from tracker.camera import Camera
+from tracker.features import FrameFeatures
+from tracker.kinematics import Pose
+from tracker.robust import RobustPotential
+from tracker.visibility import NodeLabel, NodeView
+
+_LABEL_CODES = np.array([NodeLabel.VISIBLE, NodeLabel.CONTOUR, NodeLabel.BACK_FACING, NodeLabel.OCCLUDED],
+                        dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class ObservationParams:
+    """Settings of the observation term.
+
+    potential: the robust potential (sigma in pixels). k_occ: occluded-node penalty factor (> 1).
+    window_px: half-length of the edge search line. k_motion: W = 1 - k_motion S_p.
+    edge_threshold: minimum edge energy (in [0, 1)) of a match. orientation_tol_deg: largest angle
+    between a match's intensity gradient and the search line. second_order_hessian: use the
+    clamped curvature rho' + 2 s rho'' instead of the IRLS weight rho'.
+    """
+
+    potential: RobustPotential
+    k_occ: float = 1.2
+    window_px: int = 15
+    k_motion: float = 0.3
+    edge_threshold: float = 0.3
+    orientation_tol_deg: float = 45.0
+    second_order_hessian: bool = False
+
+
+@dataclass(frozen=True)
+class DofStructure:
+    """How DOFs share bodies, for the kernel's per-body reduction.
+
+    dof_set: (D,) int64, index of each DOF's ancestor column (the set of bodies it moves) among
+    the S distinct ones; set_mask: (S, B) bool, those sets; pair_set: (D, D) int64, the set of
+    bodies both DOFs move (the deeper DOF's set), -1 where they share none.
+    """
+
+    dof_set: np.ndarray
+    set_mask: np.ndarray
+    pair_set: np.ndarray
+
+
+def dof_structure(ancestor: np.ndarray) -> DofStructure:
+    """DofStructure of an ancestor mask (B, D) (DOF d moves body b); the sets must form a tree."""
+    anc = np.asarray(ancestor, dtype=bool)
+    sets, dof_set = np.unique(anc.T, axis=0, return_inverse=True)
+    dof_set = dof_set.reshape(-1).astype(np.int64)
+    nd = anc.shape[1]
+    pair = np.full((nd, nd), -1, dtype=np.int64)
+    for d in range(nd):
+        for e in range(nd):
+            both = anc[:, d] & anc[:, e]
+            if not both.any():
+                continue
+            if np.array_equal(both, anc[:, d]):
+                pair[d, e] = dof_set[d]
+            elif np.array_equal(both, anc[:, e]):
+                pair[d, e] = dof_set[e]
+            else:
+                raise ValueError("ancestor mask is not a kinematic tree: two DOFs share bodies without nesting")
+    return DofStructure(dof_set, np.ascontiguousarray(sets), pair)
+
+
+@dataclass(frozen=True)
+class NodeState:
+    """The model's nodes and DOFs at one pose, camera frame (OpenCV, metres).
+
+    positions, normals: (N, 3) float64 nodes and unit outward normals; node_body: (N,) int64;
+    labels: (N,) int8 NodeLabel values; axes, anchors: (D, 3) float64 DOF axes and anchors;
+    is_hinge: (D,) bool.
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    node_body: np.ndarray
+    labels: np.ndarray
+    axes: np.ndarray
+    anchors: np.ndarray
+    is_hinge: np.ndarray
+
+
+def node_state(view: NodeView, pose: Pose, node_body: np.ndarray, camera: Camera) -> NodeState:
+    """NodeState from a visibility NodeView (camera frame) and the Pose (world) it was computed at."""
+    R, t = camera.R, camera.t
+    return NodeState(view.positions_cam, view.normals_cam, node_body, view.labels,
+                     np.ascontiguousarray(pose.axes @ R.T), np.ascontiguousarray(pose.anchors @ R.T + t),
+                     pose.is_hinge)
+
+
+@dataclass(frozen=True)
+class FlowTargets:
+    """Where each node should project in this frame according to the flow: target (N, 2) pixels,
+    valid (N,) bool (the node was visible at the previous pose, inside the image, and the flow
+    there passed the forward-backward check)."""
+
+    target: np.ndarray
+    valid: np.ndarray
+
+
+def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
+                 prev_labels: np.ndarray) -> FlowTargets:
+    """Flow-transported previous projections u_prev + flow(u_prev) of nodes seen at the previous pose.
+
+    prev_positions_cam: (N, 3) camera-frame node positions at the previous pose, prev_labels (N,)
+    their labels. Requires features with flow (a frame that has a predecessor).
+    """
+    if not features.has_flow:
+        raise ValueError("flow_targets needs features computed with a previous frame")
+    p = np.asarray(prev_positions_cam, dtype=float)
+    w, h = features.image_size
+    z = p[:, 2]
+    front = z > 1e-6
+    uv = np.full((len(p), 2), np.nan)
+    uv[front] = (p[front] @ camera.K.T)[:, :2] / z[front, None]
+    seen = (prev_labels == NodeLabel.VISIBLE) | (prev_labels == NodeLabel.CONTOUR)
+    inside = front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    valid = seen & inside
+    target = np.zeros((len(p), 2))
+    if valid.any():
+        x, y = uv[valid, 0], uv[valid, 1]
+        x0 = np.minimum(x.astype(np.int64), w - 2)
+        y0 = np.minimum(y.astype(np.int64), h - 2)
+        ax, ay = (x - x0)[:, None], (y - y0)[:, None]
+        f = features.flow
+        flow = ((1 - ay) * ((1 - ax) * f[y0, x0] + ax * f[y0, x0 + 1])
+                + ay * ((1 - ax) * f[y0 + 1, x0] + ax * f[y0 + 1, x0 + 1]))
+        target[valid] = uv[valid] + flow
+        ok = ~features.flow_outlier[np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
+        valid[np.nonzero(valid)[0][~ok]] = False
+    return FlowTargets(target, valid)
+
+
+@dataclass(frozen=True)
+class Associations:
+    """Edge matches of the contour nodes at a linearisation point.
+
+    n_match: (N,) int64; match_uv: (N, MAX_MATCHES, 2) matched pixels; match_nrm: (N, 2) unit
+    image normal of each node's search line; match_w: (N, MAX_MATCHES) edge weights W.
+    """
+
+    n_match: np.ndarray
+    match_uv: np.ndarray
+    match_nrm: np.ndarray
+    match_w: np.ndarray
+
+
+class ObservationLikelihood:
+    """The observation term f_o for one frame: `cost(state)` and `cost_grad_hess(state)` over the DOFs.
+
+    camera: the frame's camera (only K is used; states are in the camera frame). features: this
+    frame's FrameFeatures. ancestor: (B, D) bool of the body model. flow: FlowTargets from the
+    previous pose, or None (no flow term: interior visible nodes count as unmeasured).
+    """
+
+    def __init__(self, camera: Camera, features: FrameFeatures, ancestor: np.ndarray,
+                 params: ObservationParams, flow: FlowTargets | None = None):
+        self.camera, self.features, self.params = camera, features, params
+        self.structure = dof_structure(ancestor)
+        self.flow = flow
+        self._K = np.ascontiguousarray(camera.K, dtype=np.float64)
+        self._cos_tol = float(np.cos(np.deg2rad(params.orientation_tol_deg)))
+        self.miss_cost = float(0.5 * params.potential.rho(float(params.window_px) ** 2))
+        """Cost of a contour node without an edge match: that of a match at the end of the window."""
+
+    def associate(self, state: NodeState) -> Associations:
+        n = len(state.positions)
+        out = Associations(np.zeros(n, np.int64), np.zeros((n, kern.MAX_MATCHES, 2)), np.zeros((n, 2)),
+                           np.zeros((n, kern.MAX_MATCHES)))
+        p, f = self.params, self.features
+        kern.associate(state.positions, state.normals, state.labels, int(NodeLabel.CONTOUR), self._K,
+                       f.edge, f.edge_dir, f.motion_potential, int(p.window_px), float(p.edge_threshold),
+                       self._cos_tol, float(p.k_motion), out.n_match, out.match_uv, out.match_nrm, out.match_w)
+        return out
+
+    def _flow_arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        if self.flow is None:
+            return np.zeros((n, 2)), np.zeros(n, dtype=bool)
+        return self.flow.target, self.flow.valid
+
+    def evaluate(self, state: NodeState, assoc: Associations, derivs: bool = True):
+        """f for fixed associations and labels; with `derivs`, (f, g (D,), H (D, D)) Gauss-Newton."""
+        n, nd = len(state.positions), len(state.axes)
+        target, valid = self._flow_arrays(n)
+        g, H = np.zeros(nd), np.zeros((nd, nd))
+        pot, s = self.params.potential, self.structure
+        f = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K, target, valid,
+                            assoc.n_match, assoc.match_uv, assoc.match_nrm, assoc.match_w,
+                            state.axes, state.anchors, state.is_hinge, s.dof_set, s.set_mask, s.pair_set,
+                            pot.code, pot.sigma**2, pot.nu, float(self.params.k_occ), self.miss_cost,
+                            *self.features.image_size,
+                            bool(self.params.second_order_hessian), derivs, g, H)
+        return (f, g, H) if derivs else f
+
+    def cost(self, state: NodeState) -> float:
+        return self.evaluate(state, self.associate(state), derivs=False)
+
+    def cost_grad_hess(self, state: NodeState) -> tuple[float, np.ndarray, np.ndarray]:
+        return self.evaluate(state, self.associate(state), derivs=True)

@@ -1,0 +1,251 @@
+"""The fused numba kernels of the observation likelihood: association, then cost + gradient + J^T W J.
+
+`associate` searches, for every contour node, along its projected normal and records every edge
+match (a local maximum of edge energy along the search line, above a threshold, with a compatible
+gradient direction), with its motion-boundary weight W = 1 - k S_p. `accumulate` evaluates the
+cost of eqs. 5-9 for fixed associations and labels and, in the same pass, its gradient and
+Gauss-Newton Hessian with respect to the joint DOFs.
+
+Everything is in the camera frame (node positions, DOF axes and anchors), so the projection
+Jacobian needs no rotation. Jacobians are never formed per node and DOF. The position Jacobian
+column of DOF d at a point p is L(p) xi_d with L(p) = [-[p]_x, I] and the DOF's twist xi_d = (axis, anchor x axis) for a
+hinge, (0, axis) for a slide. A residual with gradient q (3,) with respect to the node position then has the twist-space gradient z = (p x q, q) (6,), so each
+node adds a rank-1 term w z z^T to a 6x6 matrix M_b and b z to a 6-vector of its body b. Summing
+those over the bodies a DOF moves gives g_d = xi_d . sum_b w_b and
+H_de = xi_d^T (sum over bodies both move) M_b xi_e: O(N) work per node plus O(B D + D^2) at the end.
+Because the bodies two DOFs both move are those moved by the deeper one (a kinematic tree), the
+per-pair sums reduce to one per distinct ancestor column (`dof_set`, `pair_set`).
+
+Image conventions (tracker.camera): OpenCV camera frame, pixel (0, 0) at the top-left pixel centre.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from tracker.robust import rho_terms
+
+MAX_MATCHES = 8
+"""Edge matches kept per contour node (the nearest along the search line first)."""
+
+_MIN_DEPTH = 1e-6
+
+
+@numba.njit(cache=True, inline="always")
+def _bilinear(img, x, y):
+    """img (H, W) sampled at (x, y) pixels; NaN outside the image."""
+    h, w = img.shape
+    if not (x >= 0.0 and y >= 0.0 and x <= w - 1.0 and y <= h - 1.0):
+        return np.nan
+    x0 = min(int(x), w - 2)
+    y0 = min(int(y), h - 2)
+    ax = x - x0
+    ay = y - y0
+    top = img[y0, x0] + ax * (img[y0, x0 + 1] - img[y0, x0])
+    bot = img[y0 + 1, x0] + ax * (img[y0 + 1, x0 + 1] - img[y0 + 1, x0])
+    return top + ay * (bot - top)
+
+
+@numba.njit(cache=True, inline="always")
+def _project(K, p):
+    """Pixel (u, v) of camera-frame point p and the gradients of u, (a0, a1, a2), and of v,
+    (0, b1, b2), with respect to p; u = v = NaN behind the camera. Scalars only: no allocation."""
+    x, y, z = p[0], p[1], p[2]
+    if z <= _MIN_DEPTH:
+        return np.nan, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0
+    iz = 1.0 / z
+    u = (K[0, 0] * x + K[0, 1] * y) * iz + K[0, 2]
+    v = K[1, 1] * y * iz + K[1, 2]
+    return u, v, K[0, 0] * iz, K[0, 1] * iz, -(u - K[0, 2]) * iz, K[1, 1] * iz, -(v - K[1, 2]) * iz
+
+
+@numba.njit(cache=True)
+def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential,
+              window, edge_threshold, cos_tol, k_motion, n_match, match_uv, match_nrm, match_w):
+    """Edge matches of the contour nodes at the linearisation point (written into the match arrays).
+
+    pos, nrm: (N, 3) camera-frame node positions (m) and unit normals; label: (N,) node labels.
+    edge, edge_dir, motion_potential: (H, W) float32 feature maps. window: search half-length (px).
+    Outputs: n_match (N,) int64; match_uv (N, MAX_MATCHES, 2) matched pixels; match_nrm (N, 2) the
+    unit image normal of the search line; match_w (N, MAX_MATCHES) edge weights W = 1 - k S_p.
+    """
+    n_nodes = pos.shape[0]
+    ns = 2 * window + 1
+    energy = np.empty(ns)
+    for i in range(n_nodes):
+        n_match[i] = 0
+        if label[i] != contour_code:
+            continue
+        u, v, a0, a1, a2, b1, b2 = _project(K, pos[i])
+        if not np.isfinite(u):
+            continue
+        # The image normal is the projection of the surface normal: d(u, v)/d(p) . n.
+        nu_ = a0 * nrm[i, 0] + a1 * nrm[i, 1] + a2 * nrm[i, 2]
+        nv_ = b1 * nrm[i, 1] + b2 * nrm[i, 2]
+        norm = np.sqrt(nu_ * nu_ + nv_ * nv_)
+        if norm < 1e-12:
+            continue
+        nx, ny = nu_ / norm, nv_ / norm
+        match_nrm[i, 0] = nx
+        match_nrm[i, 1] = ny
+        for s in range(ns):
+            t = s - window
+            energy[s] = _bilinear(edge, u + t * nx, v + t * ny)
+        count = 0
+        # Nearest candidates first, so a full buffer drops the farthest matches.
+        for step in range(2 * window - 1):
+            off = (step + 1) // 2 if step % 2 == 1 else -(step // 2)
+            s = off + window
+            e0, e1, e2 = energy[s - 1], energy[s], energy[s + 1]
+            if not (e1 > edge_threshold and e1 >= e0 and e1 > e2):  # NaN compares False: off-image
+                continue
+            curv = e0 - 2.0 * e1 + e2
+            t = off + (0.5 * (e0 - e2) / curv if curv < 0.0 else 0.0)
+            mx, my = u + t * nx, v + t * ny
+            xi, yi = int(mx + 0.5), int(my + 0.5)
+            theta = edge_dir[yi, xi]
+            if abs(np.cos(theta) * nx + np.sin(theta) * ny) < cos_tol:
+                continue
+            sp = _bilinear(motion_potential, mx, my)
+            match_uv[i, count, 0] = mx
+            match_uv[i, count, 1] = my
+            match_w[i, count] = 1.0 - k_motion * sp
+            count += 1
+            if count == MAX_MATCHES:
+                break
+        n_match[i] = count
+
+
+@numba.njit(cache=True, inline="always")
+def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
+    """M[b] (6, 6, upper triangle) += weight z z^T and g[b] (6,) += force z, z = (p x q, q)."""
+    z = (p[1] * q2 - p[2] * q1, p[2] * q0 - p[0] * q2, p[0] * q1 - p[1] * q0, q0, q1, q2)
+    for r in range(6):
+        g[b, r] += force * z[r]
+        wz = weight * z[r]
+        for c in range(r, 6):
+            M[b, r, c] += wz * z[c]
+
+
+@numba.njit(cache=True)
+def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
+               n_match, match_uv, match_nrm, match_w,
+               axes, anchors, is_hinge, dof_set, set_mask, pair_set,
+               potential, sigma2, nu, k_occ, miss_cost, width, height, second_order, want_derivs, grad, hess):
+    """Observation cost (eqs. 5-9, normalised by 1 / (N nu)) for fixed labels and associations.
+
+    codes: (4,) label values (visible, contour, back-facing, occluded). flow_target (N, 2) pixels and
+    flow_valid (N,): each node's flow-transported previous position. Contour nodes use their edge
+    matches, visible interior nodes the flow residual u - target; back-facing nodes add nu,
+    occluded ones k_occ nu, visible nodes off the (width x height) image nu, contour nodes without
+    a match `miss_cost` (the cost of a match at the end of the search window, so an edge leaving
+    the window changes nothing), interior nodes without valid flow nothing. With `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the
+    Gauss-Newton Hessian: IRLS weights rho'(s), or with `second_order` the clamped curvature
+    rho'(s) + 2 s rho''(s) along each residual. Returns the cost.
+    """
+    visible_code, contour_code, back_code, occ_code = codes[0], codes[1], codes[2], codes[3]
+    n_nodes = pos.shape[0]
+    nb = set_mask.shape[1]
+    M = np.zeros((nb, 6, 6))
+    wb = np.zeros((nb, 6))
+    cost = 0.0
+    for i in range(n_nodes):
+        lab = label[i]
+        if lab == back_code:
+            cost += nu
+            continue
+        if lab == occ_code:
+            cost += k_occ * nu
+            continue
+        u, v, a0, a1, a2, b1, b2 = _project(K, pos[i])
+        b = node_body[i]
+        if lab == contour_code and n_match[i] > 0 and np.isfinite(u):
+            nx, ny = match_nrm[i, 0], match_nrm[i, 1]
+            weight = 0.0
+            force = 0.0
+            for m in range(n_match[i]):
+                w = match_w[i, m]
+                r = nx * (u - match_uv[i, m, 0]) + ny * (v - match_uv[i, m, 1])
+                s = w * r * r
+                rho, d1, d2 = rho_terms(potential, s, sigma2, nu)
+                cost += 0.5 * rho
+                force += d1 * w * r
+                weight += w * (max(d1 + 2.0 * s * d2, 0.0) if second_order else d1)
+            if want_derivs:
+                _add_rank1(M, wb, b, pos[i], nx * a0, nx * a1 + ny * b1, nx * a2 + ny * b2, weight, force)
+        elif lab == visible_code and flow_valid[i] and np.isfinite(u):
+            du = u - flow_target[i, 0]
+            dv = v - flow_target[i, 1]
+            s = du * du + dv * dv
+            rho, d1, d2 = rho_terms(potential, s, sigma2, nu)
+            cost += 0.5 * rho
+            if want_derivs:
+                # Split the 2x2 weight into the residual direction (curvature d1 + 2 s d2 when
+                # second-order) and its perpendicular (d1): two rank-1 terms.
+                rn = np.sqrt(s)
+                ex, ey = (du / rn, dv / rn) if rn > 0.0 else (1.0, 0.0)
+                w_par = max(d1 + 2.0 * s * d2, 0.0) if second_order else d1
+                _add_rank1(M, wb, b, pos[i], ex * a0, ex * a1 + ey * b1, ex * a2 + ey * b2, w_par, d1 * rn)
+                _add_rank1(M, wb, b, pos[i], -ey * a0, -ey * a1 + ex * b1, -ey * a2 + ex * b2, d1, 0.0)
+        elif not np.isfinite(u) or u < 0.0 or v < 0.0 or u > width - 1.0 or v > height - 1.0:
+            cost += nu
+        elif lab == contour_code:
+            cost += miss_cost
+        # else: a visible interior node without a flow measurement carries no information, and any
+        # constant for it would only reward poses for turning interior nodes into contour nodes.
+    scale = 1.0 / (n_nodes * nu)
+    if not want_derivs:
+        return cost * scale
+    _reduce(M, wb, axes, anchors, is_hinge, dof_set, set_mask, pair_set, scale, grad, hess)
+    return cost * scale
+
+
+@numba.njit(cache=True)
+def _reduce(M, wb, axes, anchors, is_hinge, dof_set, set_mask, pair_set, scale, grad, hess):
+    """Per-body twist sums -> gradient and Hessian over the DOFs (see the module docstring)."""
+    nset, nb = set_mask.shape
+    nd = axes.shape[0]
+    Ms = np.zeros((nset, 6, 6))
+    ws = np.zeros((nset, 6))
+    for k in range(nset):
+        for b in range(nb):
+            if set_mask[k, b]:
+                for r in range(6):
+                    ws[k, r] += wb[b, r]
+                    for c in range(r, 6):
+                        Ms[k, r, c] += M[b, r, c]
+        for r in range(6):
+            for c in range(r):
+                Ms[k, r, c] = Ms[k, c, r]
+    xi = np.zeros((nd, 6))
+    for d in range(nd):
+        a = axes[d]
+        if is_hinge[d]:
+            o = anchors[d]
+            xi[d, 0], xi[d, 1], xi[d, 2] = a[0], a[1], a[2]
+            xi[d, 3] = o[1] * a[2] - o[2] * a[1]
+            xi[d, 4] = o[2] * a[0] - o[0] * a[2]
+            xi[d, 5] = o[0] * a[1] - o[1] * a[0]
+        else:
+            xi[d, 3], xi[d, 4], xi[d, 5] = a[0], a[1], a[2]
+    y = np.empty(6)
+    for d in range(nd):
+        k = dof_set[d]
+        acc = 0.0
+        for r in range(6):
+            acc += xi[d, r] * ws[k, r]
+            t = 0.0
+            for c in range(6):
+                t += Ms[k, r, c] * xi[d, c]
+            y[r] = t
+        grad[d] = acc * scale
+        for e in range(nd):
+            if pair_set[d, e] == k:
+                t = 0.0
+                for r in range(6):
+                    t += y[r] * xi[e, r]
+                hess[d, e] = t * scale
+                hess[e, d] = t * scale
+            elif pair_set[d, e] < 0:
+                hess[d, e] = 0.0
