@@ -1,0 +1,81 @@
+"""Running a tracker variant on a sequence folder and writing its track.npz (DESIGN.md, 'Tracker output').
+
+The tracker returns typed results (tracker.search.base.TrackResult); this module owns the file:
+joints_cam (T, J, 3) of the point estimate (the best mode; a particle filter's weighted mean),
+modes_x (T, K, D), modes_cov (T, K, D, D), modes_w (T, K), modes_joints_cam (T, K, J, 3), cost (T, K)
+— NaN-padded past each frame's live modes, K the most modes any frame had — frame_time_s (T,),
+cost_evals (T,), variant and config (the resolved variant as a JSON string), schema_version. Metres,
+camera frame, joints in meta.json order. The file is written atomically. Randomness: the 'tracker'
+stream of the run's seed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from simbench.atomic import write_npz
+from simbench.seeding import rng as seeded_rng
+from tracker.problem import ImageTrackingProblem
+from tracker.search.base import TrackResult
+from tracker.sequence_input import load_sequence_input
+from tracker.variants import VariantConfig, build_tracker, load_variant
+
+TRACK_SCHEMA_VERSION = 1
+
+
+def track_arrays(result: TrackResult, config: VariantConfig) -> dict[str, np.ndarray]:
+    """The track.npz arrays of `result` (pure)."""
+    frames = result.frames
+    t_count = len(frames)
+    k = max(f.modes.size for f in frames)
+    d = frames[0].modes.dim
+    j = frames[0].estimate_joints_cam.shape[0]
+    modes_x = np.full((t_count, k, d), np.nan)
+    modes_cov = np.full((t_count, k, d, d), np.nan)
+    modes_w = np.full((t_count, k), np.nan)
+    modes_joints = np.full((t_count, k, j, 3), np.nan)
+    cost = np.full((t_count, k), np.nan)
+    for t, f in enumerate(frames):
+        n = f.modes.size
+        modes_x[t, :n], modes_cov[t, :n], modes_w[t, :n] = f.modes.means, f.modes.covs, f.modes.weights
+        modes_joints[t, :n], cost[t, :n] = f.joints_cam, f.costs
+    return {
+        "schema_version": np.array(TRACK_SCHEMA_VERSION),
+        "joints_cam": np.stack([f.estimate_joints_cam for f in frames]),
+        "modes_x": modes_x,
+        "modes_cov": modes_cov,
+        "modes_w": modes_w,
+        "modes_joints_cam": modes_joints,
+        "cost": cost,
+        "frame_time_s": np.array([s.time_s for s in result.stats]),
+        "cost_evals": np.array([s.cost_evals for s in result.stats], dtype=np.int64),
+        "variant": np.array(config.name),
+        "config": np.array(config.to_json()),
+    }
+
+
+def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False) -> TrackResult:
+    """Track the sequence in `seq_dir` with the resolved variant `config`."""
+    sequence = load_sequence_input(seq_dir)
+    rng = seeded_rng(seed, "tracker")
+    problem = ImageTrackingProblem(sequence, config.objective, rng=seeded_rng(seed, "tracker", "initialization"))
+    tracker = build_tracker(config, problem, rng)
+    if not progress:
+        return tracker.run()
+    from tqdm import tqdm
+    with tqdm(total=problem.num_frames, unit="frame", desc=f"track {config.name}") as bar:
+        return tracker.run(progress=lambda stats: bar.update(1))
+
+
+def track_to_file(seq_dir: str | Path, variant: str, out_path: str | Path, *, seed: int,
+                  overrides: Mapping | None = None, progress: bool = False,
+                  overrides_source: str | Path = "overrides") -> Path:
+    """Run `variant` (plus `overrides`) on `seq_dir` and write track.npz to `out_path` atomically."""
+    config = load_variant(variant, overrides, overrides_source=overrides_source)
+    result = run_variant(seq_dir, config, seed=seed, progress=progress)
+    out_path = Path(out_path)
+    write_npz(out_path, **track_arrays(result, config))
+    return out_path

@@ -1,0 +1,185 @@
+"""CSS and the sample-and-optimize trackers on toy TrackingProblems with known minima (no images)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tracker.optimizer import minimize
+from tracker.problem import InitialState
+from tracker.search.base import BudgetConfig, DynamicsConfig
+from tracker.search.css import CSSConfig, CSSTracker
+from tracker.search.kinematic_jumps import depth_flip_point, flip_limb
+from tracker.search.mht import MHTConfig, MHTTracker
+from tracker.search.single import SingleConfig, SingleTracker
+
+
+class ResidualObjective:
+    """f = |r(x)|^2 with a central-difference Jacobian; Gauss-Newton Hessian 2 J^T J."""
+
+    def __init__(self, residual, lower, upper):
+        self.residual, self.lower, self.upper = residual, np.asarray(lower, float), np.asarray(upper, float)
+        self.dim = self.lower.size
+
+    def cost(self, x):
+        r = self.residual(x)
+        return float(r @ r)
+
+    def cost_grad_hess(self, x):
+        r = self.residual(x)
+        h = 1e-6
+        jac = np.stack([(self.residual(x + h * e) - self.residual(x - h * e)) / (2 * h) for e in np.eye(self.dim)], 1)
+        return float(r @ r), 2 * jac.T @ r, 2 * jac.T @ jac
+
+
+class ToyProblem:
+    """A static cost over T frames; joints_cam maps the state to J points in front of a camera."""
+
+    def __init__(self, residual, joints, init_x, init_cov, lower, upper, num_frames=6, limbs=()):
+        self._objective = ResidualObjective(residual, lower, upper)
+        self._joints = joints
+        self.dim = len(init_x)
+        self.num_frames, self.fps = num_frames, 25.0
+        self.linear_dofs = np.zeros(self.dim, bool)
+        self.limbs = limbs
+        self.joint_names = tuple(f"j{k}" for k in range(len(joints(np.asarray(init_x, float)))))
+        self._init = InitialState(np.asarray(init_x, float), np.asarray(init_cov, float))
+
+    @property
+    def bounds(self):
+        return self._objective.lower, self._objective.upper
+
+    def initial_state(self):
+        return self._init
+
+    def objective(self, t, reference=None):
+        return self._objective
+
+    def optimize(self, objective, x0, max_cost_evals):
+        return minimize(objective, x0, max_cost_evals=max_cost_evals)
+
+    def joints_cam(self, x):
+        return self._joints(x)
+
+    def joints_cam_jacobian(self, x):
+        h = 1e-6
+        return np.stack([(self._joints(x + h * e) - self._joints(x - h * e)) / (2 * h) for e in np.eye(self.dim)], -1)
+
+
+def double_well(num_frames=6):
+    """Minima at (+-1, 0), equal cost 0, barrier of height 1 at x0 = 0; starts in the right well."""
+    res = lambda x: np.array([x[0] ** 2 - 1.0, 0.5 * x[1]])
+    joints = lambda x: np.array([[x[0], x[1], 3.0]])
+    # Covariance of the right well: inverse GN Hessian 2 J^T J = diag(8, 0.5).
+    return ToyProblem(res, joints, [1.0, 0.0], np.diag([1 / 8, 2.0]), [-3, -3], [3, 3], num_frames)
+
+
+STILL = DynamicsConfig(rot_speed_rad_s=0.5)
+BUDGET = BudgetConfig(evals_per_frame=600, evals_per_optimization=40)
+
+
+def test_css_finds_both_modes_of_a_two_mode_cost_and_keeps_them():
+    problem = double_well()
+    tracker = CSSTracker(problem, CSSConfig(samples=20, max_modes=4), STILL, BUDGET, np.random.default_rng(0))
+    result = tracker.run()
+    for frame in result.frames[1:]:
+        x0 = np.sort(frame.modes.means[:, 0])
+        assert frame.modes.size == 2
+        np.testing.assert_allclose(x0, [-1.0, 1.0], atol=1e-3)
+        np.testing.assert_allclose(frame.modes.weights, [0.5, 0.5], atol=0.05)
+        np.testing.assert_allclose(frame.costs, 0.0, atol=1e-8)
+    # Statistics are recorded per frame, never printed.
+    assert [s.t for s in result.stats] == list(range(problem.num_frames))
+    assert all(0 < s.cost_evals <= BUDGET.evals_per_frame for s in result.stats)
+
+
+def test_unscaled_sampling_stays_trapped_where_scaled_sampling_escapes():
+    # Scale 0.05 keeps the samples inside the starting basin: the left mode is never found.
+    problem = double_well(num_frames=3)
+    narrow = CSSTracker(problem, CSSConfig(samples=20, scale=0.05), STILL, BUDGET, np.random.default_rng(0)).run()
+    assert all(f.modes.size == 1 and f.modes.means[0, 0] > 0 for f in narrow.frames)
+
+
+@pytest.mark.parametrize("proposal", ["student_t", "regular", "spherical"])
+def test_css_proposal_options_find_the_second_mode(proposal):
+    tracker = CSSTracker(double_well(num_frames=3), CSSConfig(samples=20, proposal=proposal, scale=14.0),
+                         STILL, BUDGET, np.random.default_rng(2))
+    last = tracker.run().frames[-1]
+    assert np.any(last.modes.means[:, 0] < -0.99) and np.any(last.modes.means[:, 0] > 0.99)
+
+
+def test_same_seed_same_track_and_budget_is_respected():
+    def run(seed):
+        return CSSTracker(double_well(3), CSSConfig(samples=30), STILL, BudgetConfig(120, 20),
+                          np.random.default_rng(seed)).run()
+    a, b = run(5), run(5)
+    for fa, fb in zip(a.frames, b.frames):
+        np.testing.assert_array_equal(fa.modes.means, fb.modes.means)
+    assert all(s.cost_evals <= 120 for s in a.stats)
+    assert all(s.samples < 30 for s in a.stats)
+
+
+def test_single_tracker_follows_one_basin():
+    res = SingleTracker(double_well(3), SingleConfig(), STILL, BUDGET, np.random.default_rng(0)).run()
+    assert all(f.modes.size == 1 for f in res.frames)
+    np.testing.assert_allclose(res.frames[-1].estimate_x, [1.0, 0.0], atol=1e-4)
+
+
+def test_mht_tracker_runs_the_mixture_pipeline():
+    res = MHTTracker(double_well(3), MHTConfig(samples=12, noise_std_rad=0.05), STILL, BUDGET,
+                     np.random.default_rng(0)).run()
+    # Unscaled covariance support plus small spherical noise: the seeds stay near the tracked mode.
+    assert all(np.all(f.modes.means[:, 0] > 0) for f in res.frames)
+    np.testing.assert_allclose(res.frames[-1].estimate_x, [1.0, 0.0], atol=1e-3)
+
+
+# --- kinematic jumps ------------------------------------------------------------------------------
+
+PARENT = np.array([0.1, -0.05, 3.0])
+LENGTH = 0.4
+F_PX = 500.0
+
+
+def limb_joints(x):
+    """A limb hanging from a fixed parent: x = (azimuth about the camera's y axis, elevation)."""
+    az, el = x
+    child = PARENT + LENGTH * np.array([np.sin(az) * np.cos(el), np.sin(el), -np.cos(az) * np.cos(el)])
+    return np.stack([PARENT, child])
+
+
+def limb_problem(target_x):
+    """Cost: pixel error of the child's projection; the limb sloped towards or away fits equally."""
+    uv = lambda p: F_PX * p[:2] / p[2]
+    target = uv(limb_joints(np.asarray(target_x))[1])
+    res = lambda x: (uv(limb_joints(x)[1]) - target) / 2.0
+    return ToyProblem(res, limb_joints, target_x, np.diag([1e-4, 1e-4]), [-np.pi, -1.4], [np.pi, 1.4],
+                      num_frames=3, limbs=((0, 1),))
+
+
+def test_depth_flip_keeps_the_projection_and_the_limb_length():
+    p, c = PARENT, limb_joints(np.array([0.5, 0.2]))[1]
+    f = depth_flip_point(p, c)
+    np.testing.assert_allclose(f[:2] / f[2], c[:2] / c[2], atol=1e-12)
+    assert np.linalg.norm(f - p) == pytest.approx(LENGTH)
+    assert (f[2] - p[2]) * (c[2] - p[2]) < 0
+
+
+def test_flip_limb_solves_the_joint_angles_of_the_flipped_limb():
+    problem = limb_problem([0.5, 0.2])
+    x = np.array([0.5, 0.2])
+    flipped = flip_limb(problem, x, (0, 1), *problem.bounds, iterations=20)
+    j0, j1 = problem.joints_cam(x)[1], problem.joints_cam(flipped)[1]
+    np.testing.assert_allclose(j1[:2] / j1[2], j0[:2] / j0[2], atol=1e-6)
+    assert (j1[2] - PARENT[2]) * (j0[2] - PARENT[2]) < 0
+
+
+def test_css_kj_finds_the_depth_flipped_mode_that_narrow_sampling_misses():
+    problem = limb_problem([0.5, 0.2])
+    narrow = CSSConfig(samples=6, scale=0.05)
+    plain = CSSTracker(problem, narrow, STILL, BUDGET, np.random.default_rng(0)).run().frames[-1]
+    kj = CSSTracker(problem, replace(narrow, kinematic_jumps=True), STILL, BUDGET,
+                    np.random.default_rng(0)).run().frames[-1]
+    depth_sign = lambda f: {bool(np.sign(j[1, 2] - PARENT[2]) > 0) for j in f.joints_cam}
+    assert len(depth_sign(plain)) == 1
+    assert depth_sign(kj) == {True, False}
+    np.testing.assert_allclose(kj.costs, 0.0, atol=1e-6)

@@ -1,0 +1,179 @@
+"""Gaussian mixtures of pose modes: the distribution every multi-hypothesis tracker propagates.
+
+Section 3.3 of the paper represents the posterior as separate modes m_i = (mu_i, Sigma_i, pi_i), the
+result of local optimization, so modes are either separated or confounded. This module holds the
+mixture itself and the pure operations Figure 6 needs on it: the Bhattacharyya distance used to match
+new modes to old ones (step 5), merging of samples that converged to the same mode (step 2.3),
+pruning to the K best (step 4) and normalisation (step 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class GaussianMixture:
+    """A weighted set of K Gaussian modes in the D-dimensional state (joint-angle) space.
+
+    means: (K, D) mode means (radians for hinge DOFs, metres for slide DOFs).
+    covs: (K, D, D) symmetric positive semi-definite covariances, same units squared.
+    weights: (K,) non-negative, summing to one (K >= 1).
+    """
+
+    means: np.ndarray
+    covs: np.ndarray
+    weights: np.ndarray
+
+    def __post_init__(self):
+        k, d = self.means.shape
+        if self.covs.shape != (k, d, d) or self.weights.shape != (k,):
+            raise ValueError(f"mixture shapes disagree: means {self.means.shape}, covs {self.covs.shape}, "
+                             f"weights {self.weights.shape}")
+        if k == 0:
+            raise ValueError("a mixture needs at least one mode")
+
+    @property
+    def size(self) -> int:
+        return self.means.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.means.shape[1]
+
+    @classmethod
+    def single(cls, mean: np.ndarray, cov: np.ndarray) -> "GaussianMixture":
+        """One mode with weight one."""
+        return cls(np.asarray(mean, float)[None], np.asarray(cov, float)[None], np.ones(1))
+
+    def order(self) -> np.ndarray:
+        """Mode indices by decreasing weight (stable, so ties keep their order)."""
+        return np.argsort(-self.weights, kind="stable")
+
+    def take(self, idx: np.ndarray) -> "GaussianMixture":
+        """The modes `idx` with their weights renormalised."""
+        idx = np.asarray(idx, dtype=int)
+        return GaussianMixture(self.means[idx], self.covs[idx], normalize_weights(self.weights[idx]))
+
+
+def normalize_weights(w: np.ndarray) -> np.ndarray:
+    """`w` / sum(w); all-zero (or non-finite) weights become uniform rather than NaN."""
+    w = np.asarray(w, dtype=float)
+    total = w.sum()
+    if not np.isfinite(total) or total <= 0.0:
+        return np.full(w.shape, 1.0 / w.size)
+    return w / total
+
+
+def weights_from_costs(costs: np.ndarray, temperature: float) -> np.ndarray:
+    """Normalised posterior weights pi_j ∝ exp(-cost_j / temperature) (costs are negative log likelihoods).
+
+    Shifted by the minimum cost first so that large costs do not underflow to all-zero weights.
+    """
+    c = np.asarray(costs, dtype=float)
+    finite = np.isfinite(c)
+    if not finite.any():
+        return np.full(c.shape, 1.0 / c.size)
+    z = np.where(finite, -(c - c[finite].min()) / temperature, -np.inf)
+    return normalize_weights(np.exp(z))
+
+
+def log_weights_normalize(logw: np.ndarray) -> np.ndarray:
+    """Normalised weights from unnormalised log weights (log-sum-exp stable)."""
+    logw = np.asarray(logw, dtype=float)
+    m = np.max(logw)
+    if not np.isfinite(m):
+        return np.full(logw.shape, 1.0 / logw.size)
+    return normalize_weights(np.exp(logw - m))
+
+
+def bhattacharyya_distance(mu_a: np.ndarray, cov_a: np.ndarray, mu_b: np.ndarray, cov_b: np.ndarray,
+                           *, mean_factor: float = 0.125) -> float:
+    """Bhattacharyya distance between N(mu_a, cov_a) and N(mu_b, cov_b).
+
+    B = mean_factor * dmu^T [(Sa + Sb)/2]^-1 dmu + 1/2 log(|(Sa + Sb)/2| / sqrt(|Sa| |Sb|)).
+    The textbook distance has mean_factor = 1/8; Figure 6 of the paper prints the Mahalanobis term
+    without it (mean_factor = 1), which weights separation of the means more. Covariances must be
+    positive definite (regularise singular ones before calling).
+    """
+    s = 0.5 * (cov_a + cov_b)
+    d = np.asarray(mu_a, float) - np.asarray(mu_b, float)
+    chol = np.linalg.cholesky(s)
+    y = np.linalg.solve(chol, d)
+    logdet_s = 2.0 * np.sum(np.log(np.diag(chol)))
+    logdet_a = np.linalg.slogdet(cov_a)[1]
+    logdet_b = np.linalg.slogdet(cov_b)[1]
+    return float(mean_factor * (y @ y) + 0.5 * (logdet_s - 0.5 * (logdet_a + logdet_b)))
+
+
+def match_to_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_factor: float) -> np.ndarray:
+    """Figure 6 step 5: for each new mode j (in order of decreasing weight) the closest prior mode i.
+
+    Closeness is the Bhattacharyya distance; a matched prior mode is discarded from further
+    consideration. When more new modes survive than there are prior modes (a mode split), the pool
+    of prior modes is refilled so that every new mode inherits the weight of its closest ancestor.
+    Returns (K_new,) int indices into `prior`.
+    """
+    dist = np.array([[bhattacharyya_distance(new.means[j], new.covs[j], prior.means[i], prior.covs[i],
+                                             mean_factor=mean_factor)
+                      for i in range(prior.size)] for j in range(new.size)])
+    match = np.empty(new.size, dtype=int)
+    available = np.ones(prior.size, dtype=bool)
+    for j in new.order():
+        if not available.any():
+            available[:] = True
+        i = int(np.argmin(np.where(available, dist[j], np.inf)))
+        match[j] = i
+        available[i] = False
+    return match
+
+
+def reweight_by_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_factor: float
+                      ) -> tuple[GaussianMixture, np.ndarray]:
+    """Figure 6 steps 5-6: pi_j <- pi_j * pi_prior[match(j)], renormalised. Returns (mixture, match)."""
+    match = match_to_prior(new, prior, mean_factor=mean_factor)
+    w = normalize_weights(new.weights * prior.weights[match])
+    return GaussianMixture(new.means, new.covs, w), match
+
+
+def prune(mixture: GaussianMixture, k: int) -> GaussianMixture:
+    """Figure 6 step 4: keep the k modes of highest weight (in decreasing order), renormalised."""
+    return mixture.take(mixture.order()[:k])
+
+
+def same_mode(x_a: np.ndarray, x_b: np.ndarray, tol: np.ndarray) -> bool:
+    """Whether two optimizer end points are the same minimum: every |x_a - x_b| within `tol` (D,)."""
+    return bool(np.all(np.abs(np.asarray(x_a) - np.asarray(x_b)) <= tol))
+
+
+def distinct_indices(points: np.ndarray, costs: np.ndarray, tol: np.ndarray) -> np.ndarray:
+    """Indices of the distinct minima among optimized `points` (N, D), lowest cost kept per group.
+
+    Points are visited by increasing cost; one is kept unless it lies within `tol` (D,) of a point
+    already kept (step 2.3: "if the mode has been previously found, discard it").
+    """
+    kept: list[int] = []
+    for n in np.argsort(np.asarray(costs, float), kind="stable"):
+        if not np.isfinite(costs[n]):
+            continue
+        if not any(same_mode(points[n], points[m], tol) for m in kept):
+            kept.append(int(n))
+    return np.array(kept, dtype=int)
+
+
+def regularize_covariance(cov: np.ndarray, floor: np.ndarray, ceiling: np.ndarray) -> np.ndarray:
+    """`cov` (D, D) with its standard deviations bounded to [floor, ceiling] (D,) per DOF.
+
+    Works in coordinates scaled by `ceiling`, where the eigenvalues are clipped to at most one, then
+    adds the floor variance. Singular covariances (active joint limits, unobserved DOFs) become
+    positive definite; unbounded valleys of a flat cost no longer send samples to infinity.
+    """
+    cov = 0.5 * (cov + cov.T)
+    scale = np.asarray(ceiling, float)
+    c = cov / np.outer(scale, scale)
+    lam, vec = np.linalg.eigh(c)
+    lam = np.clip(lam, 0.0, 1.0)
+    c = (vec * lam) @ vec.T
+    return c * np.outer(scale, scale) + np.diag(np.asarray(floor, float) ** 2)

@@ -1,0 +1,162 @@
+"""What a search algorithm needs from the world: the TrackingProblem protocol.
+
+A tracker never touches images, cameras or files. Per frame t it asks the problem for an objective
+(the negative log posterior of the state given frame t: observation likelihood plus priors, with the
+shared objective protocol: dim, lower, upper, cost(x), cost_grad_hess(x)), runs the problem's local
+optimizer from seeds it chooses, and maps states to 3D joints in the camera frame. Toy problems in
+the tests and the image pipeline (ImageTrackingProblem, below) implement the same protocol, so
+every algorithm is developed and tested without a renderer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@runtime_checkable
+class Objective(Protocol):
+    """The objective protocol shared by the optimizer, the likelihood and the search algorithms."""
+
+    dim: int
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def cost(self, x: np.ndarray) -> float: ...
+
+    def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]: ...
+
+
+class LocalOptimum(Protocol):
+    """What a search algorithm reads of a local optimization result (tracker.optimizer.OptimizeResult).
+
+    x: (D,) end point; cost: its objective value; covariance: (D, D) inverse Hessian on the free
+    variables (zero rows/columns for DOFs held at a joint limit); cost_evals: evaluations spent.
+    """
+
+    x: np.ndarray
+    cost: float
+    covariance: np.ndarray
+    cost_evals: int
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """The tracker's starting distribution: x (D,) state and cov (D, D) its covariance (same units)."""
+
+    x: np.ndarray
+    cov: np.ndarray
+
+
+class TrackingProblem(Protocol):
+    """The world as a search algorithm sees it.
+
+    dim: D, the state dimension (MuJoCo qpos order for body models). num_frames: T. fps: frames per
+    second (scales the dynamics noise). linear_dofs: (D,) bool, True for translations in metres, False
+    for angles in radians. joint_names: the J joints of joints_cam. limbs: (parent, child) joint-index
+    pairs that may flip in depth. bounds: (lower, upper) (D,) each, the box the objectives enforce
+    (+-inf where unbounded or when limits are switched off).
+    """
+
+    dim: int
+    num_frames: int
+    fps: float
+    linear_dofs: np.ndarray
+    joint_names: tuple[str, ...]
+    limbs: tuple[tuple[int, int], ...]
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def initial_state(self) -> InitialState:
+        """The initialization's estimate at frame 0 and its covariance (seeds the first mixture)."""
+
+    def objective(self, t: int, reference: np.ndarray | None) -> Objective:
+        """The objective of frame t (0 <= t < num_frames), one static energy for all hypotheses.
+
+        `reference` is the previous frame's point estimate (None at t = 0): motion cues such as the
+        optical-flow term transport its projection into frame t.
+        """
+
+    def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:
+        """Local constrained optimization of `objective` from x0 spending at most max_cost_evals."""
+
+    def joints_cam(self, x: np.ndarray) -> np.ndarray:
+        """(J, 3) joint centres of state x, metres, camera frame."""
+
+    def joints_cam_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """(J, 3, D) derivative of joints_cam(x) with respect to x (metres per state unit)."""
+
+
+class ImageTrackingProblem:
+    """The TrackingProblem of a sequence folder: frames, camera and clicks in, FrameObjectives out.
+
+    Construction runs the initialization (section 5) on frame 0's clicks and image: it fits the
+    subject's body model (kept for the whole run) and gives the initial state and covariance. Frame
+    t's objective is tracker.objective.FrameObjective over that model with the frame's features
+    (edges, and the flow from frame t-1) and the variant's ObjectiveConfig; its flow anchors are the
+    `reference` state. Features are computed once per frame and cached for the next frame's flow, so
+    frames are expected in order. It reads only what tracker.sequence_input exposes (never gt.npz).
+
+    sequence: the SequenceInput; config: the variant's ObjectiveConfig; rng: the initialization's
+    random stream (its perturbed starts); max_iter: iteration cap of each local optimization.
+    """
+
+    def __init__(self, sequence, config, *, rng: np.random.Generator, max_iter: int = 50):
+        # Imported here so the search algorithms (and their toy-problem tests) need no image stack.
+        from tracker.body_model import BodyModel
+        from tracker.features import FeatureExtractor
+        from tracker.initialization import initialize
+        from tracker.skeleton import skeleton
+
+        self.sequence, self.config, self.max_iter = sequence, config, max_iter
+        self.camera = sequence.camera
+        spec = skeleton(sequence.body_model)
+        self._extractor = FeatureExtractor(image_size=self.camera.image_size)
+        self._cache: dict[int, tuple[np.ndarray, object]] = {}
+        self.init_result = initialize(BodyModel(spec), self.camera, sequence.init, self.features(0), rng=rng)
+        self.model = self.init_result.model
+        self.dim, self.num_frames, self.fps = self.model.ndof, sequence.num_frames, sequence.fps
+        self.linear_dofs = np.array([j.kind == "slide" for j in spec.joints])
+        self.joint_names = tuple(sequence.joint_names)
+        self.limbs = tuple((self.joint_names.index(p), self.joint_names.index(c)) for p, c in sequence.limbs)
+        if config.use_limits:
+            self._bounds = (self.model.lower.copy(), self.model.upper.copy())
+        else:
+            self._bounds = (np.full(self.dim, -np.inf), np.full(self.dim, np.inf))
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._bounds
+
+    def features(self, t: int):
+        """FrameFeatures of frame t (with the flow from frame t-1 when t > 0); cached for t and t+1."""
+        if t not in self._cache:
+            rgb = self.sequence.frame(t)
+            prev = self._cache[t - 1][0] if t - 1 in self._cache else (self.sequence.frame(t - 1) if t else None)
+            feats = self._extractor.extract(prev, rgb, source=f"frame {t}")
+            self._cache = {k: v for k, v in self._cache.items() if k == t - 1}
+            self._cache[t] = (rgb, feats)
+        return self._cache[t][1]
+
+    def initial_state(self) -> InitialState:
+        return InitialState(np.asarray(self.init_result.q, float), np.asarray(self.init_result.covariance, float))
+
+    def objective(self, t: int, reference: np.ndarray | None) -> Objective:
+        from tracker.objective import FrameObjective
+
+        return FrameObjective(self.model, self.camera, self.features(t), reference, self.config)
+
+    def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:
+        from tracker.optimizer import minimize
+
+        return minimize(objective, x0, max_iter=self.max_iter, max_cost_evals=max_cost_evals)
+
+    def joints_cam(self, x: np.ndarray) -> np.ndarray:
+        m = self.model
+        return self.camera.world_to_cam(m.keypoints(m.forward(np.asarray(x, float))))
+
+    def joints_cam_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return np.einsum("ij,kjd->kid", self.camera.R, self.model.keypoint_jacobian(np.asarray(x, float)))

@@ -1,0 +1,187 @@
+"""Covariance Scaled Sampling (Figure 6 of the paper) and the sample-and-optimize family around it.
+
+MixtureSearchTracker is the shared skeleton of every mixture-of-modes tracker (CSS, SS, CSS with
+kinematic jumps, and Cham & Rehg's MHT in tracker.search.mht). One frame, given the posterior
+p(x_{t-1}) = sum_i pi_i N(mu_i, Sigma_i):
+
+  0. temporal prior: the dynamics move each mean and add the process noise to each covariance;
+  1-2. draw N seeds from a proposal built on that prior (the subclass's choice; for CSS
+     N(mu_i, s Sigma_i) with component i chosen with probability pi_i), projected onto the limits,
+     and optimize each with the constrained optimizer to a mode mu_j with Sigma_j = T H(mu_j)^-1;
+     seeds converging to a minimum already found are merged into it;
+  3. weight the distinct modes by their posterior, pi_j ∝ exp(-cost_j / T);
+  4. prune to the K best;
+  5. match each survivor to its closest prior mode (Bhattacharyya) and multiply the weights;
+  6. renormalise.
+
+T (`temperature`) relates the objective to a negative log likelihood (cost = T * NLL), so the same
+T scales the covariance. Covariances are kept positive definite by bounding their standard
+deviations per DOF (limits on angles in rad, on translations in m), which keeps DOFs held at a joint
+limit (zero inverse-Hessian rows) samplable and stops flat valleys from sending samples to infinity.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracker.mixture import (GaussianMixture, distinct_indices, regularize_covariance, reweight_by_prior,
+                             weights_from_costs)
+from tracker.problem import Objective, TrackingProblem
+from tracker.sampling import ProposalKind, draw_proposals, project_to_bounds
+from tracker.search import kinematic_jumps
+from tracker.search.base import (BudgetConfig, DynamicsConfig, SearchOutcome, Tracker, per_dof, setting)
+
+
+@dataclass(frozen=True)
+class MixtureSearchConfig:
+    """Settings shared by every sample-and-optimize mixture tracker."""
+
+    samples: int = setting(24, "proposal samples per frame (N), each locally optimized", min=1)
+    max_modes: int = setting(7, "modes kept after pruning (K)", min=1)
+    temperature: float = setting(1.0, "T: cost = T * negative log likelihood (weights and covariances)",
+                                 min=1e-12)
+    bhattacharyya_mean_factor: float = setting(
+        1.0, "weight of the Mahalanobis term in the matching distance (1 = Figure 6, 0.125 = textbook)",
+        min=0.0)
+    merge_tol_rad: float = setting(0.05, "angles within this of a found minimum are the same mode", min=0.0)
+    merge_tol_m: float = setting(0.02, "translations within this of a found minimum are the same mode", min=0.0)
+    cov_min_std_rad: float = setting(0.005, "floor on a mode's angular standard deviation", min=1e-9)
+    cov_min_std_m: float = setting(0.002, "floor on a mode's translational standard deviation", min=1e-9)
+    cov_max_std_rad: float = setting(0.5, "ceiling on a mode's angular standard deviation", min=1e-9)
+    cov_max_std_m: float = setting(0.3, "ceiling on a mode's translational standard deviation", min=1e-9)
+    optimize_prior_means: bool = setting(False, "also optimize each predicted prior mean as a seed")
+
+
+@dataclass(frozen=True)
+class CSSConfig(MixtureSearchConfig):
+    """Covariance Scaled Sampling: proposal N(mu_i, s Sigma_i) or its variants (see tracker.sampling)."""
+
+    scale: float = setting(8.0, "covariance scale s (the paper uses 4-14)", min=1e-6)
+    proposal: str = setting("gaussian", "proposal tails / pattern", choices=tuple(k.value for k in ProposalKind))
+    student_dof: float = setting(3.0, "degrees of freedom of the Student-t tails", min=0.5)
+    regular_directions: int = setting(4, "eigen-directions used by the regular pattern", min=1)
+    kinematic_jumps: bool = setting(False, "add depth-flip (kinematic jump) hypotheses per limb")
+    jump_modes: int = setting(2, "best modes that get kinematic-jump hypotheses", min=1)
+    jump_budget_fraction: float = setting(0.3, "share of the frame budget kept for kinematic jumps",
+                                          min=0.0, max=1.0)
+    ik_iterations: int = setting(10, "damped Gauss-Newton steps of the jump's inverse kinematics", min=1)
+
+
+class MixtureSearchTracker(Tracker):
+    """Figure 6 with a pluggable proposal (`_propose`) and an optional refinement hook (`_refine`)."""
+
+    settings: MixtureSearchConfig
+
+    def __init__(self, problem: TrackingProblem, settings: MixtureSearchConfig, dynamics: DynamicsConfig,
+                 budget: BudgetConfig, rng: np.random.Generator):
+        super().__init__(problem, settings, dynamics, budget, rng)
+        lin = problem.linear_dofs
+        self._floor = per_dof(lin, settings.cov_min_std_rad, settings.cov_min_std_m)
+        self._ceiling = per_dof(lin, settings.cov_max_std_rad, settings.cov_max_std_m)
+        self._tol = per_dof(lin, settings.merge_tol_rad, settings.merge_tol_m)
+        self._noise = dynamics.noise_std(lin, problem.fps)
+        self._lower, self._upper = problem.bounds
+        init = problem.initial_state()
+        self.mixture = GaussianMixture.single(init.x, self._regularize(init.cov))
+        self.velocities = np.zeros((1, problem.dim))
+
+    def _regularize(self, cov: np.ndarray) -> np.ndarray:
+        return regularize_covariance(cov, self._floor, self._ceiling)
+
+    def _temporal_prior(self, t: int) -> GaussianMixture:
+        """p(x_t | R_{t-1}): the last posterior pushed through the dynamics (frame 0: the initialization)."""
+        if t == 0:
+            return self.mixture
+        means = project_to_bounds(self.dynamics.predict_means(self.mixture.means, self.velocities),
+                                  self._lower, self._upper)
+        q = np.diag(self._noise ** 2)
+        covs = np.stack([self._regularize(c + q) for c in self.mixture.covs])
+        return GaussianMixture(means, covs, self.mixture.weights.copy())
+
+    @abstractmethod
+    def _propose(self, prior: GaussianMixture, n: int) -> np.ndarray:
+        """(n, D) seeds drawn from the proposal built on `prior`, inside the bounds."""
+
+    def _reserve(self) -> int:
+        """Evaluations the sampling phase leaves for `_refine`."""
+        return 0
+
+    def _refine(self, objective: Objective, xs: list, costs: list, covs: list) -> None:
+        """Hook after sampling: may append further optimized modes to xs/costs/covs."""
+
+    def _add(self, objective: Objective, seed: np.ndarray, xs: list, costs: list, covs: list) -> None:
+        res = self._optimize(objective, seed)
+        if np.isfinite(res.cost) and np.all(np.isfinite(res.x)):
+            xs.append(np.asarray(res.x, float))
+            costs.append(float(res.cost))
+            covs.append(self._regularize(self.settings.temperature * np.asarray(res.covariance, float)))
+
+    def _search(self, t: int, objective: Objective) -> SearchOutcome:
+        s = self.settings
+        prior = self._temporal_prior(t)
+        seeds = self._propose(prior, s.samples)
+        if s.optimize_prior_means:
+            seeds = np.concatenate([prior.means, seeds])
+        xs: list = []
+        costs: list = []
+        covs: list = []
+        tried = 0
+        reserve = self._reserve()
+        for seed in seeds:
+            if self.remaining_evals <= reserve and tried > 0:
+                break
+            self._add(objective, seed, xs, costs, covs)
+            tried += 1
+        self._refine(objective, xs, costs, covs)
+
+        keep = distinct_indices(np.array(xs), np.array(costs), self._tol) if xs else np.empty(0, int)
+        if keep.size == 0:
+            # Every optimization failed (non-finite): carry the prior forward rather than invent modes.
+            new_costs = self._costs(objective, prior.means)
+            self.velocities = np.zeros_like(prior.means)
+            self.mixture = prior
+            return SearchOutcome(self._estimate(t, prior, new_costs), tried, 0)
+
+        x_arr, c_arr, s_arr = np.array(xs)[keep], np.array(costs)[keep], np.array(covs)[keep]
+        unpruned = GaussianMixture(x_arr, s_arr, weights_from_costs(c_arr, s.temperature))
+        top = unpruned.order()[:s.max_modes]
+        pruned = unpruned.take(top)
+        reweighted, match = reweight_by_prior(pruned, prior, mean_factor=s.bhattacharyya_mean_factor)
+        order = reweighted.order()
+        final = reweighted.take(order)
+        previous = self.mixture.means
+        self.velocities = (np.zeros_like(final.means) if t == 0
+                           else final.means - previous[match[order]])
+        self.mixture = final
+        return SearchOutcome(self._estimate(t, final, c_arr[top][order]), tried, int(keep.size))
+
+
+class CSSTracker(MixtureSearchTracker):
+    """Covariance Scaled Sampling; with proposal='spherical' it is the SS baseline of section 7."""
+
+    settings: CSSConfig
+
+    def _propose(self, prior: GaussianMixture, n: int) -> np.ndarray:
+        s = self.settings
+        return draw_proposals(self.rng, prior, n, s.scale, ProposalKind(s.proposal), self._lower, self._upper,
+                              student_dof=s.student_dof, regular_directions=s.regular_directions).samples
+
+    def _reserve(self) -> int:
+        if not self.settings.kinematic_jumps:
+            return 0
+        return int(self.settings.jump_budget_fraction * self.budget.evals_per_frame)
+
+    def _refine(self, objective: Objective, xs: list, costs: list, covs: list) -> None:
+        """Kinematic jumps: depth-flip hypotheses of the best modes, re-optimized, added to the pool."""
+        if not self.settings.kinematic_jumps or not xs:
+            return
+        best = np.argsort(np.array(costs), kind="stable")
+        best = best[:self.settings.jump_modes]
+        for seed in kinematic_jumps.jump_seeds(self.problem, np.array(xs)[best], self.rng,
+                                               self._lower, self._upper, self.settings.ik_iterations):
+            if self.remaining_evals <= 0:
+                break
+            self._add(objective, seed, xs, costs, covs)
