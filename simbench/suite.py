@@ -1,0 +1,158 @@
+"""Benchmark suites: a TOML file naming scenes x seeds x tracker variants, turned into typed jobs.
+
+    schema_version = 1
+    name = "ci"                       # optional, defaults to the file's stem: results/<name>/
+    description = "..."
+    scenes = ["ci-arm"]               # built-in scene names (simbench list)
+    seeds = [0, 1]
+    variants = ["css", "ss"]          # tracker variants (tracker.variants)
+    [eval]                            # optional: simbench.evaluation.EvalConfig fields
+    recover_window = 10
+    [overrides.css]                   # optional: per-variant tracker config overrides
+    ...
+
+Every problem (unknown scene or variant, unknown key, wrong type) is an InputError naming the suite
+file and the field, raised before anything runs or is written.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from types import MappingProxyType
+from typing import Callable, Collection, Mapping
+
+from simbench.evaluation import EvalConfig
+from tracker.errors import InputError
+
+SCHEMA_VERSION = 1
+_KEYS = {"schema_version", "name", "description", "scenes", "seeds", "variants", "eval", "overrides"}
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One benchmark job: track `variant` on the sequence generated from (`scene`, `seed`)."""
+
+    scene: str
+    seed: int
+    variant: str
+
+    @property
+    def key(self) -> str:
+        """Its results folder relative to the suite's: <scene>/seed-<n>/<variant>."""
+        return f"{self.scene}/seed-{self.seed}/{self.variant}"
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """A validated suite. overrides: variant -> tracker config overrides (only for listed variants)."""
+
+    name: str
+    path: Path
+    description: str
+    scenes: tuple[str, ...]
+    seeds: tuple[int, ...]
+    variants: tuple[str, ...]
+    eval: EvalConfig
+    overrides: Mapping[str, Mapping]
+
+    def jobs(self) -> tuple[Job, ...]:
+        """Every (scene, seed, variant) job, scenes outermost."""
+        return tuple(Job(sc, sd, v) for sc in self.scenes for sd in self.seeds for v in self.variants)
+
+
+def _names(data: dict, path: Path, key: str, known: Collection[str]) -> tuple[str, ...]:
+    value = data.get(key)
+    if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
+        raise InputError(path, key, "a non-empty list of names")
+    for v in value:
+        if v not in known:
+            raise InputError(path, key, f"one of {', '.join(sorted(known))}; got unknown {v!r}")
+    if len(set(value)) != len(value):
+        raise InputError(path, key, "names without repeats")
+    return tuple(value)
+
+
+def _eval_config(table, path: Path) -> EvalConfig:
+    if not isinstance(table, dict):
+        raise InputError(path, "eval", "a table of EvalConfig fields")
+    defaults = EvalConfig()
+    kinds = {f.name: type(getattr(defaults, f.name)) for f in fields(EvalConfig)}
+    for k, v in table.items():
+        if k not in kinds:
+            raise InputError(path, f"eval.{k}", f"one of {', '.join(kinds)}")
+        allowed = (int,) if kinds[k] is int else (int, float)
+        if isinstance(v, bool) or not isinstance(v, allowed) or v < 0:
+            raise InputError(path, f"eval.{k}", f"a non-negative {kinds[k].__name__}")
+    return EvalConfig(**{k: kinds[k](v) for k, v in table.items()})
+
+
+def _registry_scenes() -> Collection[str]:
+    from simbench.scenes import scene_names
+    return tuple(scene_names())
+
+
+def _registry_variants() -> Collection[str]:
+    from tracker.variants import variant_names
+    return tuple(variant_names())
+
+
+def _check_variant_overrides(name: str, overrides: Mapping) -> None:
+    from tracker.variants import load_variant
+    load_variant(name, dict(overrides), overrides_source="overrides")
+
+
+def load_suite(path: str | Path, *, scenes: Collection[str] | None = None,
+               variants: Collection[str] | None = None,
+               check_overrides: Callable[[str, Mapping], None] | None = None) -> SuiteSpec:
+    """Read and validate the suite file `path`.
+
+    `scenes` / `variants` are the known names (default: the scene and variant registries);
+    `check_overrides(variant, overrides)` raises InputError for a bad override (default: building
+    the variant with tracker.variants.load_variant).
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "file", "an existing suite TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, "file", f"valid TOML ({exc})") from None
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise InputError(path, unknown[0], f"one of {', '.join(sorted(_KEYS))}")
+    if data.get("schema_version") != SCHEMA_VERSION:
+        raise InputError(path, "schema_version", f"{SCHEMA_VERSION}, got {data.get('schema_version')!r}")
+    name = data.get("name", path.stem)
+    if not (isinstance(name, str) and _NAME.match(name)):
+        raise InputError(path, "name", "letters, digits, '_', '.', '-' (it names the results folder)")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise InputError(path, "description", "a string")
+    scene_list = _names(data, path, "scenes", _registry_scenes() if scenes is None else scenes)
+    variant_list = _names(data, path, "variants", _registry_variants() if variants is None else variants)
+    seeds = data.get("seeds")
+    if not (isinstance(seeds, list) and seeds and all(isinstance(s, int) and not isinstance(s, bool)
+                                                       and s >= 0 for s in seeds)):
+        raise InputError(path, "seeds", "a non-empty list of non-negative integers")
+    if len(set(seeds)) != len(seeds):
+        raise InputError(path, "seeds", "integers without repeats")
+    overrides = data.get("overrides", {})
+    if not isinstance(overrides, dict):
+        raise InputError(path, "overrides", "a table of per-variant tables")
+    check = _check_variant_overrides if check_overrides is None else check_overrides
+    for v, table in overrides.items():
+        if v not in variant_list:
+            raise InputError(path, f"overrides.{v}", f"a variant of this suite ({', '.join(variant_list)})")
+        if not isinstance(table, dict):
+            raise InputError(path, f"overrides.{v}", "a table of tracker config overrides")
+        try:
+            check(v, table)
+        except InputError as exc:
+            raise InputError(path, f"overrides.{v}.{exc.field}", exc.allowed) from None
+    return SuiteSpec(name, path, description, scene_list, tuple(seeds), variant_list,
+                     _eval_config(data.get("eval", {}), path),
+                     MappingProxyType({v: MappingProxyType(dict(t)) for v, t in overrides.items()}))

@@ -1,0 +1,145 @@
+"""Golden tests of the benchmark metrics on hand-built arrays (values worked out by hand)."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+from scipy.spatial.transform import Rotation
+
+from simbench import metrics as M
+
+
+def _cloud(rng, T=4, J=6):
+    return rng.normal(size=(T, J, 3)) * 0.3 + np.array([0.0, 0.0, 3.0])
+
+
+def test_mpjpe_offset_mask_and_missing():
+    gt = np.zeros((2, 3, 3))
+    pred = gt.copy()
+    pred[..., 0] += 0.010          # 10 mm everywhere
+    pred[1, 2] = [0.0, 0.030, 0.040]  # 50 mm on one joint
+    e = M.mpjpe_mm(pred, gt)
+    assert e.mean == pytest.approx((5 * 10 + 50) / 6)
+    np.testing.assert_allclose(e.per_frame, [10.0, 70.0 / 3])
+    np.testing.assert_allclose(e.per_joint, [10.0, 10.0, 30.0])
+    mask = np.array([[True, True, True], [True, True, False]])
+    assert M.mpjpe_mm(pred, gt, mask).mean == pytest.approx(10.0)
+    pred[1, 2] = np.nan            # a missing prediction is masked out, not an error of 0
+    e = M.mpjpe_mm(pred, gt)
+    assert e.mean == pytest.approx(10.0)
+    assert np.isnan(e.per_joint_frame[1, 2])
+
+
+def test_root_alignment_removes_translation_only():
+    rng = np.random.default_rng(0)
+    gt = _cloud(rng)
+    pred = gt + np.array([0.2, -0.1, 0.5])
+    assert M.mpjpe_mm(pred, gt).mean == pytest.approx(np.linalg.norm([200.0, 100.0, 500.0]))
+    assert M.mpjpe_root_mm(pred, gt, root=0).mean == pytest.approx(0.0, abs=1e-9)
+    pred[:, 1] += [0.0, 0.0, 0.06]  # 60 mm on joint 1 only
+    e = M.mpjpe_root_mm(pred, gt, root=0)
+    np.testing.assert_allclose(e.per_joint[1], 60.0)
+    assert e.mean == pytest.approx(60.0 / gt.shape[1])
+
+
+def test_root_joint_index():
+    assert M.root_joint_index(("pelvis", "spine")) == 0
+    assert M.root_joint_index(("spine", "neck", "pelvis")) == 2
+    assert M.root_joint_index(("spine", "neck", "r_shoulder")) == 0
+
+
+def test_pa_mpjpe_removes_similarity():
+    rng = np.random.default_rng(1)
+    gt = _cloud(rng)
+    R = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix()
+    pred = 1.7 * gt @ R.T + np.array([1.0, 2.0, -0.5])
+    assert M.mpjpe_mm(pred, gt).mean > 100
+    assert M.pa_mpjpe_mm(pred, gt).mean == pytest.approx(0.0, abs=1e-6)
+
+
+def test_pa_mpjpe_refuses_reflections_and_matches_brute_force():
+    rng = np.random.default_rng(2)
+    gt = _cloud(rng, T=1, J=7)
+    pred = gt * np.array([1.0, 1.0, -1.0])  # the mirror image in depth: no rotation maps it back
+    ours = M.pa_mpjpe_mm(pred, gt).mean
+    assert ours > 10.0
+
+    def cost(v):
+        s, R, t = np.exp(v[0]), Rotation.from_rotvec(v[1:4]).as_matrix(), v[4:]
+        return np.sum((s * pred[0] @ R.T + t - gt[0]) ** 2)
+
+    best = min((minimize(cost, np.r_[0.0, rv, 0.0, 0.0, 0.0], method="BFGS") for rv in
+                Rotation.random(12, random_state=3).as_rotvec()), key=lambda r: r.fun)
+    s, R, t = np.exp(best.x[0]), Rotation.from_rotvec(best.x[1:4]).as_matrix(), best.x[4:]
+    brute = np.mean(np.linalg.norm(s * pred[0] @ R.T + t - gt[0], axis=-1)) * 1000
+    # Least squares vs mean distance differ slightly; the least-squares costs must agree exactly.
+    aligned = M.similarity_align(pred, gt)[0]
+    assert np.sum((aligned - gt[0]) ** 2) == pytest.approx(best.fun, rel=1e-5)
+    assert ours == pytest.approx(brute, rel=0.05)
+
+
+def test_pck_and_auc_golden():
+    e = np.array([0.0, 75.0, 150.0, 300.0, np.nan])
+    assert M.pck(e) == pytest.approx(3 / 4)
+    # thresholds 0,5,..,150: e=0 passes 31, e=75 passes 16, e=150 passes 1, e=300 none.
+    assert M.pck_auc(e) == pytest.approx(48 / 124)
+
+
+def test_reprojection_error_px():
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    pred = np.array([[[0.1, 0.2, 2.0], [0.0, 0.0, -1.0]]])  # second is behind the camera
+    gt2d = np.array([[[345.0 + 3, 290.0 + 4], [0.0, 0.0]]])
+    err = M.reprojection_error_px(pred, gt2d, K)
+    assert err[0, 0] == pytest.approx(5.0)
+    assert np.isnan(err[0, 1])
+    assert np.isnan(M.reprojection_error_px(pred, gt2d, K, np.array([[False, True]]))[0, 0])
+
+
+def _limb_seq(gt_dz, pred_dz):
+    """A single limb (joint 0 -> joint 1) of unit length with the given child-minus-parent depths."""
+    T = len(gt_dz)
+    def make(dz):
+        j = np.zeros((T, 2, 3))
+        j[:, :, 2] = 3.0
+        j[:, 1, 2] += dz
+        j[:, 1, 0] = np.sqrt(1.0 - np.asarray(dz) ** 2)
+        return j
+    return make(np.asarray(gt_dz, float)), make(np.asarray(pred_dz, float))
+
+
+def test_depth_flips_rate_episodes_and_recovery():
+    gt_dz = [0.5] * 12
+    gt_dz[6] = 0.01                 # near the image plane: not scored (0.01 < 0.05 x 1 m)
+    pred_dz = [0.5, 0.5, -0.5, -0.5, -0.5, -0.5, -0.5, 0.5, 0.5, 0.5, -0.5, 0.5]
+    gt, pred = _limb_seq(gt_dz, pred_dz)
+    f = M.depth_flips(pred, gt, np.array([[0, 1]]))
+    np.testing.assert_array_equal(f.state[:, 0], [0, 0, 1, 1, 1, 1, -1, 0, 0, 0, 1, 0])
+    assert f.flip_rate[0] == pytest.approx(5 / 11)
+    # frames 2..6 flipped (6 unscored carries the flip), right again at 7; frame 10 is a 1-frame blip.
+    assert f.episodes == (M.FlipEpisode(0, 2, 5),)
+    assert M.recovered_fraction(f.episodes, window=5) == 1.0
+    assert M.recovered_fraction(f.episodes, window=4) == 0.0
+    assert np.isnan(M.recovered_fraction((), window=4))
+
+
+def test_flip_lasting_to_the_end_is_unrecovered():
+    eps = M.flip_episodes(np.array([0, 0, 1, 1, 1], bool), np.ones(5, bool))
+    assert eps == [(2, None)]
+    assert M.flip_episodes(np.array([0, 0, 0, 1, 1], bool), np.ones(5, bool)) == []
+
+
+def test_hypothesis_coverage():
+    gt, right = _limb_seq([0.5, 0.5, 0.5, 0.02], [0.5] * 4)
+    _, wrong = _limb_seq([0.5] * 4, [-0.5] * 4)
+    modes = np.stack([wrong, right], axis=1)           # (T, K=2, J, 3)
+    w = np.array([[0.9, 0.1], [0.9, 0.005], [0.9, np.nan], [0.9, np.nan]])
+    cov = M.hypothesis_coverage(modes, w, gt, np.array([[0, 1]]), w_min=0.01)
+    # frame 0: the right mode is live; 1: too light; 2: padded; 3: limb not scored -> any live mode.
+    np.testing.assert_array_equal(cov, [True, False, False, True])
+
+
+def test_survival():
+    s = M.survival(np.array([10.0, 149.9, 150.0, 20.0, np.nan]))
+    np.testing.assert_array_equal(s.tracked, [True, True, False, True, False])
+    assert s.fraction == pytest.approx(0.6)
+    assert s.first_lost == 2
+    assert M.survival(np.array([1.0, 2.0])).first_lost is None

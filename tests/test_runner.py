@@ -1,0 +1,252 @@
+"""Runner mechanics with an injected fake generate/track pair: resumption, failures, Ray == local.
+
+The fakes (module level, so they pickle to worker processes) write the contract's files with
+the helpers of test_evaluation; the end-to-end test on the real ci-arm scene is marked slow.
+"""
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import simbench.cli as cli
+from simbench.atomic import staging_dir
+from simbench.evaluation import EvalConfig
+from simbench.runner import JobFns, JobStatus, Outcome, is_finished, run_suite
+from simbench.suite import load_suite
+from test_evaluation import make_sequence, make_track
+from tracker.errors import InputError
+
+SCENES, VARIANTS = ("toy-arm", "toy-other"), ("good", "noisy", "boom")
+CALLS_ENV, BARRIER_ENV = "SIMBENCH_TEST_CALLS", "SIMBENCH_TEST_BARRIER"
+
+
+def fake_generate(scene: str, out_dir: Path, seed: int) -> None:
+    with staging_dir(out_dir) as tmp:
+        make_sequence(tmp, T=8, seed=seed, scene=scene)
+
+
+def fake_track(seq_dir: Path, variant: str, out_path: Path, seed: int, overrides) -> None:
+    calls = os.environ.get(CALLS_ENV)
+    if calls:
+        with open(Path(calls) / f"{seq_dir.parent.name}-{seq_dir.name}-{variant}", "a") as f:
+            f.write("x")
+    barrier = os.environ.get(BARRIER_ENV)
+    if barrier and (variant, seed) != ("good", 0):
+        while not Path(barrier).exists():  # holds every job but the first until the test releases it
+            time.sleep(0.02)
+    if variant == "boom":
+        raise RuntimeError("tracker exploded on purpose")
+    gt = np.load(seq_dir / "gt.npz")["joints_cam"]
+    noise = np.random.default_rng(seed).normal(scale=0.03 * overrides.get("scale", 1.0), size=gt.shape)
+    make_track(out_path, gt + (noise if variant == "noisy" else 0.0), variant=variant)
+
+
+FAKES = JobFns(generate=fake_generate, track=fake_track)
+
+
+def write_suite(tmp_path: Path, variants=("good", "noisy"), seeds=(0, 1), scenes=("toy-arm",), extra="") -> Path:
+    path = tmp_path / "toy.toml"
+    path.write_text(
+        "schema_version = 1\n"
+        f"scenes = {json.dumps(list(scenes))}\nseeds = {json.dumps(list(seeds))}\n"
+        f"variants = {json.dumps(list(variants))}\n{extra}")
+    return path
+
+
+def load(path: Path):
+    return load_suite(path, scenes=SCENES, variants=VARIANTS, check_overrides=lambda v, o: None)
+
+
+def calls(dir_: Path) -> dict[str, int]:
+    return {p.name: len(p.read_text()) for p in dir_.iterdir()}
+
+
+def test_killed_suite_resumes_without_redoing_finished_jobs(tmp_path, monkeypatch):
+    """Run the suite in a child process, SIGKILL it once one job is done, then rerun here."""
+    (tmp_path / "calls").mkdir()
+    suite_file = write_suite(tmp_path)
+    suite = load(suite_file)
+    root = tmp_path / "results" / "toy"
+    env = {**os.environ, CALLS_ENV: str(tmp_path / "calls"), BARRIER_ENV: str(tmp_path / "release")}
+    script = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+              "from pathlib import Path\nfrom test_runner import FAKES, load\nfrom simbench.runner import run_suite\n"
+              f"run_suite(load(Path({str(suite_file)!r})), {str(tmp_path / 'results')!r}, "
+              f"sequences={str(tmp_path / 'seqs')!r}, workers=1, fns=FAKES)\n")
+    child = subprocess.Popen([sys.executable, "-c", script], env=env, start_new_session=True)
+    first = root / "toy-arm" / "seed-0" / "good" / "job.json"
+    try:
+        deadline = time.monotonic() + 60
+        while not first.exists() and child.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert first.exists(), "the first job never finished"
+    finally:
+        os.killpg(child.pid, signal.SIGKILL)
+        child.wait()
+    assert [j for j in suite.jobs() if is_finished(root / j.key)] == [suite.jobs()[0]]
+    before = first.read_text()
+    # The killed in-flight job left at most a hidden staging folder, never a job.json.
+    assert not (root / "toy-arm" / "seed-0" / "noisy" / "job.json").exists()
+
+    (tmp_path / "release").touch()
+    monkeypatch.setenv(CALLS_ENV, str(tmp_path / "calls"))
+    seen = []
+    summary = run_suite(suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=2, fns=FAKES,
+                        on_result=lambda r, n, t: seen.append((r.job, r.outcome, n, t)))
+    assert [r.outcome for r in summary.results] == [Outcome.SKIPPED] + [Outcome.DONE] * 3
+    assert [n for _, _, n, _ in seen] == [1, 2, 3, 4] and seen[0][1] is Outcome.SKIPPED
+    assert first.read_text() == before
+    assert all(is_finished(root / j.key) for j in suite.jobs())
+    # Every tracker ran once in all, but the one that may have been in flight when killed.
+    n_calls = calls(tmp_path / "calls")
+    assert n_calls.pop("toy-arm-seed-0-noisy") in (1, 2)
+    assert n_calls == {"toy-arm-seed-0-good": 1, "toy-arm-seed-1-good": 1, "toy-arm-seed-1-noisy": 1}
+
+
+def test_failing_job_is_recorded_and_the_others_complete(tmp_path):
+    suite = load(write_suite(tmp_path, variants=("good", "boom"), seeds=(3,)))
+    summary = run_suite(suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=2, fns=FAKES)
+    by_variant = {r.job.variant: r for r in summary.results}
+    assert by_variant["good"].outcome is Outcome.DONE
+    assert by_variant["boom"].outcome is Outcome.FAILED
+    job_dir = tmp_path / "results" / "toy" / "toy-arm" / "seed-3"
+    rec = json.loads((job_dir / "boom" / "job.json").read_text())
+    assert rec["status"] == JobStatus.FAILED.value
+    assert rec["error"] == "RuntimeError: tracker exploded on purpose"
+    assert not (job_dir / "boom" / "track.npz").exists()
+    good = json.loads((job_dir / "good" / "job.json").read_text())
+    assert good["status"] == "ok" and good["timings"]["track_s"] >= 0 and good["timings"]["generate_s"] >= 0
+    assert json.loads((job_dir / "good" / "metrics.json").read_text())["metrics"]["mpjpe_mm"] == 0.0
+    # A rerun retries the failed job only.
+    again = run_suite(suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=1, fns=FAKES)
+    assert [r.outcome for r in again.results] == [Outcome.SKIPPED, Outcome.FAILED]
+
+
+def test_suite_overrides_and_eval_reach_the_job(tmp_path):
+    suite = load(write_suite(tmp_path, variants=("noisy",), seeds=(0,),
+                             extra="[eval]\nrecover_window = 4\n[overrides.noisy]\nscale = 0.0\n"))
+    run_suite(suite, tmp_path / "r", sequences=tmp_path / "s", workers=1, fns=FAKES)
+    doc = json.loads((tmp_path / "r/toy/toy-arm/seed-0/noisy/metrics.json").read_text())
+    assert doc["config"]["recover_window"] == 4
+    assert doc["metrics"]["mpjpe_mm"] == 0.0   # scale 0 removed the noise
+
+
+@pytest.mark.parametrize("body, field", [
+    ('scenes = ["nope"]\nseeds = [0]\nvariants = ["good"]', "scenes"),
+    ('scenes = ["toy-arm"]\nseeds = [0]\nvariants = ["good", "css-typo"]', "variants"),
+    ('scenes = ["toy-arm"]\nseeds = [-1]\nvariants = ["good"]', "seeds"),
+    ('scenes = ["toy-arm"]\nseeds = [0]\nvariants = ["good"]\ncolour = 1', "colour"),
+    ('scenes = ["toy-arm"]\nseeds = [0]\nvariants = ["good"]\n[eval]\nwindow = 3', "eval.window"),
+    ('scenes = ["toy-arm"]\nseeds = [0]\nvariants = ["good"]\n[overrides.noisy]\na = 1', "overrides.noisy"),
+])
+def test_bad_suite_is_one_error_naming_file_and_field(tmp_path, body, field):
+    path = tmp_path / "bad.toml"
+    path.write_text("schema_version = 1\n" + body + "\n")
+    with pytest.raises(InputError) as err:
+        load(path)
+    assert err.value.source == str(path) and err.value.field == field
+    assert "\n" not in str(err.value)
+
+
+def test_bad_suite_on_the_cli_exits_2_and_writes_nothing(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text('schema_version = 1\nscenes = ["no-such-scene"]\nseeds = [0]\nvariants = ["x"]\n')
+    assert cli.main(["run", str(path), "--results", str(tmp_path / "results")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(path) in err[0] and "scenes" in err[0]
+    assert not (tmp_path / "results").exists()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (extra 'ray')")
+def test_ray_executor_matches_local(tmp_path):
+    suite = load(write_suite(tmp_path, variants=("good", "noisy", "boom"), seeds=(0,)))
+    local = run_suite(suite, tmp_path / "local", sequences=tmp_path / "seqs", workers=2, fns=FAKES)
+    ray_ = run_suite(suite, tmp_path / "ray", sequences=tmp_path / "seqs", executor="ray", workers=2, fns=FAKES)
+    assert [r.outcome for r in ray_.results] == [r.outcome for r in local.results]
+    for job in suite.jobs():
+        a, b = (tmp_path / d / "toy" / job.key for d in ("local", "ray"))
+        assert json.loads((a / "job.json").read_text())["error"] == json.loads((b / "job.json").read_text())["error"]
+        if job.variant != "boom":
+            assert json.loads((a / "metrics.json").read_text()) == json.loads((b / "metrics.json").read_text())
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_shipped_suites_name_registered_scenes_and_variants():
+    ci, paper = (load_suite(REPO / "suites" / f"{n}.toml") for n in ("ci", "paper"))
+    assert ci.name == "ci" and "ci-arm" in ci.scenes and "css" in ci.variants
+    assert len(paper.jobs()) == len(paper.scenes) * len(paper.seeds) * len(paper.variants)
+
+
+# The slow tests cut the tracker's budget: they check the real pipeline's plumbing and metrics,
+# the accuracy of the full-budget CI suite is gated by gates/ci.toml.
+FAST_CSS = '[overrides.css]\nbudget = { evals_per_frame = 300 }\n'
+
+
+@pytest.fixture(scope="module")
+def ci_arm_sequences(tmp_path_factory):
+    """The sequence cache holding the real ci-arm scene, seed 0 (generated once for this module)."""
+    from simbench.runner import real_generate, sequence_dir
+    seqs = tmp_path_factory.mktemp("ci-arm") / "seqs"
+    real_generate("ci-arm", sequence_dir(seqs, "ci-arm", 0), 0)
+    return seqs
+
+
+@pytest.mark.slow
+def test_real_ci_arm_job_end_to_end(ci_arm_sequences, tmp_path):
+    """Track the real ci-arm sequence with CSS through run_suite, then report and gate it."""
+    suite = load_suite(write_suite(tmp_path, variants=("css",), seeds=(0,), scenes=("ci-arm",), extra=FAST_CSS))
+    summary = run_suite(suite, tmp_path / "results", sequences=ci_arm_sequences, workers=1)
+    (res,) = summary.results
+    assert res.outcome is Outcome.DONE, res.record["error"]
+    job = tmp_path / "results/toy/ci-arm/seed-0/css"
+    doc = json.loads((job / "metrics.json").read_text())
+    m = doc["metrics"]
+    assert doc["num_frames"] == 40 and doc["variant"] == "css" and 0.0 <= m["tracked_frac"] <= 1.0
+    assert 0 < m["pa_mpjpe_mm"] <= m["mpjpe_root_mm"] + 1e-6 and m["reproj_px"] > 0
+    assert json.loads(np.load(job / "track.npz")["config"].item())["budget"]["evals_per_frame"] == 300
+    assert cli.main(["report", str(tmp_path / "results/toy")]) == 0
+    assert (tmp_path / "results/toy/plots/frames_ci-arm.png").is_file()
+    gates = tmp_path / "gates.toml"
+    gates.write_text('schema_version = 1\n[[gate]]\nmetric = "mpjpe_root_mm"\nmax = 0.001\n')
+    assert cli.main(["gate", str(tmp_path / "results/toy"), "--gates", str(gates)]) == 1
+
+
+@pytest.mark.slow
+def test_flip_injection_trial_on_ci_arm(ci_arm_sequences, tmp_path):
+    """Start CSS (without joint limits) with the upper arm and forearm on the wrong side in depth."""
+    from simbench.flip_injection import FlipOutcome, FlipStart, run_flip_trial
+    from simbench.runner import sequence_dir
+    seq = sequence_dir(ci_arm_sequences, "ci-arm", 0)
+    limbs = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
+    # ci-arm's forearm starts only ~5% of its length out of the image plane: score from 2%.
+    trial = run_flip_trial(seq, "css-nolimits", limbs, tmp_path / "trial", seed=0,
+                           eval_config=EvalConfig(min_dz_frac=0.02),
+                           overrides={"budget": {"evals_per_frame": 300}})
+    doc = json.loads((tmp_path / "trial" / "flip_trial.json").read_text())
+    assert [tuple(l["limb"]) for l in doc["limbs"]] == limbs
+    gt0 = np.load(seq / "gt.npz")["joints_cam"][0]
+    names = trial.evaluation.joint_names
+    for rec in trial.limbs:
+        p, c = names.index(rec.limb[0]), names.index(rec.limb[1])
+        if rec.start in (FlipStart.INJECTED, FlipStart.ALREADY_FLIPPED):  # the start is on the wrong side
+            start_dz = trial.start_joints_cam[c, 2] - trial.start_joints_cam[p, 2]
+            assert np.sign(start_dz) != np.sign(gt0[c, 2] - gt0[p, 2])
+    # (On ci-arm the initialization already has the upper arm on the wrong side; the forearm's
+    # one-hinge flip cannot reach its mirror image.)
+    assert any(rec.outcome is not FlipOutcome.NO_TRIAL for rec in trial.limbs)
+    for rec, state in zip(trial.limbs, (trial.evaluation.flips.state[:, list(trial.evaluation.limbs).index(l)]
+                                        for l in limbs)):
+        if rec.outcome is FlipOutcome.RECOVERED:
+            assert state[rec.frames_to_recover] == 0 and not (state[: rec.frames_to_recover] == 0).any()
+    with pytest.raises(InputError):
+        run_flip_trial(seq, "css", [("r_elbow", "neck")], tmp_path / "bad", seed=0)
+    assert not (tmp_path / "bad").exists()
