@@ -103,10 +103,10 @@ def opengl_pose_from_T_cam_world(T_cam_world: np.ndarray) -> np.ndarray:
 def opengl_projection_params(K: np.ndarray) -> dict[str, float]:
     """fx, fy, cx, cy for pyrender.IntrinsicsCamera matching K.
 
-    pyrender's IntrinsicsCamera maps pixel centres like OpenCV when cy is measured from the top,
-    which is what it expects; these are K's entries, named.
+    pyrender maps cx, cy in window coordinates, where pixel i spans [i, i + 1] (its centre is at
+    i + 0.5), measuring cy from the top; K puts pixel centres at integers. Hence the half pixel.
     """
-    return {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2])}
+    return {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]) + 0.5, "cy": float(K[1, 2]) + 0.5}
 
 
 def validate_camera(K: np.ndarray, T_cam_world: np.ndarray) -> str | None:

@@ -14,7 +14,7 @@ import sys
 from tracker.errors import InputError
 
 # Subcommand modules, in the order `simbench --help` lists them.
-COMMANDS = ("list_scenes", "generate", "preview")
+COMMANDS = ("list_scenes", "generate", "preview", "eval", "run", "report", "gate", "minima", "track", "variants", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

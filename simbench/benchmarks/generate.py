@@ -1,0 +1,85 @@
+"""`simbench bench generate`: generator speed on body-pivot-clutter at 640x480.
+
+End to end (`simbench.generate.generate`: subject, motion, clutter, rendering, ground truth and
+PNG writing) against the bare pyrender render time of the same scene in the same run: one full
+pyrender render (subject + clutter, every frame) per frame, the obvious renderer. Also the
+generator's own render step (the subject z-composited over a once-rendered clutter layer) so the
+report shows where the time goes. Each timing is repeated and the median taken; the first
+generate of the process (GL context creation, shader compilation) is a warm-up and not timed.
+Wall time and process CPU time are both reported: on a shared machine only the latter is stable.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from simbench.generate import build_renderer, generate, plan_sequence
+from simbench.scenes import load_scene
+
+DESCRIPTION = "generator frames/s end to end vs. bare pyrender render time (body-pivot-clutter, 640x480)"
+RESULTS_FILE = "results/bench_generate.md"
+SCENE, SEED = "body-pivot-clutter", 3
+
+
+def _timed(fn) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process: all its threads, llvmpipe's included) of fn()."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
+def _render_loop(renderer, plan) -> None:
+    for t in range(plan.qpos.shape[0]):
+        renderer.render(plan.kin.geom_pos[t], plan.kin.geom_rot[t])
+
+
+def run(repeats: int = 3) -> str:
+    scene = load_scene(SCENE)
+    T = scene.sequence.num_frames
+    w, h = scene.sequence.image_size
+    e2e, bare, ours = [], [], []
+    with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
+        out = Path(tmp) / "seq"
+        generate(scene, out, SEED, force=True, progress=False)  # warm-up
+        for _ in range(repeats):
+            e2e.append(_timed(lambda: generate(scene, out, SEED, force=True, progress=False)))
+            plan = plan_sequence(scene, SEED)
+            full = build_renderer(plan, composite=False)
+            bare.append(_timed(lambda: _render_loop(full, plan)))
+            renderer = build_renderer(plan)
+            ours.append(_timed(lambda: _render_loop(renderer, plan)))
+    (e2e_s, e2e_c), (bare_s, bare_c), (ours_s, ours_c) = (np.median(np.array(v), axis=0) for v in (e2e, bare, ours))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    info = renderer.info
+    rows = [
+        ("end to end (generate)", e2e_s, e2e_c),
+        ("bare pyrender render, full scene per frame", bare_s, bare_c),
+        ("generator render step (subject over cached clutter)", ours_s, ours_c),
+    ]
+    lines = [
+        f"# simbench bench generate",
+        "",
+        f"Scene `{SCENE}` (seed {SEED}): {T} frames at {w}x{h}; medians of {repeats} runs.",
+        f"Machine: {os.cpu_count()} CPUs, load average {load:.2f} at the end; {platform.python_implementation()} "
+        f"{platform.python_version()}; renderer {info.backend} on {info.gl_renderer} ({info.gl_vendor}).",
+        "",
+        "| what | wall s | wall ms / frame | frames / s | CPU ms / frame |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    lines += [f"| {name} | {s:.2f} | {1000 * s / T:.1f} | {T / s:.1f} | {1000 * c / T:.1f} |" for name, s, c in rows]
+    lines += [
+        "",
+        f"Ratio end-to-end / bare render: **{e2e_s / bare_s:.2f}** (target <= 1.5); "
+        f"end-to-end frames/s: **{T / e2e_s:.1f}** (target >= 20). End to end over the generator's own "
+        f"render step: {e2e_s / ours_s:.2f} (the cost of set-up, ground truth, noise and PNG writing).",
+        "CPU ms / frame counts every thread of the process (llvmpipe's and the PNG writers'): it does "
+        "not depend on what else the machine runs, while wall times do (see the load average).",
+        "",
+    ]
+    return "\n".join(lines)

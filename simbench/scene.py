@@ -1,0 +1,506 @@
+"""Scene specs: a TOML file turned into a frozen, validated description of one synthetic sequence.
+
+A scene says how long the sequence is and at what frame rate and size ([sequence]), where the
+camera is ([camera]), who the subject is ([subject]), what they do ([[motion]] segments, checked
+against the motion primitives' typed parameters), what surrounds them ([clutter], [lighting]),
+how the image is degraded ([noise]), how noisy the user's first-frame clicks are ([init]), which
+extra outputs to write ([outputs]) and whether physics filters the motion ([physics]). Every
+problem is an InputError naming the file, the `section.key` and what is allowed; unknown keys are
+errors too, so a typo never silently falls back to a default.
+
+Units: metres, seconds, degrees in the file (converted where noted); world frame z up, the
+subject faces +x at facing_deg = 0.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from simbench.motions import PRIMITIVES
+from simbench.motions.params import MotionError
+from simbench.subject import MAX_DEVIATION, MAX_LOOSE_CLOTHING, STATURE_LIMITS_M
+from tracker.camera import intrinsics_from_fovy, look_at, project_cam, world_to_cam
+from tracker.errors import InputError
+from tracker.skeleton import SKELETONS, Proportions, keypoint_offsets, skeleton
+
+TEXTURES = ("plain", "stripes", "loose-plaid")
+# Real photographs shipped inside scikit-image (no download); grey ones are tinted when used.
+PHOTOS = ("astronaut", "coffee", "rocket", "chelsea", "motorcycle", "brick", "grass", "gravel",
+          "camera", "coins", "page", "text")
+BACKGROUNDS = ("collage", "procedural", "black") + PHOTOS
+FLOORS = ("checker", "procedural", "none") + PHOTOS
+
+# The subject model's stature limits, rounded inwards to whole millimetres for the message.
+_STATURE_MM = (math.ceil(STATURE_LIMITS_M[0] * 1000) / 1000, math.floor(STATURE_LIMITS_M[1] * 1000) / 1000)
+# Rest-pose pelvis height as a fraction of stature (hip-joint line, tracker.skeleton's table).
+_PELVIS_HEIGHT = 0.530
+
+
+@dataclass(frozen=True)
+class SequenceSpec:
+    """Timing and image size. fps: frames/s; duration_s: seconds; image_size: (W, H) pixels."""
+
+    fps: float
+    duration_s: float
+    image_size: tuple[int, int]
+
+    @property
+    def num_frames(self) -> int:
+        return max(1, int(round(self.duration_s * self.fps)))
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Pinhole camera: either a vertical field of view or explicit intrinsics (pixels).
+
+    position / look_at: (3,) world metres. jitter_position_m: per-axis standard deviation of the
+    per-seed camera displacement; jitter_angle_deg: standard deviation of the per-seed rotation of
+    the viewing direction. znear / zfar: clipping distances, metres.
+    """
+
+    fovy_deg: float | None
+    intrinsics: tuple[float, float, float, float] | None  # fx, fy, cx, cy
+    position: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+    jitter_position_m: float
+    jitter_angle_deg: float
+    znear: float
+    zfar: float
+
+    def K(self, image_size: tuple[int, int]) -> np.ndarray:
+        """(3, 3) intrinsic matrix, pixels."""
+        if self.intrinsics is not None:
+            fx, fy, cx, cy = self.intrinsics
+            return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        return intrinsics_from_fovy(math.radians(self.fovy_deg), image_size)
+
+    def T_cam_world(self) -> np.ndarray:
+        """(4, 4) world->camera transform of the nominal (unjittered) camera."""
+        return look_at(np.array(self.position), np.array(self.look_at))
+
+
+@dataclass(frozen=True)
+class SubjectSpec:
+    """Who is tracked: body model, stature range (metres), symmetric length / flesh variation
+    (fractions, e.g. 0.05 = +-5 %), clothing texture, loose clothing (girth inflation of clothed
+    flesh, fraction), facing yaw (degrees, 0 = facing +x) and position: (x, y) of the pelvis (or
+    arm8's torso) on the floor, metres."""
+
+    model: str
+    stature_range: tuple[float, float]
+    length_variation: float
+    flesh_variation: float
+    texture: str
+    loose_clothing: float
+    facing_deg: float
+    position: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class MotionEntry:
+    """One [[motion]] segment as written: primitive `name`, start and duration (seconds), params."""
+
+    name: str
+    start_s: float
+    duration_s: float
+    params: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class ClutterSpec:
+    """Surroundings: textured backdrop, floor, `props` textured boxes/cylinders, a bright pillar.
+
+    backdrop_distance_m: distance of the backdrop behind the subject along the viewing direction.
+    """
+
+    background: str
+    floor: str
+    props: int
+    pillar: bool
+    backdrop_distance_m: float
+
+
+@dataclass(frozen=True)
+class LightingSpec:
+    """uneven: strong off-axis key light with fall-off; specular: glossy clothing; shadows: shadow maps."""
+
+    uneven: bool
+    specular: bool
+    shadows: bool
+    intensity: float
+
+
+@dataclass(frozen=True)
+class RenderSpec:
+    """multisample: 4x MSAA (off by default: it doubles the CPU render time on llvmpipe)."""
+
+    multisample: bool
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """Image degradation. sigma: Gaussian pixel noise, 8-bit levels; motion_blur: shutter as a
+    fraction of the frame interval (0 = off), rendered as `blur_samples` averaged sub-frames."""
+
+    sigma: float
+    motion_blur: float
+    blur_samples: int
+
+
+@dataclass(frozen=True)
+class InitSpec:
+    """click_noise_px: standard deviation of the simulated user's first-frame clicks, pixels."""
+
+    click_noise_px: float
+
+
+@dataclass(frozen=True)
+class OutputsSpec:
+    """Extra per-frame outputs: masks/ (subject mask), depth/ (metric depth), parts/ (body index)."""
+
+    masks: bool
+    depth: bool
+    parts: bool
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+    """enabled: the scripted motion is tracked by a MuJoCo simulation (contacts, gravity)."""
+
+    enabled: bool
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A whole scene. `source` is the file it was read from (for error messages)."""
+
+    name: str
+    description: str
+    source: str
+    sequence: SequenceSpec
+    camera: CameraSpec
+    subject: SubjectSpec
+    motion: tuple[MotionEntry, ...]
+    clutter: ClutterSpec
+    lighting: LightingSpec
+    render: RenderSpec
+    noise: NoiseSpec
+    init: InitSpec
+    outputs: OutputsSpec
+    physics: PhysicsSpec
+
+
+class _Section:
+    """Typed reads of one TOML table; `done()` rejects whatever keys were not read."""
+
+    def __init__(self, data: Any, source: str, name: str):
+        if not isinstance(data, dict):
+            raise InputError(source, name, "a TOML table")
+        self.data, self.source, self.name, self.seen = data, source, name, set()
+
+    def _err(self, key: str, allowed: str, got: Any = None) -> InputError:
+        suffix = "" if got is None else f", got {got!r}"
+        return InputError(self.source, f"{self.name}.{key}", allowed + suffix)
+
+    def _take(self, key: str, default: Any):
+        self.seen.add(key)
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise self._err(key, "required key is missing")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any, lo: float, hi: float, *, lo_open: bool = False) -> float | None:
+        v = self._take(key, default)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise self._err(key, "a number", v)
+        bad = v <= lo if lo_open else v < lo
+        if bad or v > hi:
+            raise self._err(key, f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]", v)
+        return float(v)
+
+    def integer(self, key: str, default: Any, lo: int, hi: int) -> int:
+        v = self._take(key, default)
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise self._err(key, f"an integer in [{lo}, {hi}]", v)
+        return v
+
+    def boolean(self, key: str, default: Any) -> bool:
+        v = self._take(key, default)
+        if not isinstance(v, bool):
+            raise self._err(key, "true or false", v)
+        return v
+
+    def choice(self, key: str, default: Any, choices: tuple[str, ...]) -> str:
+        v = self._take(key, default)
+        if v not in choices:
+            raise self._err(key, f"one of {', '.join(choices)}", v)
+        return v
+
+    def text(self, key: str, default: Any) -> str:
+        v = self._take(key, default)
+        if not isinstance(v, str):
+            raise self._err(key, "a string", v)
+        return v
+
+    def vector(self, key: str, default: Any, n: int, lo: float = -1e3, hi: float = 1e3) -> tuple[float, ...] | None:
+        v = self._take(key, default)
+        if v is None:
+            return None
+        if not (isinstance(v, list) and len(v) == n
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
+            raise self._err(key, f"a list of {n} numbers", v)
+        if not all(lo <= x <= hi for x in v):
+            raise self._err(key, f"{n} numbers in [{lo:g}, {hi:g}]", v)
+        return tuple(float(x) for x in v)
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.seen)
+        if extra:
+            raise self._err(extra[0], f"unknown key; allowed keys are {', '.join(sorted(self.seen))}")
+
+
+_REQUIRED = object()
+_SECTIONS = ("description", "sequence", "camera", "subject", "motion", "clutter", "lighting", "render",
+             "noise", "init", "outputs", "physics")
+
+
+def parse_toml(text: str, source: str) -> dict:
+    """The TOML document `text`; a syntax error is one InputError line naming the file and line."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
+        where = f"line {m.group(1)}" if m else "end of file"
+        reason = re.sub(r"\s*\(at [^)]*\)", "", msg)
+        raise InputError(source, where, f"valid TOML ({reason})") from None
+
+
+def _sequence(s: _Section) -> SequenceSpec:
+    fps = s.number("fps", _REQUIRED, 0.0, 1000.0, lo_open=True)
+    duration = s.number("duration_s", _REQUIRED, 0.0, 600.0, lo_open=True)
+    size = s._take("image_size", _REQUIRED)
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in size)):
+        raise s._err("image_size", "[W, H] with two integers", size)
+    if not all(16 <= v <= 4096 for v in size):
+        raise s._err("image_size", "[W, H] with each side in [16, 4096] pixels", size)
+    s.done()
+    return SequenceSpec(fps, duration, (size[0], size[1]))
+
+
+def _camera(s: _Section) -> CameraSpec:
+    fovy = s.number("fovy_deg", None, 5.0, 150.0)
+    fx, fy, cx, cy = (s.number(k, None, -1e5, 1e5) for k in ("fx", "fy", "cx", "cy"))
+    given = [v is not None for v in (fx, fy, cx, cy)]
+    if any(given) and not all(given):
+        missing = [k for k, g in zip(("fx", "fy", "cx", "cy"), given) if not g]
+        raise s._err(missing[0], "fx, fy, cx and cy together (or fovy_deg alone)")
+    if fovy is not None and any(given):
+        raise s._err("fovy_deg", "either fovy_deg or fx/fy/cx/cy, not both")
+    if fovy is None and not any(given):
+        raise s._err("fovy_deg", "required: fovy_deg or fx/fy/cx/cy")
+    if any(given) and (fx <= 0 or fy <= 0):
+        raise s._err("fx" if fx <= 0 else "fy", "a positive focal length in pixels", fx if fx <= 0 else fy)
+    position = s.vector("position", _REQUIRED, 3)
+    target = s.vector("look_at", _REQUIRED, 3)
+    jitter = s._take("jitter", {})
+    j = _Section(jitter, s.source, f"{s.name}.jitter")
+    jpos = j.number("position_m", 0.0, 0.0, 1.0)
+    jang = j.number("angle_deg", 0.0, 0.0, 20.0)
+    j.done()
+    znear = s.number("znear", 0.05, 0.001, 10.0, lo_open=True)
+    zfar = s.number("zfar", 50.0, 0.1, 1e4)
+    if zfar <= znear:
+        raise s._err("zfar", f"greater than znear ({znear:g})", zfar)
+    d = np.subtract(target, position)
+    if np.linalg.norm(d) < 1e-6:
+        raise s._err("look_at", "a point different from camera.position", list(target))
+    if np.linalg.norm(np.cross(d / np.linalg.norm(d), [0.0, 0.0, 1.0])) < 1e-3:
+        raise s._err("look_at", "a point not straight above or below the camera (image 'up' is world z)")
+    s.done()
+    intr = (fx, fy, cx, cy) if any(given) else None
+    return CameraSpec(fovy, intr, position, target, jpos, jang, znear, zfar)
+
+
+def _subject(s: _Section) -> SubjectSpec:
+    model = s.choice("model", _REQUIRED, tuple(SKELETONS))
+    stature = s.vector("stature_range", [1.65, 1.85], 2, *_STATURE_MM)
+    if stature[0] > stature[1]:
+        raise s._err("stature_range", "[min, max] with min <= max", list(stature))
+    length = s.number("length_variation", 0.05, 0.0, MAX_DEVIATION)
+    flesh = s.number("flesh_variation", 0.05, 0.0, MAX_DEVIATION)
+    texture = s.choice("texture", "plain", TEXTURES)
+    loose = s.number("loose_clothing", 0.0, 0.0, MAX_LOOSE_CLOTHING)
+    facing = s.number("facing_deg", 0.0, -360.0, 360.0)
+    position = s.vector("position", [0.0, 0.0], 2, -20.0, 20.0)
+    if "root_tz" not in skeleton(model).dof_names:
+        # A fixed-torso model (arm8) stands where its skeleton puts it, facing +x.
+        if facing != 0.0:
+            raise s._err("facing_deg", f"0 for {model} (its torso is fixed, facing +x)", facing)
+        if position != (0.0, 0.0):
+            raise s._err("position", f"[0, 0] for {model} (its torso is fixed)", list(position))
+    s.done()
+    return SubjectSpec(model, stature, length, flesh, texture, loose, facing, position)
+
+
+def _motion(entries: Any, source: str, model: str, duration_s: float) -> tuple[MotionEntry, ...]:
+    if not isinstance(entries, list) or not entries:
+        raise InputError(source, "motion", "one or more [[motion]] tables")
+    out = []
+    for i, e in enumerate(entries):
+        s = _Section(e, source, f"motion[{i}]")
+        name = s.text("name", _REQUIRED)
+        start = s.number("start_s", 0.0, 0.0, duration_s)
+        dur = s.number("duration_s", duration_s - start, 0.0, 600.0, lo_open=True)
+        params = s._take("params", {})
+        if not isinstance(params, dict):
+            raise s._err("params", "a TOML table of the primitive's parameters", params)
+        s.done()
+        prim = PRIMITIVES.get(name)
+        if prim is None:
+            raise s._err("name", f"one of {', '.join(sorted(PRIMITIVES))}", name)
+        if model not in prim.models:
+            raise s._err("name", f"a primitive for {model} ({name!r} supports {', '.join(prim.models)})", name)
+        try:
+            resolved = prim.resolve(params)
+        except MotionError as exc:
+            raise InputError(source, f"motion[{i}].{exc.field}", exc.allowed) from None
+        dofs = skeleton(model).dof_names
+        for key in ("arm", "leg"):
+            side = resolved.get(key)
+            if side is not None and not any(n.startswith(side[0] + "_") for n in dofs):
+                raise InputError(source, f"motion[{i}].params.{key}", f"a side that {model} has, got {side!r}")
+        if start + dur > duration_s + 1e-9:
+            raise s._err("duration_s", f"a segment ending by sequence.duration_s ({duration_s:g} s)", dur)
+        out.append(MotionEntry(name, start, dur, resolved))
+    return tuple(out)
+
+
+def _clutter(s: _Section) -> ClutterSpec:
+    bg = s.choice("background", "black", BACKGROUNDS)
+    floor = s.choice("floor", "none" if bg == "black" else "checker", FLOORS)
+    props = s.integer("props", 0, 0, 24)
+    pillar = s.boolean("pillar", False)
+    dist = s.number("backdrop_distance_m", 1.5, 0.3, 20.0)
+    s.done()
+    return ClutterSpec(bg, floor, props, pillar, dist)
+
+
+def _lighting(s: _Section) -> LightingSpec:
+    out = LightingSpec(s.boolean("uneven", False), s.boolean("specular", False), s.boolean("shadows", False),
+                       s.number("intensity", 1.0, 0.05, 10.0))
+    s.done()
+    return out
+
+
+def _noise(s: _Section) -> NoiseSpec:
+    out = NoiseSpec(s.number("sigma", 0.0, 0.0, 50.0), s.number("motion_blur", 0.0, 0.0, 1.0),
+                    s.integer("blur_samples", 4, 2, 16))
+    s.done()
+    return out
+
+
+def rest_keypoints_world(subject: SubjectSpec, stature: float) -> np.ndarray:
+    """(J, 3) world joints of the subject standing at rest at its scene position (world metres).
+
+    With all joint angles zero every body frame is parallel to the world's (up to the facing yaw),
+    so the keypoints are sums of metric offsets; used to check that the camera sees the subject.
+    """
+    spec = skeleton(subject.model)
+    props = Proportions(stature=stature)
+    kp = keypoint_offsets(spec, props)
+    origin: dict[str, np.ndarray] = {}
+    for b in spec.bodies:
+        if b.parent is None:
+            base = np.asarray(spec.base_pos, float) * stature
+            if any(j.name == "root_tz" for j in b.joints):
+                base = np.array([0.0, 0.0, _PELVIS_HEIGHT * stature])
+            origin[b.name] = base
+        else:
+            origin[b.name] = origin[b.parent] + np.asarray(b.pos, float) * stature
+    local = np.array([origin[k.body] + off for k, off in zip(spec.keypoints, kp)])
+    yaw = math.radians(subject.facing_deg)
+    c, s = math.cos(yaw), math.sin(yaw)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return local @ Rz.T + np.array([subject.position[0], subject.position[1], 0.0])
+
+
+def view_problem(K: np.ndarray, T_cam_world: np.ndarray, image_size: tuple[int, int],
+                 joints_world: np.ndarray, znear: float) -> str | None:
+    """None if every joint (J, 3, world) is in front of the camera and inside the image, else why."""
+    p_cam = world_to_cam(T_cam_world, joints_world)
+    if np.any(p_cam[:, 2] <= znear):
+        return "the subject is behind the camera or closer than znear; place the camera in front of the subject"
+    uv = project_cam(K, p_cam)
+    w, h = image_size
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    if not np.all(inside):
+        return f"the whole subject in view ({int((~inside).sum())} joints fall outside the {w}x{h} image)"
+    return None
+
+
+def parse_scene(data: dict, source: str, name: str) -> SceneSpec:
+    """Validate the parsed TOML `data` (from `source`) into a SceneSpec called `name`."""
+    extra = sorted(set(data) - set(_SECTIONS))
+    if extra:
+        raise InputError(source, extra[0], f"unknown section; allowed are {', '.join(_SECTIONS)}")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise InputError(source, "description", f"a string, got {desc!r}")
+    sec = lambda key: _Section(data.get(key, {}), source, key)  # noqa: E731
+    if "sequence" not in data:
+        raise InputError(source, "sequence", "required section is missing")
+    if "camera" not in data:
+        raise InputError(source, "camera", "required section is missing")
+    if "subject" not in data:
+        raise InputError(source, "subject", "required section is missing")
+    sequence = _sequence(sec("sequence"))
+    camera = _camera(sec("camera"))
+    subject = _subject(sec("subject"))
+    motion = _motion(data.get("motion"), source, subject.model, sequence.duration_s)
+    clutter = _clutter(sec("clutter"))
+    lighting = _lighting(sec("lighting"))
+    r = sec("render")
+    render = RenderSpec(r.boolean("multisample", False))
+    r.done()
+    noise = _noise(sec("noise"))
+    i = sec("init")
+    init = InitSpec(i.number("click_noise_px", 0.0, 0.0, 20.0))
+    i.done()
+    o = sec("outputs")
+    outputs = OutputsSpec(o.boolean("masks", False), o.boolean("depth", False), o.boolean("parts", False))
+    o.done()
+    p = sec("physics")
+    physics = PhysicsSpec(p.boolean("enabled", False))
+    p.done()
+
+    K = camera.K(sequence.image_size)
+    for stature in subject.stature_range:
+        why = view_problem(K, camera.T_cam_world(), sequence.image_size,
+                           rest_keypoints_world(subject, stature), camera.znear)
+        if why:
+            raise InputError(source, "camera.position", why)
+    return SceneSpec(name, desc, source, sequence, camera, subject, motion, clutter, lighting, render,
+                     noise, init, outputs, physics)
+
+
+def load_scene_file(path: str | Path) -> SceneSpec:
+    """Read and validate the scene file `path`; its name is the file's stem."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(path, "file", "an existing scene .toml file") from None
+    except UnicodeDecodeError:
+        raise InputError(path, "file", "UTF-8 text") from None
+    return parse_scene(parse_toml(text, str(path)), str(path), path.stem)
