@@ -103,7 +103,7 @@ def test_gauss_newton_hessian_is_exact_at_zero_residual(scene):
     assoc = lik.associate(st0)
     uv = st0.positions @ cam.K.T
     uv = uv[:, :2] / uv[:, 2:3]
-    assoc.match_uv[:] = uv[:, None, :]
+    assoc.fused_uv[:] = uv
     lik.flow.target[:] = uv
     f0, g, H = lik.evaluate(st0, assoc)
     np.testing.assert_allclose(g, 0.0, atol=1e-12)
@@ -185,9 +185,27 @@ def test_every_edge_in_the_window_is_matched():
     np.testing.assert_allclose(assoc.match_uv[0, :2, 1], K[1, 2], atol=1e-9)
     # no motion evidence (first frame): W = 1 - k everywhere
     np.testing.assert_allclose(assoc.match_w[0, :2], 0.7, atol=1e-6)
-    # cost: two Gaussian terms 0.5 nu/sigma^2 * W * d^2 (N = 1, nu = 1)
+    # probabilistic fusion (sigma 2 px): the nearer edge dominates, the farther one pulls a little
     d = found - cx
-    assert lik.evaluate(st, assoc, derivs=False) == pytest.approx(np.sum(0.5 * 0.7 * d**2 / 4.0), rel=1e-6)
+    p = np.exp(-0.5 * d**2 / 4.0)
+    target = cx + np.sum(p * d) / p.sum()
+    assert found[1] - 0.05 < target < found[1] - 1e-3
+    np.testing.assert_allclose(assoc.fused_uv[0], [target, K[1, 2]], atol=1e-9)
+    assert assoc.fused_w[0] == pytest.approx(0.7, abs=1e-6)
+    # cost: one Gaussian term 0.5 nu/sigma^2 * W * r^2 for the fused residual (N = 1, nu = 1)
+    r = cx - target
+    assert lik.evaluate(st, assoc, derivs=False) == pytest.approx(0.5 * 0.7 * r**2 / 4.0, rel=1e-6)
+
+
+def test_clutter_beside_a_matched_edge_adds_no_cost():
+    """Extra edges on a search line change the fused target a little, not the number of terms:
+    the cost of a node sitting on an edge stays small however many clutter edges share its line."""
+    cx = (SIZE[0] - 1) / 2
+    lik1, st, _ = _single_node_scene([int(cx) + 1])
+    lik4, _, _ = _single_node_scene([int(cx) + 1, int(cx) + 8, int(cx) - 7, int(cx) + 12])
+    assert lik4.associate(st).n_match[0] == 4
+    assert lik4.cost(st) < 2.0 * lik1.cost(st) + 0.05
+    assert lik4.cost(st) < lik4.miss_cost / 10
 
 
 def test_edges_outside_the_window_are_not_matched():

@@ -4,8 +4,10 @@ Paper section 3.1.2: the image is smoothed with a Gaussian and passed through a 
 the gradient magnitude is contrast normalised by the local RMS gradient and saturated into an edge
 energy in [0, 1) (with the gradient direction beside it); a robust dense optical flow (OpenCV's DIS
 with forward-backward consistency and brightness-constancy checks) gives a flow field and an
-outlier map; the outlier map
-is smoothed into the motion-boundary potential S_p that weights edges, W = 1 - k S_p.
+outlier map; the outlier map is smoothed into the motion-boundary potential S_p that weights
+edges, W = 1 - k S_p. The forward flow is full resolution (it is the flow term's measurement); the
+backward flow and both consistency checks run at half resolution, where they cost a quarter, since
+the outlier maps are only looked up at nodes and blurred into motion boundaries.
 
 S_p is a *potential*: 0 on motion boundaries, rising to 1 away from them. With that reading the
 paper's formula and its text agree: k = 0 weights all edges alike, k = 1 excludes every edge
@@ -43,7 +45,8 @@ class FeatureConfig:
         are not amplified into edges.
     edge_scale: contrast-normalised gradient n = |grad| / (local RMS + floor) at which the edge
         energy n / sqrt(n^2 + edge_scale^2) reaches 1/sqrt(2).
-    flow_preset: DIS preset, 'ultrafast' | 'fast' | 'medium'.
+    flow_preset: DIS preset of the forward flow, 'ultrafast' | 'fast' | 'medium'.
+    backward_preset: DIS preset of the half-resolution backward flow (the consistency check).
     fb_threshold_px, fb_relative: a flow vector f is an outlier where the forward-backward error
         |f(x) + b(x + f(x))|^2 > fb_threshold_px^2 + fb_relative * (|f|^2 + |b|^2).
     brightness_threshold: grey levels (of the smoothed images) by which a flow correspondence may
@@ -57,6 +60,7 @@ class FeatureConfig:
     contrast_floor: float = 2.0
     edge_scale: float = 1.0
     flow_preset: str = "fast"
+    backward_preset: str = "ultrafast"
     fb_threshold_px: float = 1.0
     fb_relative: float = 0.05
     brightness_threshold: float = 10.0
@@ -76,8 +80,9 @@ class FeatureConfig:
         w = self.contrast_window_px
         if not (isinstance(w, int) and w >= 3 and w % 2 == 1):
             raise InputError(src, "contrast_window_px", f"an odd integer >= 3, got {w!r}")
-        if self.flow_preset not in _DIS_PRESETS:
-            raise InputError(src, "flow_preset", f"one of {', '.join(_DIS_PRESETS)}, got {self.flow_preset!r}")
+        for name in ("flow_preset", "backward_preset"):
+            if getattr(self, name) not in _DIS_PRESETS:
+                raise InputError(src, name, f"one of {', '.join(_DIS_PRESETS)}, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -89,7 +94,8 @@ class FrameFeatures:
     flow: (H, W, 2) pixels, forward flow from the previous frame to this one, on the *previous*
         frame's grid: a point at x in frame t-1 is at x + flow[x] in frame t. None for a first frame.
     flow_outlier: (H, W) bool on the previous frame's grid, True where the flow failed the
-        forward-backward or the brightness-constancy check or leaves the image. None for a first frame.
+        forward-backward or the brightness-constancy check or leaves the image (checked at half
+        resolution, each value covering a 2x2 block). None for a first frame.
     motion_potential: (H, W) S_p in [0, 1]: 0 on motion boundaries, 1 far from them.
     """
 
@@ -134,6 +140,7 @@ class FeatureExtractor:
         self.config = config or FeatureConfig()
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.flow_preset])
+        self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
 
     def extract(self, prev_rgb: np.ndarray | None, rgb: np.ndarray, source: str = "frame") -> FrameFeatures:
         """Features of `rgb` (H, W, 3) uint8; flow from `prev_rgb` (same size) when it is given."""
@@ -145,7 +152,7 @@ class FeatureExtractor:
             return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge))
         prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
         prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
-        flow, outlier_prev, outlier_cur = self._flow(prev_grey, self._smooth(prev_grey), grey, smooth)
+        flow, outlier_prev, outlier_cur = self._flow(prev_grey, grey, smooth)
         return FrameFeatures(edge, edge_dir, flow, outlier_prev,
                              self._motion_potential(outlier_cur, (rgb.shape[1], rgb.shape[0])))
 
@@ -163,32 +170,37 @@ class FeatureExtractor:
                           np.float32(c.edge_scale**2))
         return edge, cv2.phase(gx, gy)
 
-    def _flow(self, prev_grey, prev_smooth, grey, smooth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Forward flow, its outliers (previous grid), and this frame's outliers at half resolution."""
+    def _flow(self, prev_grey, grey, smooth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward flow (full resolution), its outliers on the previous grid (full resolution, from a
+        half-resolution check), and this frame's outliers at half resolution."""
         c = self.config
         fwd = self._dis.calc(prev_grey, grey, None)
-        bwd = self._dis.calc(grey, prev_grey, None)
-        outlier_prev = np.empty(fwd.shape[:2], np.bool_)
-        _flow_outliers(fwd, bwd, prev_smooth, smooth, c.fb_threshold_px**2, c.fb_relative,
-                       c.brightness_threshold, outlier_prev)
-        # The motion boundaries are blurred by several pixels anyway: half resolution quarters their cost.
         h, w = grey.shape
         half = (w // 2, h // 2)
 
         def down(a):
             return cv2.resize(a, half, interpolation=cv2.INTER_AREA)
 
-        outlier_cur = np.empty((half[1], half[0]), np.bool_)
-        _flow_outliers(down(bwd) * np.float32(0.5), down(fwd) * np.float32(0.5), down(smooth), down(prev_smooth),
-                       0.25 * c.fb_threshold_px**2, c.fb_relative, c.brightness_threshold, outlier_cur)
+        prev_h, cur_h = down(prev_grey), down(grey)
+        bwd_h = self._dis_back.calc(cur_h, prev_h, None)
+        fwd_h = down(fwd) * np.float32(0.5)
+        sigma_h = 0.5 * c.smooth_sigma_px
+        prev_sm = cv2.GaussianBlur(prev_h.astype(np.float32), (0, 0), sigma_h)
+        cur_sm = down(smooth)
+        thr2 = 0.25 * c.fb_threshold_px**2
+        outlier_prev_h = np.empty(half[::-1], np.bool_)
+        _flow_outliers(fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_prev_h)
+        outlier_cur = np.empty(half[::-1], np.bool_)
+        _flow_outliers(bwd_h, fwd_h, cur_sm, prev_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_cur)
+        outlier_prev = cv2.resize(outlier_prev_h.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).view(np.bool_)
         return fwd, outlier_prev, outlier_cur
 
     def _motion_potential(self, outlier_half: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         c = self.config
-        density = cv2.GaussianBlur(outlier_half.astype(np.float32), (0, 0), 0.5 * c.boundary_sigma_px)
-        density = cv2.resize(density, size, interpolation=cv2.INTER_LINEAR)
-        boundary = np.minimum(density / np.float32(c.boundary_saturation), 1.0)
-        return (1.0 - boundary).astype(np.float32)
+        density = cv2.GaussianBlur(outlier_half.view(np.uint8).astype(np.float32), (0, 0), 0.5 * c.boundary_sigma_px)
+        # S_p = 1 - min(density / saturation, 1) at half resolution, then upsampled (linear maps commute).
+        potential = 1.0 - np.minimum(density, np.float32(c.boundary_saturation)) * np.float32(1.0 / c.boundary_saturation)
+        return cv2.resize(potential, size, interpolation=cv2.INTER_LINEAR)
 
 
 @numba.njit(cache=True, fastmath=True, boundscheck=False)

@@ -2,8 +2,12 @@
 
 Nodes are labelled by tracker.visibility. Contour nodes are matched to image edges by a search
 along their projected normal: every local maximum of edge energy above a threshold within the
-window is kept, each weighted by the motion-boundary weight W = 1 - k S_p at the match (eq. 8;
-the residual is the displacement along the normal, multiple assignments summed). Visible interior
+window, with a gradient direction compatible with the normal, is kept and weighted by the
+motion-boundary weight W = 1 - k S_p at the match (eq. 8). The matches of one search line are
+fused by probabilistic assignment (Fig. 3e): match m gets probability p_m ~ W_m exp(-t_m^2 / 2 sigma^2)
+from its offset t_m, and the node's single residual is its displacement along the normal from the
+p-weighted mean match, weighted by the p-weighted mean W. (Summing one robust term per match
+instead makes clutter add cost and pulls the contour towards the middle of all edges in reach.) Visible interior
 nodes are matched through the optical flow: the node's image position at the previous pose,
 transported by the flow, is where it should project now (eq. 9). Back-facing nodes cost nu,
 occluded ones k nu; the total is normalised by 1 / (N nu) (eq. 5). Two cases the paper leaves open:
@@ -13,9 +17,10 @@ frame, flow outlier, not visible before) costs nothing, since any constant there
 poses for turning interior nodes into contour nodes.
 
 Cost, gradient and Gauss-Newton Hessian come from the fused kernel in tracker.likelihood_kernel.
-The associations (edge matches) and labels found at the linearisation point are held fixed while
-forming the gradient and Hessian (standard IRLS / Gauss-Newton), so `cost_grad_hess` is exact for
-the locally fixed-association cost that `evaluate` computes.
+`evaluate(state, assoc)` is the cost for fixed labels (those in `state`) and fixed associations:
+a smooth function of the pose, with exact gradient and Gauss-Newton Hessian. `cost` and
+`cost_grad_hess` re-associate at the state they are given (the full, piecewise-smooth cost);
+tracker.objective's IRLS fit holds labels and associations fixed between re-associations.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ _LABEL_CODES = np.array([NodeLabel.VISIBLE, NodeLabel.CONTOUR, NodeLabel.BACK_FA
 class ObservationParams:
     """Settings of the observation term.
 
-    potential: the robust potential (sigma in pixels). k_occ: occluded-node penalty factor (> 1).
+    potential: the robust potential (sigma in pixels, also the width of the assignment
+    probabilities that fuse a search line's matches). k_occ: occluded-node penalty factor (> 1).
     window_px: half-length of the edge search line. k_motion: W = 1 - k_motion S_p.
     edge_threshold: minimum edge energy (in [0, 1)) of a match. orientation_tol_deg: largest angle
     between a match's intensity gradient and the search line. second_order_hessian: use the
@@ -164,13 +170,17 @@ class Associations:
     """Edge matches of the contour nodes at a linearisation point.
 
     n_match: (N,) int64; match_uv: (N, MAX_MATCHES, 2) matched pixels; match_nrm: (N, 2) unit
-    image normal of each node's search line; match_w: (N, MAX_MATCHES) edge weights W.
+    image normal of each node's search line; match_w: (N, MAX_MATCHES) edge weights W;
+    fused_uv: (N, 2) pixels, fused_w: (N,) the probabilistically fused target and weight of each
+    node with n_match > 0 (what the likelihood uses).
     """
 
     n_match: np.ndarray
     match_uv: np.ndarray
     match_nrm: np.ndarray
     match_w: np.ndarray
+    fused_uv: np.ndarray
+    fused_w: np.ndarray
 
 
 class ObservationLikelihood:
@@ -193,12 +203,15 @@ class ObservationLikelihood:
 
     def associate(self, state: NodeState) -> Associations:
         n = len(state.positions)
+        """Edge matches (and their fusion) of the contour nodes of `state`."""
+        n = len(state.positions)
         out = Associations(np.zeros(n, np.int64), np.zeros((n, kern.MAX_MATCHES, 2)), np.zeros((n, 2)),
-                           np.zeros((n, kern.MAX_MATCHES)))
+                           np.zeros((n, kern.MAX_MATCHES)), np.zeros((n, 2)), np.zeros(n))
         p, f = self.params, self.features
         kern.associate(state.positions, state.normals, state.labels, int(NodeLabel.CONTOUR), self._K,
                        f.edge, f.edge_dir, f.motion_potential, int(p.window_px), float(p.edge_threshold),
-                       self._cos_tol, float(p.k_motion), out.n_match, out.match_uv, out.match_nrm, out.match_w)
+                       self._cos_tol, float(p.k_motion), p.potential.sigma**2, out.n_match, out.match_uv,
+                       out.match_nrm, out.match_w, out.fused_uv, out.fused_w)
         return out
 
     def _flow_arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -213,7 +226,7 @@ class ObservationLikelihood:
         g, H = np.zeros(nd), np.zeros((nd, nd))
         pot, s = self.params.potential, self.structure
         f = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K, target, valid,
-                            assoc.n_match, assoc.match_uv, assoc.match_nrm, assoc.match_w,
+                            assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
                             state.axes, state.anchors, state.is_hinge, s.dof_set, s.set_mask, s.pair_set,
                             pot.code, pot.sigma**2, pot.nu, float(self.params.k_occ), self.miss_cost,
                             *self.features.image_size,

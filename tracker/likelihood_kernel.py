@@ -2,7 +2,8 @@
 
 `associate` searches, for every contour node, along its projected normal and records every edge
 match (a local maximum of edge energy along the search line, above a threshold, with a compatible
-gradient direction), with its motion-boundary weight W = 1 - k S_p. `accumulate` evaluates the
+gradient direction), with its motion-boundary weight W = 1 - k S_p, and fuses them into one target
+by probabilistic assignment. `accumulate` evaluates the
 cost of eqs. 5-9 for fixed associations and labels and, in the same pass, its gradient and
 Gauss-Newton Hessian with respect to the joint DOFs.
 
@@ -62,13 +63,20 @@ def _project(K, p):
 
 @numba.njit(cache=True)
 def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential,
-              window, edge_threshold, cos_tol, k_motion, n_match, match_uv, match_nrm, match_w):
+              window, edge_threshold, cos_tol, k_motion, sigma2, n_match, match_uv, match_nrm, match_w,
+              fused_uv, fused_w):
     """Edge matches of the contour nodes at the linearisation point (written into the match arrays).
 
     pos, nrm: (N, 3) camera-frame node positions (m) and unit normals; label: (N,) node labels.
     edge, edge_dir, motion_potential: (H, W) float32 feature maps. window: search half-length (px).
+    sigma2: squared inlier scale of the potential (px^2), the width of the assignment probabilities.
     Outputs: n_match (N,) int64; match_uv (N, MAX_MATCHES, 2) matched pixels; match_nrm (N, 2) the
-    unit image normal of the search line; match_w (N, MAX_MATCHES) edge weights W = 1 - k S_p.
+    unit image normal of the search line; match_w (N, MAX_MATCHES) edge weights W = 1 - k S_p;
+    fused_uv (N, 2), fused_w (N,): the matches of each node fused by probabilistic assignment
+    (Fig. 3e): match m has probability p_m proportional to W_m exp(-t_m^2 / (2 sigma^2)), t_m its
+    offset along the search line; the fused target is the p-weighted mean match and its weight the
+    p-weighted mean W. A single fused residual per node keeps clutter (many matches on one line)
+    from piling up cost, and the target moves continuously as matches enter or leave the window.
     """
     n_nodes = pos.shape[0]
     ns = 2 * window + 1
@@ -93,6 +101,7 @@ def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential
             t = s - window
             energy[s] = _bilinear(edge, u + t * nx, v + t * ny)
         count = 0
+        p_sum, t_sum, w_sum = 0.0, 0.0, 0.0
         # Nearest candidates first, so a full buffer drops the farthest matches.
         for step in range(2 * window - 1):
             off = (step + 1) // 2 if step % 2 == 1 else -(step // 2)
@@ -108,13 +117,28 @@ def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential
             if abs(np.cos(theta) * nx + np.sin(theta) * ny) < cos_tol:
                 continue
             sp = _bilinear(motion_potential, mx, my)
+            w_edge = 1.0 - k_motion * sp
             match_uv[i, count, 0] = mx
             match_uv[i, count, 1] = my
-            match_w[i, count] = 1.0 - k_motion * sp
+            match_w[i, count] = w_edge
+            p = w_edge * np.exp(-0.5 * t * t / sigma2)
+            p_sum += p
+            t_sum += p * t
+            w_sum += p * w_edge
             count += 1
             if count == MAX_MATCHES:
                 break
         n_match[i] = count
+        if count > 0 and p_sum > 0.0:
+            t_bar = t_sum / p_sum
+            fused_uv[i, 0] = u + t_bar * nx
+            fused_uv[i, 1] = v + t_bar * ny
+            fused_w[i] = w_sum / p_sum
+        elif count > 0:
+            # Every W is 0 (k_motion = 1 far from motion boundaries): the nearest match, weightless.
+            fused_uv[i, 0] = match_uv[i, 0, 0]
+            fused_uv[i, 1] = match_uv[i, 0, 1]
+            fused_w[i] = match_w[i, 0]
 
 
 @numba.njit(cache=True, inline="always")
@@ -130,14 +154,14 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
 
 @numba.njit(cache=True)
 def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
-               n_match, match_uv, match_nrm, match_w,
+               n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set,
                potential, sigma2, nu, k_occ, miss_cost, width, height, second_order, want_derivs, grad, hess):
     """Observation cost (eqs. 5-9, normalised by 1 / (N nu)) for fixed labels and associations.
 
     codes: (4,) label values (visible, contour, back-facing, occluded). flow_target (N, 2) pixels and
-    flow_valid (N,): each node's flow-transported previous position. Contour nodes use their edge
-    matches, visible interior nodes the flow residual u - target; back-facing nodes add nu,
+    flow_valid (N,): each node's flow-transported previous position. Contour nodes with n_match > 0
+    use their fused edge target (fused_uv, fused_w, along the search normal match_nrm), visible interior nodes the flow residual u - target; back-facing nodes add nu,
     occluded ones k_occ nu, visible nodes off the (width x height) image nu, contour nodes without
     a match `miss_cost` (the cost of a match at the end of the search window, so an edge leaving
     the window changes nothing), interior nodes without valid flow nothing. With `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the
@@ -162,16 +186,13 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
         b = node_body[i]
         if lab == contour_code and n_match[i] > 0 and np.isfinite(u):
             nx, ny = match_nrm[i, 0], match_nrm[i, 1]
-            weight = 0.0
-            force = 0.0
-            for m in range(n_match[i]):
-                w = match_w[i, m]
-                r = nx * (u - match_uv[i, m, 0]) + ny * (v - match_uv[i, m, 1])
-                s = w * r * r
-                rho, d1, d2 = rho_terms(potential, s, sigma2, nu)
-                cost += 0.5 * rho
-                force += d1 * w * r
-                weight += w * (max(d1 + 2.0 * s * d2, 0.0) if second_order else d1)
+            w = fused_w[i]
+            r = nx * (u - fused_uv[i, 0]) + ny * (v - fused_uv[i, 1])
+            s = w * r * r
+            rho, d1, d2 = rho_terms(potential, s, sigma2, nu)
+            cost += 0.5 * rho
+            force = d1 * w * r
+            weight = w * (max(d1 + 2.0 * s * d2, 0.0) if second_order else d1)
             if want_derivs:
                 _add_rank1(M, wb, b, pos[i], nx * a0, nx * a1 + ny * b1, nx * a2 + ny * b2, weight, force)
         elif lab == visible_code and flow_valid[i] and np.isfinite(u):

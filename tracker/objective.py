@@ -9,6 +9,16 @@ by the optimizer, all infinite when the config disables them.
 One evaluation runs forward kinematics, node placement and visibility, then the fused likelihood
 kernel. The flow term needs where each node was in the previous frame: `x_prev`, the previous
 frame's pose estimate (the flow itself, from the previous frame to this one, is in `features`).
+
+The full cost re-labels the nodes and re-associates edges at every pose, so it is only piecewise
+smooth: a node changing label or a match appearing moves it in steps that a Gauss-Newton model
+cannot predict. `FrameObjective.freeze(x)` is the same cost with the labels and edge assignments of
+x held fixed, a smooth function of the pose with exact gradient and Gauss-Newton Hessian, and
+`fit_frame` is the paper's IRLS local fit: minimise the frozen cost, re-associate at the result,
+repeat while the full cost decreases (section 3.1 with 4.1).
+
+Pixel scales (`sigma`, `search_window_px`) are given for an image `reference_width_px` wide and
+scale with the frame's width, so one configuration behaves alike at 320x240 and 640x480.
 """
 
 from __future__ import annotations
@@ -17,18 +27,20 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
+import numba
 import numpy as np
 
 from tracker.body_model import BodyModel
-from tracker.camera import Camera, cam_to_world
+from tracker.camera import Camera
 from tracker.errors import InputError
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.kinematics import Pose
-from tracker.likelihood import NodeState, ObservationLikelihood, ObservationParams, flow_targets, node_state
+from tracker.likelihood import Associations, NodeState, ObservationLikelihood, ObservationParams, flow_targets
 from tracker.priors import PriorTerm, stabiliser_prior
+from tracker.optimizer import OptimizeResult, Status, free_covariance, minimize
 from tracker.robust import POTENTIALS, make_potential
-from tracker.visibility import view_nodes
+from tracker.visibility import visibility
 
 
 def _setting(default, doc: str, *, min=None, max=None, choices=None):
@@ -40,11 +52,13 @@ class ObjectiveConfig:
     """Everything that defines a frame objective (a variant's [objective] table)."""
 
     potential: str = _setting("lorentzian", "robust potential of the observation term", choices=tuple(POTENTIALS))
-    sigma: float = _setting(4.0, "inlier scale of the potential, pixels", min=1e-3)
+    sigma: float = _setting(4.0, "inlier scale of the potential, pixels at reference_width_px", min=1e-3)
     nu: float = _setting(1.0, "outlier weight nu (back-facing cost; rho'(0) = nu / sigma^2)", min=1e-9)
     k_occ: float = _setting(1.2, "occluded-node cost, in units of nu (> 1)", min=1.0)
-    search_window_px: int = _setting(15, "half-length of the edge search along contour normals, pixels",
-                                     min=1, max=100)
+    search_window_px: int = _setting(15, "half-length of the edge search along contour normals, pixels at "
+                                     "reference_width_px", min=1, max=100)
+    reference_width_px: int = _setting(640, "image width at which sigma and search_window_px are given; they "
+                                       "scale with the frame's width (0: use them as they are)", min=0)
     k_motion: float = _setting(0.3, "edge weight W = 1 - k S_p (motion-boundary emphasis)", min=0.0, max=1.0)
     edge_threshold: float = _setting(0.3, "minimum edge energy of a match", min=0.0, max=1.0)
     orientation_tol_deg: float = _setting(45.0, "largest angle between a match's gradient and the contour normal",
@@ -69,10 +83,47 @@ class ObjectiveConfig:
             if (lo is not None and not value >= lo) or (hi is not None and not value <= hi):
                 raise InputError("objective config", f.name, f"a value in [{lo}, {hi}], got {value!r}")
 
-    def observation_params(self) -> ObservationParams:
-        return ObservationParams(make_potential(self.potential, self.sigma, self.nu), self.k_occ,
-                                 self.search_window_px, self.k_motion, self.edge_threshold,
+    def observation_params(self, image_width: int | None = None) -> ObservationParams:
+        """The observation settings for frames `image_width` pixels wide (None: unscaled)."""
+        scale = 1.0
+        if image_width is not None and self.reference_width_px > 0:
+            scale = image_width / self.reference_width_px
+        window = max(2, int(round(self.search_window_px * scale)))
+        return ObservationParams(make_potential(self.potential, self.sigma * scale, self.nu), self.k_occ,
+                                 window, self.k_motion, self.edge_threshold,
                                  self.orientation_tol_deg, self.second_order_hessian)
+
+
+@numba.njit(cache=True)
+def _place_nodes(rot, org, R, t, body, local, normal, part_offset, part_rotation,
+                 pos_w, pos_c, nrm_c, occ_centre, occ_rot):
+    """World and camera-frame nodes and camera-frame occluder frames of one pose, in one pass.
+
+    rot, org: (B, 3, 3), (B, 3) world body frames; R, t: world->camera. Writes pos_w (N, 3) world,
+    pos_c, nrm_c (N, 3) camera frame, occ_centre (B, 3) and occ_rot (B, 3, 3) camera-from-part.
+    """
+    nb = rot.shape[0]
+    Rb = np.empty((nb, 3, 3))
+    ob = np.empty((nb, 3))
+    for b in range(nb):
+        for i in range(3):
+            for j in range(3):
+                Rb[b, i, j] = R[i, 0] * rot[b, 0, j] + R[i, 1] * rot[b, 1, j] + R[i, 2] * rot[b, 2, j]
+            ob[b, i] = R[i, 0] * org[b, 0] + R[i, 1] * org[b, 1] + R[i, 2] * org[b, 2] + t[i]
+        for i in range(3):
+            occ_centre[b, i] = ob[b, i] + Rb[b, i, 0] * part_offset[b, 0] + Rb[b, i, 1] * part_offset[b, 1] \
+                + Rb[b, i, 2] * part_offset[b, 2]
+            for j in range(3):
+                occ_rot[b, i, j] = Rb[b, i, 0] * part_rotation[b, 0, j] + Rb[b, i, 1] * part_rotation[b, 1, j] \
+                    + Rb[b, i, 2] * part_rotation[b, 2, j]
+    for n in range(body.shape[0]):
+        b = body[n]
+        x, y, z = local[n, 0], local[n, 1], local[n, 2]
+        nx, ny, nz = normal[n, 0], normal[n, 1], normal[n, 2]
+        for i in range(3):
+            pos_w[n, i] = org[b, i] + rot[b, i, 0] * x + rot[b, i, 1] * y + rot[b, i, 2] * z
+            pos_c[n, i] = ob[b, i] + Rb[b, i, 0] * x + Rb[b, i, 1] * y + Rb[b, i, 2] * z
+            nrm_c[n, i] = Rb[b, i, 0] * nx + Rb[b, i, 1] * ny + Rb[b, i, 2] * nz
 
 
 class FrameObjective:
@@ -81,7 +132,8 @@ class FrameObjective:
     model: the subject's BodyModel; camera: the sequence camera; features: this frame's
     FrameFeatures; x_prev: (D,) previous frame's pose estimate (flow anchors), or None (first frame,
     or no flow); config: ObjectiveConfig; priors: extra PriorTerms (each with dim == model.ndof).
-    Attributes: dim, lower, upper ((D,), +-inf where unbounded), n_evals (cost evaluations so far).
+    Attributes: dim, lower, upper ((D,), +-inf where unbounded), n_evals (cost evaluations so far,
+    including those of frozen views).
     """
 
     def __init__(self, model: BodyModel, camera: Camera, features: FrameFeatures, x_prev: np.ndarray | None = None,
@@ -101,19 +153,37 @@ class FrameObjective:
             self.priors += (stabiliser_prior(model.spec, sigma=config.stabiliser_sigma, weight=config.stabiliser_weight),)
         self.interpenetration = (InterpenetrationTerm(model, weight=config.interpenetration_weight)
                                  if config.use_interpenetration else None)
+        self._R = np.ascontiguousarray(camera.R, dtype=np.float64)
+        self._t = np.ascontiguousarray(camera.t, dtype=np.float64)
+        self._semi_axes = np.ascontiguousarray(model.shape.values[:, :3])
+        self._part_rotation = np.ascontiguousarray(model.part_rotation, dtype=np.float64)
+        self._part_offset = np.ascontiguousarray(model.part_offset, dtype=np.float64)
         flow = None
         if config.use_flow and features.has_flow and x_prev is not None:
             prev = self._state(np.asarray(x_prev, dtype=float))[0]
             flow = flow_targets(camera, features, prev.positions, prev.labels)
-        self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor, config.observation_params(), flow)
+        self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,
+                                                config.observation_params(features.image_size[0]), flow)
         self.n_evals = 0
 
-    def _state(self, x: np.ndarray) -> tuple[NodeState, Pose, np.ndarray]:
-        """(NodeState in the camera frame, Pose, world node positions (N, 3)) at joint vector x."""
-        pose = self.model.forward(x)
-        view = view_nodes(self.model, pose, self.camera, self.config.contour_cos)
-        pos_w = cam_to_world(self.camera.T_cam_world, view.positions_cam)
-        return node_state(view, pose, self.model.node_body, self.camera), pose, pos_w
+    def _state(self, x: np.ndarray, labels: np.ndarray | None = None) -> tuple[NodeState, Pose, np.ndarray]:
+        """(NodeState in the camera frame, Pose, world node positions (N, 3)) at joint vector x.
+
+        With `labels` (N,) given, visibility is not recomputed and the state carries those labels.
+        """
+        m = self.model
+        pose = m.forward(x)
+        n, nb = m.nnodes, len(m.body_names)
+        pos_w, pos_c, nrm_c = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        occ_c, occ_r = np.empty((nb, 3)), np.empty((nb, 3, 3))
+        _place_nodes(pose.rotations, pose.origins, self._R, self._t, m.node_body, m.node_local,
+                     m.node_local_normal, self._part_offset, self._part_rotation, pos_w, pos_c, nrm_c, occ_c, occ_r)
+        if labels is None:
+            labels = visibility(pos_c, nrm_c, m.node_body, m.node_neighbours, occ_c, occ_r, self._semi_axes,
+                                self.config.contour_cos)
+        state = NodeState(pos_c, nrm_c, m.node_body, labels, pose.axes @ self._R.T, pose.anchors @ self._R.T + self._t,
+                          pose.is_hinge)
+        return state, pose, pos_w
 
     def _check(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -121,23 +191,137 @@ class FrameObjective:
             raise ValueError(f"x must have shape ({self.dim},), got {x.shape}")
         return x
 
+    def _priors_cost(self, x: np.ndarray, pose: Pose, pos_w: np.ndarray) -> float:
+        f = sum(p.cost(x) for p in self.priors)
+        if self.interpenetration is not None:
+            f += self.interpenetration.cost_pose(pose, pos_w)
+        return float(f)
+
+    def _add_priors(self, x, pose, pos_w, f, g, H):
+        for p in self.priors:
+            fp, gp, Hp = p.evaluate(x)
+            f, g, H = f + fp, g + gp, H + Hp
+        if self.interpenetration is not None:
+            fp, gp, Hp = self.interpenetration.evaluate_pose(pose, pos_w)
+            f, g, H = f + fp, g + gp, H + Hp
+        return float(f), g, H
+
     def cost(self, x: np.ndarray) -> float:
         x = self._check(x)
         self.n_evals += 1
         state, pose, pos_w = self._state(x)
-        f = self.likelihood.cost(state)
-        if self.interpenetration is not None:
-            f += self.interpenetration.cost_pose(pose, pos_w)
-        return float(f + sum(p.cost(x) for p in self.priors))
+        return float(self.likelihood.cost(state)) + self._priors_cost(x, pose, pos_w)
 
     def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         x = self._check(x)
         self.n_evals += 1
         state, pose, pos_w = self._state(x)
         f, g, H = self.likelihood.cost_grad_hess(state)
-        terms = [p.evaluate(x) for p in self.priors]
-        if self.interpenetration is not None:
-            terms.append(self.interpenetration.evaluate_pose(pose, pos_w))
-        for fp, gp, Hp in terms:
-            f, g, H = f + fp, g + gp, H + Hp
-        return float(f), g, H
+        return self._add_priors(x, pose, pos_w, f, g, H)
+
+    def freeze(self, x: np.ndarray) -> "FrozenFrameObjective":
+        """This objective with the node labels and edge assignments of pose x held fixed."""
+        x = self._check(x)
+        state = self._state(x)[0]
+        return FrozenFrameObjective(self, x, state.labels, self.likelihood.associate(state))
+
+
+class FrozenFrameObjective:
+    """A FrameObjective with labels (N,) and Associations fixed at the anchor pose `x_anchor` (D,).
+
+    Objective protocol (dim, lower, upper, cost, cost_grad_hess), smooth in x: visibility and the
+    edge search are not re-run, so an evaluation is forward kinematics, node placement and the
+    likelihood kernel. At x_anchor it equals the full objective.
+    """
+
+    def __init__(self, parent: FrameObjective, x_anchor: np.ndarray, labels: np.ndarray, assoc: Associations):
+        self.parent, self.x_anchor, self.labels, self.assoc = parent, x_anchor.copy(), labels, assoc
+        self.dim, self.lower, self.upper = parent.dim, parent.lower, parent.upper
+        self._at_anchor: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    def _run(self, x: np.ndarray, derivs: bool):
+        p = self.parent
+        x = p._check(x)
+        p.n_evals += 1
+        state, pose, pos_w = p._state(x, self.labels)
+        if not derivs:
+            return float(p.likelihood.evaluate(state, self.assoc, derivs=False)) + p._priors_cost(x, pose, pos_w)
+        f, g, H = p.likelihood.evaluate(state, self.assoc)
+        return p._add_priors(x, pose, pos_w, f, g, H)
+
+    def cost(self, x: np.ndarray) -> float:
+        if self._at_anchor is not None and np.array_equal(x, self.x_anchor):
+            return self._at_anchor[0]
+        return self._run(x, False)
+
+    def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        # The anchor's evaluation is kept: every IRLS round starts its optimizer run there.
+        if self._at_anchor is not None and np.array_equal(x, self.x_anchor):
+            f, g, H = self._at_anchor
+            return f, g.copy(), H.copy()
+        out = self._run(x, True)
+        if np.array_equal(x, self.x_anchor):
+            self._at_anchor = (out[0], out[1].copy(), out[2].copy())
+        return out
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Schedule of the IRLS fit (fit_frame).
+
+    max_rounds: re-associations at most. round_iter: optimizer iterations per round (each round
+    minimises a smooth frozen cost, so a few Gauss-Newton steps suffice). ftol: a round stops when
+    an accepted step lowers the cost by less than ftol times the cost. step_tol: radians/metres; a
+    round that moves no DOF by more than this ends the fit. lam0: initial Marquardt damping (the
+    frozen cost is close to quadratic near the anchor, so little damping is needed).
+    """
+
+    max_rounds: int = 6
+    round_iter: int = 6
+    ftol: float = 1e-4
+    step_tol: float = 1e-3
+    lam0: float = 1e-4
+
+
+def fit_frame(objective: FrameObjective, x0: np.ndarray, *, settings: FitSettings | None = None,
+              max_cost_evals: int | None = None) -> OptimizeResult:
+    """IRLS local fit of a frame objective from x0: minimise the frozen cost (labels and edge
+    assignments of the current pose), re-associate at the result, and repeat while the full cost
+    decreases, at most settings.max_rounds times.
+
+    Returns an OptimizeResult whose cost, gradient, Hessian and covariance are those of the full
+    objective at x (the frozen view anchored there); iterations and cost_evals add up all rounds
+    (cost_evals counts every evaluation, the re-associations included); status is that of the
+    last round's optimizer run.
+    """
+    s = settings or FitSettings()
+    budget = np.inf if max_cost_evals is None else int(max_cost_evals)
+    x = np.clip(np.asarray(x0, dtype=float), objective.lower, objective.upper)
+    frozen = objective.freeze(x)
+    start = objective.n_evals
+    f, g, H = frozen.cost_grad_hess(x)
+    iterations, status = 0, Status.MAX_ITERATIONS
+    for _ in range(s.max_rounds):
+        left = budget - (objective.n_evals - start)
+        if left < 2:
+            status = Status.MAX_EVALS
+            break
+        # One evaluation of the budget stays reserved for the re-association at the round's end.
+        res = minimize(frozen, x, max_iter=s.round_iter, ftol=s.ftol, lam0=s.lam0,
+                       max_cost_evals=None if np.isinf(left) else int(left) - 1)
+        iterations += res.iterations
+        status = res.status
+        if res.status is Status.NOT_FINITE or not res.cost < f:
+            break
+        moved = float(np.max(np.abs(res.x - x)))
+        candidate = objective.freeze(res.x)
+        f_new, g_new, H_new = candidate.cost_grad_hess(res.x)
+        if not f_new < f:
+            break  # the re-associated cost did not go down: keep the last pose
+        x, frozen, f, g, H = res.x, candidate, f_new, g_new, H_new
+        if moved <= s.step_tol:
+            break
+    lo, hi = objective.lower, objective.upper
+    active = (lo == hi) | ((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0))
+    return OptimizeResult(x, float(f), g, H, free_covariance(H, active), active, iterations,
+                          objective.n_evals - start, status)

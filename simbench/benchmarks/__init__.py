@@ -18,6 +18,7 @@ import importlib
 from types import ModuleType
 
 TARGETS: dict[str, str] = {
+    "accuracy": "simbench.benchmarks.accuracy",
     "fit": "simbench.benchmarks.fit",
     "generate": "simbench.benchmarks.generate",
     "track": "simbench.benchmarks.track",

@@ -2,7 +2,9 @@
 
 For body34 (~1000 nodes) and arm8 on a 640x480 frame: median time of per-frame feature extraction,
 one cost evaluation, one cost + gradient + Gauss-Newton Hessian (the fused kernel alone and the
-whole frame objective with forward kinematics and visibility), and one full local optimisation;
+whole frame objective with forward kinematics and visibility, and its frozen-association view),
+and one local fit (the IRLS fit_frame, and plain minimize on the full cost for comparison) from
+starts 0.03 rad off the true pose;
 plus the same observation derivatives through a plain numpy path (`reference_observation`, kept
 here only as the benchmark's and the tests' yardstick) and the numpy/numba ratio.
 """
@@ -25,7 +27,7 @@ from tracker.body_model import BodyModel
 from tracker.features import FeatureExtractor
 from tracker.likelihood import NodeState, ObservationLikelihood
 from tracker.likelihood_kernel import MAX_MATCHES
-from tracker.objective import FrameObjective, ObjectiveConfig
+from tracker.objective import FrameObjective, ObjectiveConfig, fit_frame
 from tracker.optimizer import minimize
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
@@ -46,7 +48,8 @@ def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor: np.ndarray):
     """(f, g, H) of `lik` at `state` computed the plain way: dense per-node Jacobians (N, 2, D), a
-    vectorised edge search, and explicit J^T W J sums. Same definition as the fused kernel."""
+    vectorised edge search with the probabilistic fusion of each line's matches, and explicit
+    J^T W J sums. Same definition as the fused kernel."""
     K, prm, F = lik.camera.K, lik.params, lik.features
     pot = prm.potential
     P, labels = state.positions, state.labels
@@ -97,14 +100,20 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
             continue
         measured[i] = True
         W = 1.0 - prm.k_motion * _bilinear(F.motion_potential.astype(np.float64), mx[row, sel], my[row, sel])
-        r = nimg[row, 0] * (uv[i, 0] - mx[row, sel]) + nimg[row, 1] * (uv[i, 1] - my[row, sel])
-        s = W * r * r
-        d1 = pot.drho(s)
-        wh = W * (pot.second_order_weight(s) if prm.second_order_hessian else d1)
+        # Probabilistic assignment: p ~ W exp(-t^2 / 2 sigma^2) over the offsets t along the line.
+        p = W * np.exp(-0.5 * toff[row, sel] ** 2 / pot.sigma**2)
+        if p.sum() > 0:
+            t_bar, w_bar = np.sum(p * toff[row, sel]) / p.sum(), np.sum(p * W) / p.sum()
+        else:
+            t_bar, w_bar = toff[row, sel[0]], W[0]
+        r = -t_bar  # the fused target is u + t_bar n: the residual along n is n . (u - target)
+        s = w_bar * r * r
+        d1 = float(pot.drho(s))
+        wh = w_bar * (float(pot.second_order_weight(s)) if prm.second_order_hessian else d1)
         Jr = nimg[row] @ J[i]
-        cost += 0.5 * pot.rho(s).sum()
-        g += np.sum(d1 * W * r) * Jr
-        H += wh.sum() * np.outer(Jr, Jr)
+        cost += 0.5 * float(pot.rho(s))
+        g += d1 * w_bar * r * Jr
+        H += wh * np.outer(Jr, Jr)
 
     # Flow residuals of visible interior nodes.
     if lik.flow is not None:
@@ -180,18 +189,30 @@ def _measure(scene_name: str, expected_body: str, repeats: int, tmp: Path) -> li
     t_numpy = _median_s(lambda: reference_observation(lik, state, model.tree.ancestor), repeats, 5)
     t_cost = _median_s(lambda: obj.cost(x), repeats, 50)
     t_cgh = _median_s(lambda: obj.cost_grad_hess(x), repeats, 50)
-    rng = np.random.default_rng(0)
+    frozen = obj.freeze(x)
     lim = np.isfinite(model.lower)
-    x0 = x.copy()
-    x0[lim] = np.clip(x[lim] + rng.normal(0.0, 0.03, lim.sum()), model.lower[lim], model.upper[lim])
-    results = []
+    x_near = x.copy()  # not the anchor itself, whose evaluation the frozen view keeps
+    x_near[lim] = np.clip(x[lim] + 1e-3, model.lower[lim], model.upper[lim])
+    t_frozen = _median_s(lambda: frozen.cost_grad_hess(x_near), repeats, 50)
+    t_freeze = _median_s(lambda: obj.freeze(x), repeats, 50)
+    rng = np.random.default_rng(0)
+    starts = []
+    for _ in range(max(repeats, 5)):
+        x0 = x.copy()
+        x0[lim] = np.clip(x[lim] + rng.normal(0.0, 0.03, lim.sum()), model.lower[lim], model.upper[lim])
+        starts.append(x0)
 
-    def fit():
-        results.append(minimize(obj, x0, max_iter=30))
+    def timed_fits(fit):
+        out = []
+        for x0 in starts:
+            t0 = time.perf_counter()
+            r = fit(x0)
+            out.append((time.perf_counter() - t0, r.iterations, r.cost_evals))
+        return np.median(np.array(out), axis=0)
 
-    t_fit = _median_s(fit, repeats, 1)
+    t_irls, it_irls, ev_irls = timed_fits(lambda x0: fit_frame(obj, x0))
+    t_live, it_live, ev_live = timed_fits(lambda x0: minimize(obj, x0, max_iter=30))
     labels = np.bincount(state.labels, minlength=len(NodeLabel))
-    iters = int(np.median([r.iterations for r in results]))
     return [
         ("nodes (visible/contour/back/occluded)", f"{model.nnodes} ({'/'.join(map(str, labels))}), {model.ndof} DOFs"),
         ("feature extraction, 640x480 (edges + DIS flow fwd/bwd + checks)", f"{t_feat * 1e3:.1f} ms"),
@@ -200,8 +221,13 @@ def _measure(scene_name: str, expected_body: str, repeats: int, tmp: Path) -> li
         ("same, plain numpy reference", f"{t_numpy * 1e6:.0f} us"),
         ("numpy / numba ratio", f"{t_numpy / t_kernel:.0f}x"),
         ("FrameObjective.cost (FK + nodes + visibility + kernel + priors)", f"{t_cost * 1e6:.0f} us"),
-        ("FrameObjective.cost_grad_hess", f"{t_cgh * 1e6:.0f} us"),
-        (f"local optimisation (minimize, {iters} iterations median)", f"{t_fit * 1e3:.1f} ms"),
+        ("FrameObjective.cost_grad_hess (full: re-labels and re-associates)", f"{t_cgh * 1e6:.0f} us"),
+        ("FrozenFrameObjective.cost_grad_hess (labels and edge assignments held)", f"{t_frozen * 1e6:.0f} us"),
+        ("FrameObjective.freeze (full state + association)", f"{t_freeze * 1e6:.0f} us"),
+        ("local fit, IRLS fit_frame (iterations / evaluations, medians)",
+         f"{t_irls * 1e3:.1f} ms ({it_irls:.0f} / {ev_irls:.0f})"),
+        ("local fit, plain minimize on the full cost, max 30 iterations (iterations / evaluations)",
+         f"{t_live * 1e3:.1f} ms ({it_live:.0f} / {ev_live:.0f})"),
     ]
 
 

@@ -1,0 +1,37 @@
+"""Single-frame fits on rendered frames: from a perturbed ground-truth pose the IRLS fit descends
+to a lower image cost and a lower 3D joint error (generated ci-arm and ci-body, first frames only)."""
+
+import numpy as np
+import pytest
+
+from simbench.benchmarks.fit import fit_trials, generate_frames
+
+pytestmark = [pytest.mark.slow, pytest.mark.render]
+
+FRAMES = (1, 3)
+DRAWS = 8
+
+
+@pytest.fixture(scope="session")
+def sequences(tmp_path_factory):
+    root = tmp_path_factory.mktemp("frame_fit")
+    return {name: generate_frames(name, root / name, max(FRAMES) + 1, seed=1) for name in ("ci-arm", "ci-body")}
+
+
+def test_body_fit_descends_in_cost_and_3d_error(sequences):
+    r = fit_trials(sequences["ci-body"], FRAMES, DRAWS, np.random.default_rng(11))
+    # Measured (results/frame_fit.md): about 0.95 of the draws descend, 111 -> ~25 mm median.
+    assert r.descended.mean() >= 0.8
+    assert np.all(r.cost_end <= r.cost_start)
+    assert np.median(r.err3d_end) < 0.5 * np.median(r.err3d_start)
+    assert np.median(r.err2d_end) < 0.3 * np.median(r.err2d_start)
+
+
+def test_arm_fit_descends_in_the_image_and_mostly_in_3d(sequences):
+    """The arm's perturbations are largely motions in depth, which one view barely observes: the
+    fit always descends in cost and in the image, and in 3D for at least half of the draws."""
+    r = fit_trials(sequences["ci-arm"], FRAMES, DRAWS, np.random.default_rng(12))
+    assert np.all(r.cost_end <= r.cost_start)
+    assert np.mean(r.err2d_end < r.err2d_start) >= 0.8
+    assert np.median(r.err_xy_end) < np.median(r.err_xy_start)
+    assert r.descended.mean() >= 0.5
