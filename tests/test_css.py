@@ -183,3 +183,50 @@ def test_css_kj_finds_the_depth_flipped_mode_that_narrow_sampling_misses():
     assert len(depth_sign(plain)) == 1
     assert depth_sign(kj) == {True, False}
     np.testing.assert_allclose(kj.costs, 0.0, atol=1e-6)
+
+
+def test_frame_zero_reports_the_initialization_for_optimizing_trackers():
+    problem = double_well(2)
+    init = problem.initial_state()
+    for tracker in (CSSTracker(problem, CSSConfig(samples=10), STILL, BUDGET, np.random.default_rng(0)),
+                    SingleTracker(problem, SingleConfig(), STILL, BUDGET, np.random.default_rng(0))):
+        first = tracker.step(0)
+        np.testing.assert_array_equal(first.estimate_x, init.x)
+        assert tracker.stats[0].cost_evals == 1 and tracker.stats[0].samples <= 1
+
+
+def quartic_wells(num_frames=3):
+    """Four equal minima at (+-1, +-1): a proposal wide enough reaches all, most seeds repeat one."""
+    res = lambda x: np.array([x[0] ** 2 - 1.0, x[1] ** 2 - 1.0])
+    joints = lambda x: np.array([[x[0], x[1], 3.0]])
+    return ToyProblem(res, joints, [1.0, 1.0], np.diag([1 / 8, 1 / 8]), [-3, -3], [3, 3], num_frames)
+
+
+def test_probe_finds_the_same_modes_with_fewer_evaluations():
+    def run(probe):
+        problem = quartic_wells()
+        # Heavy initial damping and no tolerance: each full fit crawls towards its cap, as on the image cost.
+        problem.optimize = lambda obj, x0, cap: minimize(obj, x0, max_cost_evals=cap, gtol=1e-14, xtol=0, ftol=0, lam0=1e3)
+        tracker = CSSTracker(problem, CSSConfig(samples=30, scale=14.0, probe_evals=probe),
+                             STILL, BudgetConfig(2000, 40), np.random.default_rng(4))
+        res = tracker.run()
+        return res.frames[-1], sum(s.cost_evals for s in res.stats[1:])
+    full, full_evals = run(0)
+    probed, probed_evals = run(4)
+    corners = lambda f: {tuple(np.sign(m).astype(int)) for m in f.modes.means}
+    assert corners(probed) == corners(full)
+    assert len(corners(full)) >= 3
+    np.testing.assert_allclose(np.abs(probed.modes.means), 1.0, atol=1e-3)
+    assert probed_evals < 0.8 * full_evals
+
+
+def test_prior_density_weights_prefer_the_mode_the_track_came_from():
+    # Two equal-cost minima: with eq. 4 weighting the one under the temporal prior (x0 = +1) wins.
+    def last(prior_density):
+        cfg = CSSConfig(samples=20, max_modes=4, scale=14.0, prior_density_weights=prior_density)
+        return CSSTracker(double_well(3), cfg, STILL, BUDGET, np.random.default_rng(0)).run().frames[-1]
+    weighted = last(True)
+    assert weighted.modes.size == 2
+    right = int(np.argmax(weighted.modes.means[:, 0]))
+    assert weighted.modes.weights[right] > 0.99
+    assert weighted.estimate_x[0] > 0.99

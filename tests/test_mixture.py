@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from tracker.mixture import (GaussianMixture, bhattacharyya_distance, distinct_indices, match_to_prior, prune,
+from tracker.mixture import (GaussianMixture, bhattacharyya_distance, distinct_indices, log_density, match_to_prior,
+                             prune,
                              regularize_covariance, reweight_by_prior, weights_from_costs)
 from tracker.sampling import ProposalKind, draw_proposals, regular_offsets, spherical_radius
 
@@ -114,3 +115,15 @@ def test_proposals_respect_joint_limits_and_weights():
     # Heavy tails: more mass far out than the Gaussian with the same scale matrix.
     far = lambda d: np.mean(np.abs(d.samples[d.component == 0, 0]) > 4 * np.sqrt(8.0))
     assert far(heavy) > far(gauss) + 0.01
+
+
+def test_log_density_is_the_mixture_density():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(3, 3))
+    mix = GaussianMixture(np.array([[0.0, 1.0, 2.0], [1.0, -1.0, 0.5]]),
+                          np.stack([a @ a.T + 0.1 * np.eye(3), np.diag([0.5, 2.0, 1.0])]), np.array([0.3, 0.7]))
+    x = rng.normal(size=(5, 3))
+    ref = sum(w * stats.multivariate_normal(m, c).pdf(x) for m, c, w in zip(mix.means, mix.covs, mix.weights))
+    np.testing.assert_allclose(log_density(mix, x), np.log(ref), rtol=1e-10)
+    # Far from every mode the log stays finite (no underflow to -inf).
+    assert np.isfinite(log_density(mix, np.full((1, 3), 60.0)))[0]

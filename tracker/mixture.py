@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,21 @@ def match_to_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_factor:
     return match
 
 
+def log_density(mixture: GaussianMixture, x: np.ndarray) -> np.ndarray:
+    """log sum_i pi_i N(x_n; mu_i, Sigma_i) at the points x (N, D): (N,). Covariances must be positive definite."""
+    x = np.atleast_2d(np.asarray(x, float))
+    d = mixture.dim
+    terms = np.empty((x.shape[0], mixture.size))
+    for i in range(mixture.size):
+        chol = np.linalg.cholesky(mixture.covs[i])
+        y = np.linalg.solve(chol, (x - mixture.means[i]).T)
+        logdet = 2.0 * np.sum(np.log(np.diag(chol)))
+        with np.errstate(divide="ignore"):
+            terms[:, i] = np.log(mixture.weights[i]) - 0.5 * (np.sum(y * y, axis=0) + logdet + d * np.log(2 * np.pi))
+    m = np.max(terms, axis=1, keepdims=True)
+    return (m + np.log(np.sum(np.exp(terms - m), axis=1, keepdims=True)))[:, 0]
+
+
 def reweight_by_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_factor: float
                       ) -> tuple[GaussianMixture, np.ndarray]:
     """Figure 6 steps 5-6: pi_j <- pi_j * pi_prior[match(j)], renormalised. Returns (mixture, match)."""
@@ -173,7 +189,9 @@ def regularize_covariance(cov: np.ndarray, floor: np.ndarray, ceiling: np.ndarra
     cov = 0.5 * (cov + cov.T)
     scale = np.asarray(ceiling, float)
     c = cov / np.outer(scale, scale)
-    lam, vec = np.linalg.eigh(c)
+    # LAPACK's plain QR driver: numpy's eigh goes through a threaded path that costs 1-15 ms on a
+    # busy machine for D = 30, against 0.1 ms here, and every mode of every frame passes through.
+    lam, vec = scipy.linalg.eigh(c, driver="ev", check_finite=False)
     lam = np.clip(lam, 0.0, 1.0)
     c = (vec * lam) @ vec.T
     return c * np.outer(scale, scale) + np.diag(np.asarray(floor, float) ** 2)

@@ -100,18 +100,26 @@ class ImageTrackingProblem:
     `reference` state. Features are computed once per frame and cached for the next frame's flow, so
     frames are expected in order. It reads only what tracker.sequence_input exposes (never gt.npz).
 
+    Local optimization is tracker.objective.fit_frame, the IRLS fit (frozen labels and edge
+    assignments, re-associated between rounds): the full cost is only piecewise smooth, and
+    Levenberg-Marquardt on it creeps along in tiny steps until its iteration cap, spending several
+    times the evaluations and often ending farther from the true pose.
+
     sequence: the SequenceInput; config: the variant's ObjectiveConfig; rng: the initialization's
-    random stream (its perturbed starts); max_iter: iteration cap of each local optimization.
+    random stream (its perturbed starts); fit: the IRLS schedule of each local optimization.
     """
 
-    def __init__(self, sequence, config, *, rng: np.random.Generator, max_iter: int = 50):
+    def __init__(self, sequence, config, *, rng: np.random.Generator, fit=None):
         # Imported here so the search algorithms (and their toy-problem tests) need no image stack.
         from tracker.body_model import BodyModel
         from tracker.features import FeatureExtractor
         from tracker.initialization import initialize
         from tracker.skeleton import skeleton
 
-        self.sequence, self.config, self.max_iter = sequence, config, max_iter
+        from tracker.objective import FitSettings
+
+        self.sequence, self.config = sequence, config
+        self.fit = fit if fit is not None else FitSettings()
         self.camera = sequence.camera
         spec = skeleton(sequence.body_model)
         self._extractor = FeatureExtractor(image_size=self.camera.image_size)
@@ -150,9 +158,9 @@ class ImageTrackingProblem:
         return FrameObjective(self.model, self.camera, self.features(t), reference, self.config)
 
     def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:
-        from tracker.optimizer import minimize
+        from tracker.objective import fit_frame
 
-        return minimize(objective, x0, max_iter=self.max_iter, max_cost_evals=max_cost_evals)
+        return fit_frame(objective, x0, settings=self.fit, max_cost_evals=max_cost_evals)
 
     def joints_cam(self, x: np.ndarray) -> np.ndarray:
         m = self.model

@@ -12,7 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "write metrics.json (default: beside the track).")
     p.add_argument("seq_dir", help="sequence folder made by `simbench generate`")
     p.add_argument("track", help="track.npz written by `simbench track`")
-    p.add_argument("--out", default=None, help="metrics.json path (default: TRACK's folder/metrics.json)")
+    p.add_argument("--json", dest="out", metavar="OUT_JSON", default=None,
+                   help="metrics.json path (default: TRACK's folder/metrics.json)")
     p.set_defaults(func=run)
 
 

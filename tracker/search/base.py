@@ -3,7 +3,8 @@
 A tracker owns a TrackingProblem, its algorithm settings, the dynamics, a budget and a numpy
 Generator. `step(t)` processes frame t (frames in order, starting at 0) and returns a FrameEstimate;
 the frame's objective is built around the previous point estimate (the reference for motion cues
-such as optical flow). `run()` steps through the whole sequence. Each step records a frozen
+such as optical flow). Frame 0 is the initialization's own frame: the optimizing trackers report
+the initial distribution there (see `_first_frame`) and search from frame 1 on. `run()` steps through the whole sequence. Each step records a frozen
 StepStats (modes, samples, distinct minima, cost evaluations, wall time) in `stats`: statistics are
 data, never printed.
 
@@ -138,7 +139,8 @@ class Tracker(ABC):
             raise ValueError(f"frames must be stepped in order: expected {self._next_t}, got {t}")
         self._evals = 0
         start = time.perf_counter()
-        out = self._search(t, self.problem.objective(t, self._reference))
+        objective = self.problem.objective(t, self._reference)
+        out = self._first_frame(objective) if t == 0 else self._search(t, objective)
         elapsed = time.perf_counter() - start
         self.stats.append(StepStats(t, out.estimate.modes.size, out.samples, out.distinct_minima,
                                     self._evals, elapsed))
@@ -155,17 +157,29 @@ class Tracker(ABC):
                 progress(self.stats[-1])
         return TrackResult(tuple(frames), tuple(self.stats))
 
+    def _first_frame(self, objective: Objective) -> SearchOutcome:
+        """Frame 0. By default the frame is searched like any other (a particle filter weights its
+        initial cloud by frame 0's likelihood, as a Bayes filter does). The optimizing trackers
+        override it to report the initialization itself: that is already the local optimum of frame
+        0's joint clicks and image contour, and searching frame 0's image cost again without the
+        clicks only throws the clicks' evidence away."""
+        return self._search(0, objective)
+
     @abstractmethod
     def _search(self, t: int, objective: Objective) -> SearchOutcome:
-        """The algorithm's work for frame t (evaluations go through `_optimize` and `_costs`)."""
+        """The algorithm's work for frame t > 0 (evaluations go through `_optimize` and `_costs`)."""
 
     # --- budgeted access to the problem ----------------------------------------------------------
     @property
     def remaining_evals(self) -> int:
         return self.budget.evals_per_frame - self._evals
 
-    def _optimize(self, objective: Objective, x0: np.ndarray) -> LocalOptimum:
-        cap = max(1, min(self.budget.evals_per_optimization, self.remaining_evals))
+    def _optimize(self, objective: Objective, x0: np.ndarray, max_evals: int | None = None) -> LocalOptimum:
+        """One budgeted local optimization from x0; `max_evals` lowers the per-optimization cap."""
+        cap = min(self.budget.evals_per_optimization, self.remaining_evals)
+        if max_evals is not None:
+            cap = min(cap, max_evals)
+        cap = max(1, cap)
         res = self.problem.optimize(objective, x0, cap)
         self._evals += int(res.cost_evals)
         return res

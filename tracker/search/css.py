@@ -8,7 +8,12 @@ p(x_{t-1}) = sum_i pi_i N(mu_i, Sigma_i):
   1-2. draw N seeds from a proposal built on that prior (the subclass's choice; for CSS
      N(mu_i, s Sigma_i) with component i chosen with probability pi_i), projected onto the limits,
      and optimize each with the constrained optimizer to a mode mu_j with Sigma_j = T H(mu_j)^-1;
-     seeds converging to a minimum already found are merged into it;
+     seeds converging to a minimum already found are merged into it. With `probe_evals` > 0 each
+     seed is optimized in two legs: after a short probe, a seed already inside a found minimum's
+     merge tolerance is merged at once, and one whose cost is so far above the best that its
+     posterior weight would be below exp(-prune_log_weight) is dropped; only the rest are
+     optimized to convergence. Most seeds of a frame fall into a few basins, so this saves most of
+     the evaluations without changing which modes are found;
   3. weight the distinct modes by their posterior, pi_j ∝ exp(-cost_j / T);
   4. prune to the K best;
   5. match each survivor to its closest prior mode (Bhattacharyya) and multiply the weights;
@@ -27,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracker.mixture import (GaussianMixture, distinct_indices, regularize_covariance, reweight_by_prior,
-                             weights_from_costs)
+from tracker.mixture import (GaussianMixture, distinct_indices, log_density, log_weights_normalize,
+                             regularize_covariance, reweight_by_prior, same_mode)
 from tracker.problem import Objective, TrackingProblem
 from tracker.sampling import ProposalKind, draw_proposals, project_to_bounds
 from tracker.search import kinematic_jumps
@@ -53,6 +58,13 @@ class MixtureSearchConfig:
     cov_max_std_rad: float = setting(0.5, "ceiling on a mode's angular standard deviation", min=1e-9)
     cov_max_std_m: float = setting(0.3, "ceiling on a mode's translational standard deviation", min=1e-9)
     optimize_prior_means: bool = setting(False, "also optimize each predicted prior mean as a seed")
+    prior_density_weights: bool = setting(
+        False, "weight modes by exp(-cost / T) times the temporal prior's density at them (eq. 4) instead of "
+        "Figure 6's Bhattacharyya-matched prior weight")
+    probe_evals: int = setting(0, "evaluations of each seed's first optimization leg (0: one leg, no early stop)",
+                               min=0)
+    prune_log_weight: float = setting(12.0, "after the probe, drop a seed whose weight exp(-(cost - best) / T) "
+                                      "is below exp(-this)", min=0.0)
 
 
 @dataclass(frozen=True)
@@ -113,11 +125,28 @@ class MixtureSearchTracker(Tracker):
         """Hook after sampling: may append further optimized modes to xs/costs/covs."""
 
     def _add(self, objective: Objective, seed: np.ndarray, xs: list, costs: list, covs: list) -> None:
-        res = self._optimize(objective, seed)
-        if np.isfinite(res.cost) and np.all(np.isfinite(res.x)):
-            xs.append(np.asarray(res.x, float))
-            costs.append(float(res.cost))
-            covs.append(self._regularize(self.settings.temperature * np.asarray(res.covariance, float)))
+        """Optimize `seed` and append its minimum to the pool (see the module docstring for the probe)."""
+        s = self.settings
+        probe = s.probe_evals
+        res = self._optimize(objective, seed, probe or None)
+        if not _finite(res):
+            return
+        if probe:
+            if costs and res.cost > min(costs) + s.temperature * s.prune_log_weight:
+                return
+            if any(same_mode(res.x, x, self._tol) for x in xs):
+                return
+            if res.cost_evals >= probe and self.remaining_evals > 0:
+                rest = self._optimize(objective, res.x, self.budget.evals_per_optimization - int(res.cost_evals))
+                if _finite(rest) and rest.cost <= res.cost:
+                    res = rest
+        xs.append(np.asarray(res.x, float))
+        costs.append(float(res.cost))
+        covs.append(self._regularize(self.settings.temperature * np.asarray(res.covariance, float)))
+
+    def _first_frame(self, objective: Objective) -> SearchOutcome:
+        costs = self._costs(objective, self.mixture.means)
+        return SearchOutcome(self._estimate(0, self.mixture, costs), 0, self.mixture.size)
 
     def _search(self, t: int, objective: Objective) -> SearchOutcome:
         s = self.settings
@@ -146,10 +175,15 @@ class MixtureSearchTracker(Tracker):
             return SearchOutcome(self._estimate(t, prior, new_costs), tried, 0)
 
         x_arr, c_arr, s_arr = np.array(xs)[keep], np.array(costs)[keep], np.array(covs)[keep]
-        unpruned = GaussianMixture(x_arr, s_arr, weights_from_costs(c_arr, s.temperature))
+        logw = -c_arr / s.temperature
+        if s.prior_density_weights and t > 0:
+            logw = logw + log_density(prior, x_arr)
+        unpruned = GaussianMixture(x_arr, s_arr, log_weights_normalize(logw))
         top = unpruned.order()[:s.max_modes]
         pruned = unpruned.take(top)
         reweighted, match = reweight_by_prior(pruned, prior, mean_factor=s.bhattacharyya_mean_factor)
+        if s.prior_density_weights:
+            reweighted = GaussianMixture(reweighted.means, reweighted.covs, pruned.weights)
         order = reweighted.order()
         final = reweighted.take(order)
         previous = self.mixture.means
@@ -157,6 +191,10 @@ class MixtureSearchTracker(Tracker):
                            else final.means - previous[match[order]])
         self.mixture = final
         return SearchOutcome(self._estimate(t, final, c_arr[top][order]), tried, int(keep.size))
+
+
+def _finite(res) -> bool:
+    return bool(np.isfinite(res.cost) and np.all(np.isfinite(res.x)))
 
 
 class CSSTracker(MixtureSearchTracker):

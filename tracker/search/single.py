@@ -42,8 +42,13 @@ class SingleTracker(Tracker):
         self.x = np.asarray(problem.initial_state().x, float)
         self.velocity = np.zeros(problem.dim)
 
+    def _first_frame(self, objective: Objective) -> SearchOutcome:
+        cost = self._costs(objective, self.x[None])
+        cov = regularize_covariance(np.asarray(self.problem.initial_state().cov, float), self._floor, self._ceiling)
+        return SearchOutcome(self._estimate(0, GaussianMixture.single(self.x, cov), cost), 1, 1)
+
     def _search(self, t: int, objective: Objective) -> SearchOutcome:
-        x0 = self.dynamics.predict_means(self.x[None], self.velocity[None])[0] if t else self.x
+        x0 = self.dynamics.predict_means(self.x[None], self.velocity[None])[0]
         res = self._optimize(objective, project_to_bounds(x0, self._lower, self._upper))
         x = np.asarray(res.x, float)
         if not (np.isfinite(res.cost) and np.all(np.isfinite(x))):
@@ -54,7 +59,7 @@ class SingleTracker(Tracker):
         raw = np.asarray(res.covariance, float)
         raw = self.settings.temperature * raw if np.all(np.isfinite(raw)) else np.zeros((x.size, x.size))
         cov = regularize_covariance(raw, self._floor, self._ceiling)
-        self.velocity = x - self.x if t else np.zeros_like(x)
+        self.velocity = x - self.x
         self.x = x
         modes = GaussianMixture.single(x, cov)
         return SearchOutcome(self._estimate(t, modes, np.array([cost])), 1, 1)
