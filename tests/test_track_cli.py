@@ -104,10 +104,9 @@ def test_track_cli_writes_a_valid_track_and_is_deterministic(ci_arm, tmp_path):
     np.testing.assert_allclose(np.nansum(a["modes_w"], axis=1), 1.0)
     assert np.all(a["cost_evals"] <= 150) and np.all(a["frame_time_s"] > 0)
     assert _json.loads(str(a["config"]))["budget"]["evals_per_frame"] == 150
-    # Same seed, same track: the random draws are identical; what remains is floating-point round-off
-    # in the numerical stack (BLAS/OpenCV, ~1e-9 m), far below anything a different draw would change.
+    # Same seed, same track, bit for bit (features avoid alignment-dependent SIMD rounding).
     for key in ("joints_cam", "modes_x", "modes_w", "cost"):
-        np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(a[key], b[key])
     # Joints in front of the camera, and the track stays near the subject (not lost at infinity).
     assert np.all(a["joints_cam"][..., 2] > 0.5) and np.all(np.abs(a["joints_cam"]) < 10)
 

@@ -164,9 +164,13 @@ class FeatureExtractor:
         # Sobel scaled by 1/8: a derivative estimate in grey levels per pixel.
         gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
         gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-        edge = cv2.magnitude(gx, gy)
-        win = (c.contrast_window_px, c.contrast_window_px)
-        _normalise_energy(edge, cv2.blur(cv2.multiply(edge, edge), win), np.float32(c.contrast_floor),
+        # Not cv2.magnitude: its SIMD path rounds differently on differently aligned buffers.
+        edge = np.sqrt(gx * gx + gy * gy)
+        # A separable box filter sums each window directly; cv2.blur's running sums restart per
+        # thread stripe, so its result would change in the last bit from run to run.
+        box = np.full(c.contrast_window_px, 1.0 / c.contrast_window_px, np.float32)
+        local = cv2.sepFilter2D(cv2.multiply(edge, edge), cv2.CV_32F, box, box, borderType=cv2.BORDER_REFLECT_101)
+        _normalise_energy(edge, local, np.float32(c.contrast_floor),
                           np.float32(c.edge_scale**2))
         return edge, cv2.phase(gx, gy)
 
@@ -203,7 +207,7 @@ class FeatureExtractor:
         return cv2.resize(potential, size, interpolation=cv2.INTER_LINEAR)
 
 
-@numba.njit(cache=True, fastmath=True, boundscheck=False)
+@numba.njit(cache=True, boundscheck=False)
 def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
     """out[y, x] = True where the flow f (H, W, 2) from image a to image b is unreliable.
 
@@ -237,7 +241,9 @@ def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
             out[y, x] = inconsistent or mismatch or not inside
 
 
-@numba.njit(cache=True, fastmath=True, error_model="numpy")
+# No fastmath: its vectorised reciprocal square roots round differently from the scalar peel
+# loop, whose length depends on the buffer's alignment, so features would differ run to run.
+@numba.njit(cache=True, error_model="numpy")
 def _normalise_energy(mag, local_sq, floor, scale2) -> None:
     """mag <- n / sqrt(n^2 + scale2) in place, n = mag / (local RMS gradient + floor).
 
