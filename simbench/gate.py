@@ -19,13 +19,13 @@ from __future__ import annotations
 import enum
 import fnmatch
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from simbench.evaluation import METRICS
 from simbench.runner import JobStatus, ResultRow
 from tracker.errors import InputError
+from tracker.tomlfile import read_toml
 
 SCHEMA_VERSION = 1
 AGGREGATES = ("mean", "worst")
@@ -71,12 +71,7 @@ class GateCheck:
 def load_gates(path: str | Path) -> tuple[GateRule, ...]:
     """Read and validate a gates TOML file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "file", "an existing gates TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, "file", f"valid TOML ({exc})") from None
+    data = read_toml(path, "gates TOML file")
     if data.get("schema_version") != SCHEMA_VERSION:
         raise InputError(path, "schema_version", f"{SCHEMA_VERSION}, got {data.get('schema_version')!r}")
     if set(data) - {"schema_version", "gate"}:

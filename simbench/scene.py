@@ -15,8 +15,6 @@ subject faces +x at facing_deg = 0.
 from __future__ import annotations
 
 import math
-import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -28,6 +26,7 @@ from simbench.motions.params import MotionError
 from simbench.subject import MAX_DEVIATION, MAX_LOOSE_CLOTHING, STATURE_LIMITS_M
 from tracker.camera import intrinsics_from_fovy, look_at, project_cam, world_to_cam
 from tracker.errors import InputError
+from tracker.tomlfile import read_toml
 from tracker.skeleton import SKELETONS, Proportions, keypoint_offsets, skeleton
 
 TEXTURES = ("plain", "stripes", "loose-plaid")
@@ -274,18 +273,6 @@ _SECTIONS = ("description", "sequence", "camera", "subject", "motion", "clutter"
              "noise", "init", "outputs", "physics")
 
 
-def parse_toml(text: str, source: str) -> dict:
-    """The TOML document `text`; a syntax error is one InputError line naming the file and line."""
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = str(exc)
-        m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
-        where = f"line {m.group(1)}" if m else "end of file"
-        reason = re.sub(r"\s*\(at [^)]*\)", "", msg)
-        raise InputError(source, where, f"valid TOML ({reason})") from None
-
-
 def _sequence(s: _Section) -> SequenceSpec:
     fps = s.number("fps", _REQUIRED, 0.0, 1000.0, lo_open=True)
     duration = s.number("duration_s", _REQUIRED, 0.0, 600.0, lo_open=True)
@@ -497,10 +484,4 @@ def parse_scene(data: dict, source: str, name: str) -> SceneSpec:
 def load_scene_file(path: str | Path) -> SceneSpec:
     """Read and validate the scene file `path`; its name is the file's stem."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "file", "an existing scene .toml file") from None
-    except UnicodeDecodeError:
-        raise InputError(path, "file", "UTF-8 text") from None
-    return parse_scene(parse_toml(text, str(path)), str(path), path.stem)
+    return parse_scene(read_toml(path, "scene .toml file"), str(path), path.stem)

@@ -18,7 +18,6 @@ file and the field, raised before anything runs or is written.
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 from types import MappingProxyType
@@ -26,6 +25,7 @@ from typing import Callable, Collection, Mapping
 
 from simbench.evaluation import EvalConfig
 from tracker.errors import InputError
+from tracker.tomlfile import read_toml
 
 SCHEMA_VERSION = 1
 _KEYS = {"schema_version", "name", "description", "scenes", "seeds", "variants", "eval", "overrides"}
@@ -115,12 +115,7 @@ def load_suite(path: str | Path, *, scenes: Collection[str] | None = None,
     the variant with tracker.variants.load_variant).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "file", "an existing suite TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, "file", f"valid TOML ({exc})") from None
+    data = read_toml(path, "suite TOML file")
     unknown = sorted(set(data) - _KEYS)
     if unknown:
         raise InputError(path, unknown[0], f"one of {', '.join(sorted(_KEYS))}")

@@ -7,7 +7,8 @@ import math
 import pytest
 
 from simbench.cli import main
-from simbench.scene import load_scene_file, parse_toml, rest_keypoints_world, view_problem
+from simbench.scene import load_scene_file, rest_keypoints_world, view_problem
+from tracker.tomlfile import parse_toml
 from simbench.scenes import load_scene, scene_names
 from tracker.errors import InputError
 

@@ -76,7 +76,7 @@ def test_unknown_variant_lists_the_choices():
 def test_override_file_syntax_error_names_the_file(tmp_path):
     bad = tmp_path / "o.toml"
     bad.write_text("[search\nscale = 3\n")
-    with pytest.raises(InputError, match="o.toml: syntax"):
+    with pytest.raises(InputError, match="o.toml: line 1: valid TOML"):
         read_toml(bad)
 
 

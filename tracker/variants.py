@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -28,6 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from tracker.errors import InputError
+from tracker.tomlfile import read_toml
 from tracker.objective import ObjectiveConfig
 from tracker.problem import TrackingProblem
 from tracker.search import ALGORITHMS
@@ -71,18 +71,6 @@ def _plain(obj):
 def variant_names() -> tuple[str, ...]:
     """Names of the built-in variants (the TOML files under tracker/variants/), sorted."""
     return tuple(sorted(p.stem for p in VARIANTS_DIR.glob("*.toml")))
-
-
-def read_toml(path: str | Path) -> dict:
-    """A TOML file as a dict; a missing file or a syntax error is an InputError naming the line."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise InputError(path, "file", "must exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, "syntax", f"valid TOML ({exc})") from None
 
 
 def load_variant(name: str, overrides: Mapping | None = None, *, overrides_source: str | Path = "overrides"
