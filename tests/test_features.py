@@ -124,7 +124,21 @@ def test_previous_frame_must_match_size_without_a_fixed_size():
     (dict(contrast_window_px=4), "contrast_window_px"),
     (dict(smooth_sigma_px=0.0), "smooth_sigma_px"),
     (dict(fb_relative=1.5), "fb_relative"),
+    (dict(flow_finest_scale=7), "flow_finest_scale"),
 ])
 def test_bad_config_raises_input_error(kwargs, field):
     with pytest.raises(InputError, match=field):
         FeatureConfig(**kwargs)
+
+
+def test_finer_flow_pyramid_recovers_a_subpixel_shift_better():
+    """Level 1 (the default) against the 'fast' preset's level 2, on a photograph shifted 1.5 px."""
+    size = (320, 240)
+    photo = cv2.resize(skimage.data.astronaut(), size)
+    moved = cv2.warpAffine(photo, np.float32([[1, 0, 1.5], [0, 1, 0.0]]), size, borderMode=cv2.BORDER_REFLECT)
+    errors = []
+    for level in (-1, 1):
+        f = FeatureExtractor(FeatureConfig(flow_finest_scale=level), size).extract(photo, moved).flow
+        errors.append(np.median(np.hypot(f[20:-20, 20:-20, 0] - 1.5, f[20:-20, 20:-20, 1])))
+    assert errors[1] < errors[0]
+    assert errors[1] < 0.3

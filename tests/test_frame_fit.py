@@ -35,3 +35,19 @@ def test_arm_fit_descends_in_the_image_and_mostly_in_3d(sequences):
     assert np.mean(r.err2d_end < r.err2d_start) >= 0.8
     assert np.median(r.err_xy_end) < np.median(r.err_xy_start)
     assert r.descended.mean() >= 0.5
+
+
+def test_single_tracker_started_on_the_truth_stays_near_it(tmp_path):
+    """robust-single-limits started at the true pose of frame 0 of ci-body (true subject), 8 frames.
+    Measured (results/drift.md, seeds 0-2): 2D joint error 4-7 px and MPJPE 60-124 mm at frame 8,
+    mostly depth; mean MPJPE over frames 1-8 30-51 mm."""
+    from simbench.benchmarks.drift import VARIANT, Frames, drift_run
+    from tracker.variants import load_variant
+
+    variant = load_variant(VARIANT)
+    frames = Frames(generate_frames("ci-body", tmp_path / "ci-body", 9, seed=0))
+    run = drift_run(frames, frames.model(True), variant.objective, variant.budget.evals_per_optimization)
+    assert np.all(run.err2d_px[1:] < 9.0)
+    assert np.all(run.mpjpe_mm[1:] < 160.0)
+    assert run.mpjpe_mm[1:].mean() < 70.0
+    assert run.mpjpe_mm[1:4].max() < 30.0  # the first frames hold the truth

@@ -147,12 +147,27 @@ def test_eq5_constants_for_unmatched_nodes(scene):
     lik = make_likelihood(model, cam, feats, k_occ=1.7)
     st = state_at(model, cam, q)
     n = len(st.labels)
-    for label, expected in ((NodeLabel.BACK_FACING, 1.0), (NodeLabel.OCCLUDED, 1.7), (NodeLabel.VISIBLE, 0.0)):
+    for label, expected in ((NodeLabel.BACK_FACING, 1.0), (NodeLabel.OCCLUDED, 1.7), (NodeLabel.VISIBLE, 1.0)):
         # normalised by N nu: every node back-facing costs 1, every node occluded costs k_occ, and
-        # interior nodes without flow carry no information
+        # visible interior nodes without flow (no previous frame here) cost nu like hidden ones
         assert lik.cost(replace(st, labels=np.full(n, label, np.int8))) == pytest.approx(expected)
-    # an unmatched contour node costs what a match at the end of the search window would
-    assert lik.miss_cost == pytest.approx(0.5 * np.log1p(15.0**2 / 4.0**2))
+    half = make_likelihood(model, cam, feats, k_occ=1.7, k_unmeasured=0.5)
+    assert half.cost(replace(st, labels=np.full(n, NodeLabel.VISIBLE, np.int8))) == pytest.approx(0.5)
+    assert half.unmeasured_cost == pytest.approx(0.5)
+
+
+def test_breakdown_splits_the_cost_by_term(scene):
+    model, cam, q, feats = scene
+    lik = make_likelihood(model, cam, feats, q_prev=q)
+    st = state_at(model, cam, q)
+    b = lik.breakdown(st, lik.associate(st))
+    assert b.total == pytest.approx(lik.cost(st)) and b.cost.sum() == pytest.approx(b.total)
+    d, n = b.as_dict(), len(st.labels)
+    assert b.count.sum() == n
+    assert d["back_facing"] == pytest.approx(np.sum(st.labels == NodeLabel.BACK_FACING) / n)
+    assert d["occluded"] == pytest.approx(1.2 * np.sum(st.labels == NodeLabel.OCCLUDED) / n)
+    assert b.count[0] + b.count[5] + b.count[4] >= np.sum(st.labels == NodeLabel.CONTOUR)
+    assert d["flow"] > 0 and d["edge"] > 0
 
 
 def _single_node_scene(step_cols, k_motion=0.3):
@@ -205,7 +220,7 @@ def test_clutter_beside_a_matched_edge_adds_no_cost():
     lik4, _, _ = _single_node_scene([int(cx) + 1, int(cx) + 8, int(cx) - 7, int(cx) + 12])
     assert lik4.associate(st).n_match[0] == 4
     assert lik4.cost(st) < 2.0 * lik1.cost(st) + 0.05
-    assert lik4.cost(st) < lik4.miss_cost / 10
+    assert lik4.cost(st) < lik4.unmeasured_cost / 10
 
 
 def test_edges_outside_the_window_are_not_matched():
@@ -213,8 +228,7 @@ def test_edges_outside_the_window_are_not_matched():
     lik, st, _ = _single_node_scene([int(cx) + 25])
     assoc = lik.associate(st)
     assert assoc.n_match[0] == 0
-    assert lik.cost(st) == pytest.approx(lik.miss_cost)  # N = 1, nu = 1
-    assert lik.miss_cost == pytest.approx(0.5 * 15.0**2 / 2.0**2)  # Gaussian potential, sigma 2
+    assert lik.cost(st) == pytest.approx(1.0)  # unmeasured: nu, normalised by N nu (N = 1)
 
 
 def test_flow_targets_follow_a_known_translation(scene):

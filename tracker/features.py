@@ -47,6 +47,10 @@ class FeatureConfig:
         energy n / sqrt(n^2 + edge_scale^2) reaches 1/sqrt(2).
     flow_preset: DIS preset of the forward flow, 'ultrafast' | 'fast' | 'medium'.
     backward_preset: DIS preset of the half-resolution backward flow (the consistency check).
+    flow_finest_scale: finest pyramid level of the forward flow (0: full resolution; -1: the
+        preset's, level 2 for 'fast', where patches of a quarter-resolution image miss most of a
+        pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter
+        to a third and the drift of a tracker started on the truth).
     fb_threshold_px, fb_relative: a flow vector f is an outlier where the forward-backward error
         |f(x) + b(x + f(x))|^2 > fb_threshold_px^2 + fb_relative * (|f|^2 + |b|^2).
     brightness_threshold: grey levels (of the smoothed images) by which a flow correspondence may
@@ -61,6 +65,7 @@ class FeatureConfig:
     edge_scale: float = 1.0
     flow_preset: str = "fast"
     backward_preset: str = "ultrafast"
+    flow_finest_scale: int = 1
     fb_threshold_px: float = 1.0
     fb_relative: float = 0.05
     brightness_threshold: float = 10.0
@@ -80,6 +85,9 @@ class FeatureConfig:
         w = self.contrast_window_px
         if not (isinstance(w, int) and w >= 3 and w % 2 == 1):
             raise InputError(src, "contrast_window_px", f"an odd integer >= 3, got {w!r}")
+        fs = self.flow_finest_scale
+        if not (isinstance(fs, int) and -1 <= fs <= 4):
+            raise InputError(src, "flow_finest_scale", f"an integer in [-1, 4], got {fs!r}")
         for name in ("flow_preset", "backward_preset"):
             if getattr(self, name) not in _DIS_PRESETS:
                 raise InputError(src, name, f"one of {', '.join(_DIS_PRESETS)}, got {getattr(self, name)!r}")
@@ -140,6 +148,8 @@ class FeatureExtractor:
         self.config = config or FeatureConfig()
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.flow_preset])
+        if self.config.flow_finest_scale >= 0:
+            self._dis.setFinestScale(self.config.flow_finest_scale)
         self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
 
     def extract(self, prev_rgb: np.ndarray | None, rgb: np.ndarray, source: str = "frame") -> FrameFeatures:

@@ -10,11 +10,14 @@ p-weighted mean match, weighted by the p-weighted mean W. (Summing one robust te
 instead makes clutter add cost and pulls the contour towards the middle of all edges in reach.) Visible interior
 nodes are matched through the optical flow: the node's image position at the previous pose,
 transported by the flow, is where it should project now (eq. 9). Back-facing nodes cost nu,
-occluded ones k nu; the total is normalised by 1 / (N nu) (eq. 5). Two cases the paper leaves open:
-a contour node with no edge in its window costs what a match at the window's end would (so an
-edge leaving the window changes nothing), and an interior node without a flow measurement (first
-frame, flow outlier, not visible before) costs nothing, since any constant there would only reward
-poses for turning interior nodes into contour nodes.
+occluded ones k nu; the total is normalised by 1 / (N nu) (eq. 5), so every node contributes.
+The case the paper leaves open, a visible node without a usable measurement (a contour node with no
+edge in its window; an interior node without flow: first frame, flow outlier, not visible before),
+costs k_unmeasured nu, by default nu like a back-facing node: an unmeasured node says as little
+about the pose as a hidden one, so neither hiding nodes nor exposing unmeasured ones changes the
+cost. (Charging such nodes nothing, or more than a hidden node, makes the fit prefer poses that
+expose more, or less, surface; bench drift measures it.) Flow residuals have their own scale
+flow_sigma (eq. 9's rho_jf), since flow errors are not edge localisation errors.
 
 Cost, gradient and Gauss-Newton Hessian come from the fused kernel in tracker.likelihood_kernel.
 `evaluate(state, assoc)` is the cost for fixed labels (those in `state`) and fixed associations:
@@ -30,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker import likelihood_kernel as kern
+from tracker.likelihood_kernel import TERM_NAMES
 from tracker.camera import Camera
 from tracker.features import FrameFeatures
 from tracker.kinematics import Pose
@@ -46,6 +50,8 @@ class ObservationParams:
 
     potential: the robust potential (sigma in pixels, also the width of the assignment
     probabilities that fuse a search line's matches). k_occ: occluded-node penalty factor (> 1).
+    k_unmeasured: cost of a visible node without a measurement, in units of nu. flow_sigma: scale
+    of the flow residuals, pixels (None: the potential's sigma).
     window_px: half-length of the edge search line. k_motion: W = 1 - k_motion S_p.
     edge_threshold: minimum edge energy (in [0, 1)) of a match. orientation_tol_deg: largest angle
     between a match's intensity gradient and the search line. second_order_hessian: use the
@@ -59,6 +65,8 @@ class ObservationParams:
     edge_threshold: float = 0.3
     orientation_tol_deg: float = 45.0
     second_order_hessian: bool = False
+    k_unmeasured: float = 1.0
+    flow_sigma: float | None = None
 
 
 @dataclass(frozen=True)
@@ -183,6 +191,23 @@ class Associations:
     fused_w: np.ndarray
 
 
+@dataclass(frozen=True)
+class CostBreakdown:
+    """The observation cost split by term (the names in TERM_NAMES: matched contour edges, flow,
+    back-facing, occluded, off-image, contour without a match, interior without flow).
+
+    total: the normalised cost (eq. 5's 1 / (N nu) included); cost: (7,) each term's share of it
+    (they sum to total); count: (7,) int64 nodes in each term.
+    """
+
+    total: float
+    cost: np.ndarray
+    count: np.ndarray
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(zip(TERM_NAMES, (float(c) for c in self.cost)))
+
+
 class ObservationLikelihood:
     """The observation term f_o for one frame: `cost(state)` and `cost_grad_hess(state)` over the DOFs.
 
@@ -198,11 +223,12 @@ class ObservationLikelihood:
         self.flow = flow
         self._K = np.ascontiguousarray(camera.K, dtype=np.float64)
         self._cos_tol = float(np.cos(np.deg2rad(params.orientation_tol_deg)))
-        self.miss_cost = float(0.5 * params.potential.rho(float(params.window_px) ** 2))
-        """Cost of a contour node without an edge match: that of a match at the end of the window."""
+        self.unmeasured_cost = float(params.k_unmeasured * params.potential.nu)
+        """Cost of a visible node without a measurement (no edge match, no valid flow)."""
+        flow_sigma = params.potential.sigma if params.flow_sigma is None else params.flow_sigma
+        self._flow_sigma2 = float(flow_sigma) ** 2
 
     def associate(self, state: NodeState) -> Associations:
-        n = len(state.positions)
         """Edge matches (and their fusion) of the contour nodes of `state`."""
         n = len(state.positions)
         out = Associations(np.zeros(n, np.int64), np.zeros((n, kern.MAX_MATCHES, 2)), np.zeros((n, 2)),
@@ -219,19 +245,32 @@ class ObservationLikelihood:
             return np.zeros((n, 2)), np.zeros(n, dtype=bool)
         return self.flow.target, self.flow.valid
 
-    def evaluate(self, state: NodeState, assoc: Associations, derivs: bool = True):
-        """f for fixed associations and labels; with `derivs`, (f, g (D,), H (D, D)) Gauss-Newton."""
+    def _accumulate(self, state: NodeState, assoc: Associations, derivs: bool):
         n, nd = len(state.positions), len(state.axes)
         target, valid = self._flow_arrays(n)
         g, H = np.zeros(nd), np.zeros((nd, nd))
+        term, node_cost = np.empty(n, np.int8), np.empty(n)
         pot, s = self.params.potential, self.structure
         f = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K, target, valid,
                             assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
                             state.axes, state.anchors, state.is_hinge, s.dof_set, s.set_mask, s.pair_set,
-                            pot.code, pot.sigma**2, pot.nu, float(self.params.k_occ), self.miss_cost,
+                            pot.code, pot.sigma**2, self._flow_sigma2, pot.nu, float(self.params.k_occ), self.unmeasured_cost,
                             *self.features.image_size,
-                            bool(self.params.second_order_hessian), derivs, g, H)
+                            bool(self.params.second_order_hessian), derivs, g, H, term, node_cost)
+        return f, g, H, term, node_cost
+
+    def evaluate(self, state: NodeState, assoc: Associations, derivs: bool = True):
+        """f for fixed associations and labels; with `derivs`, (f, g (D,), H (D, D)) Gauss-Newton."""
+        f, g, H = self._accumulate(state, assoc, derivs)[:3]
         return (f, g, H) if derivs else f
+
+    def breakdown(self, state: NodeState, assoc: Associations) -> "CostBreakdown":
+        """The cost of `state` with associations `assoc`, split by what each node contributed."""
+        f, _, _, term, node_cost = self._accumulate(state, assoc, False)
+        scale = 1.0 / (len(term) * self.params.potential.nu)
+        k = len(kern.TERM_NAMES)
+        return CostBreakdown(float(f), np.bincount(term, weights=node_cost, minlength=k) * scale,
+                             np.bincount(term, minlength=k))
 
     def cost(self, state: NodeState) -> float:
         return self.evaluate(state, self.associate(state), derivs=False)

@@ -32,6 +32,10 @@ MAX_MATCHES = 8
 
 _MIN_DEPTH = 1e-6
 
+# What each node contributed (accumulate's node_term output), see tracker.likelihood.CostBreakdown.
+TERM_EDGE, TERM_FLOW, TERM_BACK, TERM_OCC, TERM_OFF, TERM_MISS, TERM_NOFLOW = 0, 1, 2, 3, 4, 5, 6
+TERM_NAMES = ("edge", "flow", "back_facing", "occluded", "off_image", "contour_no_match", "interior_no_flow")
+
 
 @numba.njit(cache=True, inline="always")
 def _bilinear(img, x, y):
@@ -156,17 +160,21 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
 def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
                n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set,
-               potential, sigma2, nu, k_occ, miss_cost, width, height, second_order, want_derivs, grad, hess):
+               potential, sigma2, flow_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order, want_derivs, grad, hess,
+               node_term, node_cost):
     """Observation cost (eqs. 5-9, normalised by 1 / (N nu)) for fixed labels and associations.
 
     codes: (4,) label values (visible, contour, back-facing, occluded). flow_target (N, 2) pixels and
     flow_valid (N,): each node's flow-transported previous position. Contour nodes with n_match > 0
-    use their fused edge target (fused_uv, fused_w, along the search normal match_nrm), visible interior nodes the flow residual u - target; back-facing nodes add nu,
-    occluded ones k_occ nu, visible nodes off the (width x height) image nu, contour nodes without
-    a match `miss_cost` (the cost of a match at the end of the search window, so an edge leaving
-    the window changes nothing), interior nodes without valid flow nothing. With `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the
-    Gauss-Newton Hessian: IRLS weights rho'(s), or with `second_order` the clamped curvature
-    rho'(s) + 2 s rho''(s) along each residual. Returns the cost.
+    use their fused edge target (fused_uv, fused_w, along the search normal match_nrm; potential
+    scale sigma2), visible interior nodes with valid flow the flow residual u - target (scale
+    flow_sigma2); back-facing nodes add nu, occluded ones k_occ nu, visible nodes off the
+    (width x height) image nu, and visible nodes without a measurement (a contour node with no
+    edge in its window, an interior node without valid flow) `unmeasured_cost`. With
+    `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the Gauss-Newton Hessian:
+    IRLS weights rho'(s), or with `second_order` the clamped curvature rho'(s) + 2 s rho''(s)
+    along each residual. node_term (N,) int8 and node_cost (N,) float64 receive each node's TERM_*
+    code and its unnormalised cost. Returns the cost.
     """
     visible_code, contour_code, back_code, occ_code = codes[0], codes[1], codes[2], codes[3]
     n_nodes = pos.shape[0]
@@ -178,9 +186,11 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
         lab = label[i]
         if lab == back_code:
             cost += nu
+            node_term[i], node_cost[i] = TERM_BACK, nu
             continue
         if lab == occ_code:
             cost += k_occ * nu
+            node_term[i], node_cost[i] = TERM_OCC, k_occ * nu
             continue
         u, v, a0, a1, a2, b1, b2 = _project(K, pos[i])
         b = node_body[i]
@@ -190,7 +200,8 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
             r = nx * (u - fused_uv[i, 0]) + ny * (v - fused_uv[i, 1])
             s = w * r * r
             rho, d1, d2 = rho_terms(potential, s, sigma2, nu)
-            cost += 0.5 * rho
+            c = 0.5 * rho
+            node_term[i] = TERM_EDGE
             force = d1 * w * r
             weight = w * (max(d1 + 2.0 * s * d2, 0.0) if second_order else d1)
             if want_derivs:
@@ -199,8 +210,9 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
             du = u - flow_target[i, 0]
             dv = v - flow_target[i, 1]
             s = du * du + dv * dv
-            rho, d1, d2 = rho_terms(potential, s, sigma2, nu)
-            cost += 0.5 * rho
+            rho, d1, d2 = rho_terms(potential, s, flow_sigma2, nu)
+            c = 0.5 * rho
+            node_term[i] = TERM_FLOW
             if want_derivs:
                 # Split the 2x2 weight into the residual direction (curvature d1 + 2 s d2 when
                 # second-order) and its perpendicular (d1): two rank-1 terms.
@@ -210,11 +222,16 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
                 _add_rank1(M, wb, b, pos[i], ex * a0, ex * a1 + ey * b1, ex * a2 + ey * b2, w_par, d1 * rn)
                 _add_rank1(M, wb, b, pos[i], -ey * a0, -ey * a1 + ex * b1, -ey * a2 + ex * b2, d1, 0.0)
         elif not np.isfinite(u) or u < 0.0 or v < 0.0 or u > width - 1.0 or v > height - 1.0:
-            cost += nu
+            c = nu
+            node_term[i] = TERM_OFF
         elif lab == contour_code:
-            cost += miss_cost
-        # else: a visible interior node without a flow measurement carries no information, and any
-        # constant for it would only reward poses for turning interior nodes into contour nodes.
+            c = unmeasured_cost
+            node_term[i] = TERM_MISS
+        else:
+            c = unmeasured_cost
+            node_term[i] = TERM_NOFLOW
+        cost += c
+        node_cost[i] = c
     scale = 1.0 / (n_nodes * nu)
     if not want_derivs:
         return cost * scale

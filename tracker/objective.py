@@ -36,7 +36,7 @@ from tracker.errors import InputError
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.kinematics import Pose
-from tracker.likelihood import Associations, NodeState, ObservationLikelihood, ObservationParams, flow_targets
+from tracker.likelihood import Associations, CostBreakdown, NodeState, ObservationLikelihood, ObservationParams, flow_targets
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.optimizer import OptimizeResult, Status, free_covariance, minimize
 from tracker.robust import POTENTIALS, make_potential
@@ -55,6 +55,9 @@ class ObjectiveConfig:
     sigma: float = _setting(4.0, "inlier scale of the potential, pixels at reference_width_px", min=1e-3)
     nu: float = _setting(1.0, "outlier weight nu (back-facing cost; rho'(0) = nu / sigma^2)", min=1e-9)
     k_occ: float = _setting(1.2, "occluded-node cost, in units of nu (> 1)", min=1.0)
+    k_unmeasured: float = _setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
+                                   "no valid flow), in units of nu", min=0.0)
+    flow_sigma: float = _setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     search_window_px: int = _setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
     reference_width_px: int = _setting(640, "image width at which sigma and search_window_px are given; they "
@@ -91,7 +94,8 @@ class ObjectiveConfig:
         window = max(2, int(round(self.search_window_px * scale)))
         return ObservationParams(make_potential(self.potential, self.sigma * scale, self.nu), self.k_occ,
                                  window, self.k_motion, self.edge_threshold,
-                                 self.orientation_tol_deg, self.second_order_hessian)
+                                 self.orientation_tol_deg, self.second_order_hessian, self.k_unmeasured,
+                                 self.flow_sigma * scale)
 
 
 @numba.njit(cache=True)
@@ -124,6 +128,27 @@ def _place_nodes(rot, org, R, t, body, local, normal, part_offset, part_rotation
             pos_w[n, i] = org[b, i] + rot[b, i, 0] * x + rot[b, i, 1] * y + rot[b, i, 2] * z
             pos_c[n, i] = ob[b, i] + Rb[b, i, 0] * x + Rb[b, i, 1] * y + Rb[b, i, 2] * z
             nrm_c[n, i] = Rb[b, i, 0] * nx + Rb[b, i, 1] * ny + Rb[b, i, 2] * nz
+
+
+@dataclass(frozen=True)
+class ObjectiveBreakdown:
+    """A frame objective's value split into its terms (all in the objective's units).
+
+    observation: the likelihood's CostBreakdown; priors: the prior terms (stabiliser and any
+    extra ones); interpenetration: the non-interpenetration prior (0 when disabled).
+    """
+
+    observation: CostBreakdown
+    priors: float
+    interpenetration: float
+
+    @property
+    def total(self) -> float:
+        return self.observation.total + self.priors + self.interpenetration
+
+    def as_dict(self) -> dict[str, float]:
+        """Every term by name, the observation's terms first."""
+        return {**self.observation.as_dict(), "priors": self.priors, "interpenetration": self.interpenetration}
 
 
 class FrameObjective:
@@ -218,6 +243,14 @@ class FrameObjective:
         state, pose, pos_w = self._state(x)
         f, g, H = self.likelihood.cost_grad_hess(state)
         return self._add_priors(x, pose, pos_w, f, g, H)
+
+    def breakdown(self, x: np.ndarray) -> "ObjectiveBreakdown":
+        """The full cost at x (labels and edges re-associated there) split into its terms."""
+        x = self._check(x)
+        state, pose, pos_w = self._state(x)
+        obs = self.likelihood.breakdown(state, self.likelihood.associate(state))
+        inter = 0.0 if self.interpenetration is None else float(self.interpenetration.cost_pose(pose, pos_w))
+        return ObjectiveBreakdown(obs, float(sum(p.cost(x) for p in self.priors)), inter)
 
     def freeze(self, x: np.ndarray) -> "FrozenFrameObjective":
         """This objective with the node labels and edge assignments of pose x held fixed."""

@@ -19,6 +19,8 @@ from types import ModuleType
 
 TARGETS: dict[str, str] = {
     "accuracy": "simbench.benchmarks.accuracy",
+    "drift": "simbench.benchmarks.drift",
+    "init": "simbench.benchmarks.init",
     "fit": "simbench.benchmarks.fit",
     "generate": "simbench.benchmarks.generate",
     "track": "simbench.benchmarks.track",

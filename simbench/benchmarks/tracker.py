@@ -117,17 +117,18 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
 
     # Flow residuals of visible interior nodes.
     if lik.flow is not None:
+        fpot = pot if prm.flow_sigma is None else dataclasses.replace(pot, sigma=prm.flow_sigma)
         vis = np.nonzero((labels == NodeLabel.VISIBLE) & lik.flow.valid & front)[0]
         d = uv[vis] - lik.flow.target[vis]
         s = (d * d).sum(axis=1)
-        d1 = pot.drho(s)
-        w_par = pot.second_order_weight(s) if prm.second_order_hessian else d1
+        d1 = fpot.drho(s)
+        w_par = fpot.second_order_weight(s) if prm.second_order_hessian else d1
         rn = np.sqrt(s)
         e = np.where(rn[:, None] > 0, d / np.where(rn > 0, rn, 1.0)[:, None], [1.0, 0.0])
         A = (w_par[:, None, None] * e[:, :, None] * e[:, None, :]
              + d1[:, None, None] * (np.eye(2)[None] - e[:, :, None] * e[:, None, :]))
         Jv = J[vis]
-        cost += 0.5 * pot.rho(s).sum()
+        cost += 0.5 * fpot.rho(s).sum()
         g += np.einsum("n,ni,nid->d", d1, d, Jv)
         H += np.einsum("nid,nij,nje->de", Jv, A, Jv)
         measured[vis] = True
@@ -138,8 +139,8 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
     with np.errstate(invalid="ignore"):
         off = ~front | (uv[:, 0] < 0) | (uv[:, 1] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] > h - 1)
     off &= ~(back | occ | measured)
-    missed = (labels == NodeLabel.CONTOUR) & ~measured & ~off
-    cost += pot.nu * (back.sum() + off.sum()) + prm.k_occ * pot.nu * occ.sum() + lik.miss_cost * missed.sum()
+    unmeasured = ((labels == NodeLabel.CONTOUR) | (labels == NodeLabel.VISIBLE)) & ~measured & ~off
+    cost += pot.nu * (back.sum() + off.sum() + prm.k_unmeasured * unmeasured.sum()) + prm.k_occ * pot.nu * occ.sum()
     scale = 1.0 / (n * pot.nu)
     return cost * scale, g * scale, H * scale
 
