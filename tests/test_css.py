@@ -230,3 +230,28 @@ def test_prior_density_weights_prefer_the_mode_the_track_came_from():
     right = int(np.argmax(weighted.modes.means[:, 0]))
     assert weighted.modes.weights[right] > 0.99
     assert weighted.estimate_x[0] > 0.99
+
+
+def test_css_starts_from_every_initial_hypothesis_with_its_weight():
+    # Narrow sampling cannot cross the barrier, so the left mode exists only if the first mixture
+    # carried it: the initialization's alternative interpretation.
+    problem = double_well(num_frames=3)
+    problem._init = InitialState(np.array([1.0, 0.0]), np.diag([1 / 8, 2.0]),
+                                 ((np.array([-1.0, 0.0]), np.diag([1 / 8, 2.0]), 0.25),), 0.75)
+    tracker = CSSTracker(problem, CSSConfig(samples=20, scale=0.05), STILL, BUDGET, np.random.default_rng(0))
+    first = tracker.step(0)
+    np.testing.assert_allclose(first.modes.means[:, 0], [1.0, -1.0])
+    np.testing.assert_allclose(first.modes.weights, [0.75, 0.25])
+    np.testing.assert_allclose(first.estimate_x, [1.0, 0.0])
+    later = tracker.step(1)
+    assert np.any(later.modes.means[:, 0] < -0.99) and np.any(later.modes.means[:, 0] > 0.99)
+
+
+def test_initial_state_components_put_the_best_first():
+    init = InitialState(np.zeros(2), np.eye(2), ((np.ones(2), 2 * np.eye(2), 0.4),), 0.6)
+    means, covs, weights = init.components()
+    np.testing.assert_array_equal(means, [[0, 0], [1, 1]])
+    np.testing.assert_array_equal(covs[1], 2 * np.eye(2))
+    np.testing.assert_allclose(weights, [0.6, 0.4])
+    single = InitialState(np.zeros(2), np.eye(2)).components()
+    assert single[0].shape == (1, 2) and single[2].tolist() == [1.0]

@@ -12,7 +12,8 @@ import pytest
 from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.features import FeatureExtractor
-from tracker.initialization import InitConfig, StageStatus, _FitObjective, _stage_bounds, _volumetric_index, initialize
+from tracker.initialization import (InitConfig, StageStatus, _depth_guess, _FitObjective, _stage_bounds,
+                                   _volumetric_index, initialize)
 from tracker.optimizer import Status
 from tracker.sequence_input import InitClicks, load_sequence_input
 from tracker.skeleton import SKELETONS, Proportions
@@ -33,7 +34,7 @@ def _body_pose(spec, heading: float) -> np.ndarray:
 
 def _clicks(model: BodyModel, q: np.ndarray, noise_px: float, rng) -> InitClicks:
     uv = CAMERA.project(model.keypoints(model.forward(q)))
-    return InitClicks(model.spec.name, model.joint_names, uv + rng.normal(0.0, noise_px, uv.shape))
+    return InitClicks(model.spec.name, model.joint_names, uv + rng.normal(0.0, noise_px, uv.shape), noise_px)
 
 
 def _heading_error(a: float, b: float) -> float:
@@ -47,7 +48,7 @@ def test_body_init_from_synthetic_clicks(heading):
     q_true = _body_pose(spec, heading)
     clicks = _clicks(truth, q_true, 1.0, np.random.default_rng(3))
     res = initialize(BodyModel(spec), CAMERA, clicks, None, rng=np.random.default_rng(1))
-    assert res.stages[0].outcome is StageStatus.RAN and len(res.stages[0].start_costs) == 16
+    assert res.stages[0].outcome is StageStatus.RAN and len(res.stages[0].start_costs) == InitConfig().starts
     assert [s.outcome for s in res.stages[1:]] == [StageStatus.SKIPPED] * 2
     assert np.sqrt(np.mean(res.reprojection_px ** 2)) < 3.0 and res.reprojection_px.max() < 5.0
     # The left/right labels of the clicks decide between facing toward and away from the camera.
@@ -62,6 +63,48 @@ def test_body_init_from_synthetic_clicks(heading):
     assert res.depth_sd_m is not None and res.depth_sd_m > 0.01
 
 
+def test_depth_guess_is_not_pulled_toward_the_camera_by_click_noise():
+    # 2 px noise on bones a few tens of pixels long (320x240): the plain minimum over bones would
+    # land ~10% too close; the guess must stay within a few per cent of the true pelvis depth.
+    spec = SKELETONS["body34"]
+    model = BodyModel(spec)
+    camera = Camera(intrinsics_from_fovy(np.deg2rad(50), (320, 240)),
+                    look_at(np.array([3.0, -0.4, 1.2]), np.array([0.0, 0.0, 0.9])), (320, 240))
+    q = _body_pose(spec, 0.4)
+    joints = model.keypoints(model.forward(q))
+    true_depth = camera.world_to_cam(joints)[model.joint_names.index("pelvis"), 2]
+    uv = camera.project(joints)
+    rng = np.random.default_rng(5)
+    guesses = np.array([_depth_guess(model, camera, uv + rng.normal(0, 2.0, uv.shape), 2.0) for _ in range(40)])
+    assert abs(np.median(guesses) / true_depth - 1) < 0.03
+    assert _depth_guess(model, camera, uv, 2.0) >= true_depth * 0.97  # noise-free: an upper-side bound
+
+
+def test_initial_hypotheses_are_a_weighted_mixture_of_distinct_interpretations():
+    spec = SKELETONS["body34"]
+    model = BodyModel(spec)
+    q_true = _body_pose(spec, 0.4)
+    res = initialize(model, CAMERA, _clicks(model, q_true, 2.0, np.random.default_rng(6)), None,
+                     rng=np.random.default_rng(1))
+    hyps = res.hypotheses
+    assert 2 <= len(hyps) <= InitConfig().max_hypotheses
+    np.testing.assert_array_equal(hyps[0].q, res.q)
+    np.testing.assert_array_equal(hyps[0].covariance, res.covariance)
+    w = np.array([h.weight for h in hyps])
+    c = np.array([h.cost for h in hyps])
+    assert w.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(w / w[0], np.exp(-(c - c[0])), rtol=1e-9)  # weights from the costs
+    view = res.model
+    joints = [CAMERA.world_to_cam(view.keypoints(view.forward(h.q))) for h in hyps]
+    for i in range(len(hyps)):
+        np.testing.assert_allclose(hyps[i].covariance, hyps[i].covariance.T, atol=1e-12)
+        assert np.all(hyps[i].q >= view.lower - 1e-12) and np.all(hyps[i].q <= view.upper + 1e-12)
+        for j in range(i):
+            assert np.max(np.linalg.norm(joints[i] - joints[j], axis=1)) > InitConfig().hypothesis_tol_m
+    # Near-ties: every alternative explains the clicks within the stated gap of the best.
+    assert c.max() - c.min() < InitConfig().hypothesis_cost_gap + 5.0
+
+
 def test_arm_init_from_synthetic_clicks():
     spec = SKELETONS["arm8"]
     model = BodyModel(spec)
@@ -69,7 +112,7 @@ def test_arm_init_from_synthetic_clicks():
     camera = Camera(intrinsics_from_fovy(np.deg2rad(45), (320, 240)),
                     look_at(np.array([1.9, -0.45, 1.35]), np.array([0.0, -0.3, 1.15])), (320, 240))
     uv = camera.project(model.keypoints(model.forward(q_true)))
-    clicks = InitClicks("arm8", model.joint_names, uv + np.random.default_rng(4).normal(0, 1.0, uv.shape))
+    clicks = InitClicks("arm8", model.joint_names, uv + np.random.default_rng(4).normal(0, 1.0, uv.shape), 1.0)
     res = initialize(model, camera, clicks, None, rng=np.random.default_rng(2))
     assert np.sqrt(np.mean(res.reprojection_px ** 2)) < 3.0 and res.reprojection_px.max() < 5.0
     assert res.depth_sd_m is None and res.covariance.shape == (8, 8)

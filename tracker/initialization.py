@@ -5,13 +5,18 @@ z = (q (D,), x (P,)) with x the body model's flat parameters (internal proportio
 superquadric shapes x_d, left and right tied: BodyModel.param_names). Parameters a stage does not
 estimate are held by equal lower and upper bounds. Hard joint limits apply throughout.
 
-1. Joint angles q and proportions x_i under the joint reprojection cost (tracker.joint_reprojection),
-   the anthropometric prior and the +-10% box around the standard humanoid, the stabiliser prior and
-   the interpenetration term. Several starts: the root is placed on the pelvis click's viewing ray at
-   the depth where the standard body's least foreshortened keypoint pair matches its clicked length,
-   upright, facing toward the camera, away from it, and in both profiles, each with the limbs at
-   rest and with perturbations of the limb angles drawn from `rng` (`starts` in all). The lowest final cost wins. Flesh shape does
-   not affect joint positions, so clicks say nothing about it: stage 1 leaves x_d at the standard.
+1. Joint angles q and proportions x_i under the joint reprojection cost (tracker.joint_reprojection)
+   with the clicks' stated noise as sigma (the clicks are data: the term is their negative log
+   likelihood, so it weighs properly against the anthropometric prior), the +-10% box around the
+   standard humanoid, the stabiliser prior and the interpenetration term. Several starts: the root
+   is placed on the pelvis click's viewing ray at the depth guess (`_depth_guess`: the standard
+   body's bones against their clicked lengths, noise-aware), upright, facing toward the camera, away
+   from it, and in both profiles, each with the limbs at rest and with perturbations of the limb
+   angles drawn from `rng` (`starts` in all). Every start gets a short probe; only the lowest few
+   are optimized to convergence. Then every limb of the best is flipped in depth
+   (tracker.search.kinematic_jumps) and refitted: forward/backward limb slopes are near-ties of the
+   click cost. The lowest cost wins. Flesh shape does not affect joint positions, so clicks say
+   nothing about it: stage 1 leaves x_d at the standard.
 2. Volumetric parameters (cross-section semi-axes a1, a2 and tapers of every part) from the image
    contour: contour nodes (tracker.visibility) matched to edges along their normals
    (tracker.likelihood's association) with a robust potential, plus the joint reprojection term and
@@ -28,11 +33,14 @@ changes little within a stage).
 
 Monocular initialization is ambiguous in depth (overall scale against distance; each limb's
 forward/backward slope): the result reports the pose covariance, the root's standard deviation along
-the viewing ray (`depth_sd_m`) and every start's final cost, so near-ties are visible.
+the viewing ray (`depth_sd_m`), every start's final cost, and the first mixture (`hypotheses`): the
+final estimate plus the distinct near-tie interpretations of stage 1 and of the limb flips, each with
+its own covariance and a weight from its cost (`_hypotheses`), so the tracker starts multi-modal.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -45,16 +53,20 @@ from tracker.interpenetration import InterpenetrationTerm
 from tracker.joint_reprojection import JointReprojectionCost, projection_jacobian
 from tracker.kinematics import PROPORTION_NAMES, point_jacobian
 from tracker.likelihood import ObservationLikelihood, ObservationParams, node_state
+from tracker.mixture import weights_from_costs
 from tracker.optimizer import OptimizeResult, Status, minimize
 from tracker.priors import (AnthropometricPrior, anthropometric_prior, proportion_bounds, stabiliser_prior,
                             standard_proportions)
 from tracker.robust import make_potential
+from tracker.search.kinematic_jumps import flip_limb
 from tracker.sequence_input import InitClicks
 from tracker.superquadric import NPARAM, PARAM_NAMES
 from tracker.visibility import NodeLabel, view_nodes
 
 _ROOT_T = ("root_tx", "root_ty", "root_tz")
-_MIN_PAIR_M = 0.3    # keypoint pairs shorter than this are too noisy for the depth guess
+_MIN_BONE_M = 0.15   # bones shorter than this are too noisy for the depth guess
+MIN_CLICK_SD_PX = 0.5
+"""Floor on the click term's sigma (pixels): clicks are data, never exact constraints."""
 _VOLUMETRIC = ("a1", "a2", "taper_x", "taper_y")
 
 
@@ -62,7 +74,8 @@ _VOLUMETRIC = ("a1", "a2", "taper_x", "taper_y")
 class InitConfig:
     """Settings of `initialize`.
 
-    sigma_px: click noise scale of the joint reprojection term (pixels). proportion_tolerance: the
+    sigma_px: click noise scale of the joint reprojection term (pixels) when the clicks state none
+    (InitClicks.click_noise_px). proportion_tolerance: the
     box around the standard proportions (0.1 = +-10%). shape_tolerance: box on cross-section
     semi-axes (relative); taper_limit: box on tapers; shape_sd: prior sd of semi-axes (relative)
     and tapers (absolute). contour_sigma_px, contour_weight: the robust contour term.
@@ -70,7 +83,12 @@ class InitConfig:
     limbs at rest, the others with limb angles ~ N(0, start_sd_rad)). lam0: the optimizer's initial
     damping; far from the solution a cautious first step lands in a bad joint-limit corner less often.
     stabiliser_sigma_rad, stabiliser_weight: the sticky prior. interpenetration_weight: 0 disables.
-    max_iter: per optimization.
+    max_iter: per optimization. probe_iter: iterations every stage-1 start gets before the
+    `keep_starts` lowest are optimized to convergence (early rejection). flip_iter: iterations of the
+    refit of a limb-flipped or alternative hypothesis. contour_iter: iterations of stages 2 and 3.
+    max_hypotheses, hypothesis_cost_gap, hypothesis_tol_m: the first mixture keeps at most that many
+    interpretations, within that stage-1 cost of the best (negative log likelihood units) and
+    differing from each other by more than that somewhere in their joints (metres).
     """
 
     sigma_px: float = 2.0
@@ -80,7 +98,14 @@ class InitConfig:
     shape_sd: float = 0.1
     contour_sigma_px: float = 3.0
     contour_weight: float = 1.0
-    starts: int = 16
+    starts: int = 8
+    probe_iter: int = 25
+    keep_starts: int = 3
+    flip_iter: int = 40
+    contour_iter: int = 15
+    max_hypotheses: int = 5
+    hypothesis_cost_gap: float = 6.0
+    hypothesis_tol_m: float = 0.05
     start_sd_rad: float = 0.4
     stabiliser_sigma_rad: float = 0.1
     stabiliser_weight: float = 1.0
@@ -117,7 +142,8 @@ class InitResult:
     parameters; zero rows/columns for DOFs on a limit): the spread of the first mixture. stages:
     per-stage outcomes. reprojection_px: (J,) pixel distance of each projected joint from its click.
     depth_sd_m: standard deviation of the root along the camera ray through it (None without root
-    DOFs): the monocular depth ambiguity, not hidden.
+    DOFs): the monocular depth ambiguity, not hidden. hypotheses: the first mixture, the final
+    estimate (q, covariance) first, then the alternative interpretations (InitHypothesis).
     """
 
     model: BodyModel
@@ -126,6 +152,22 @@ class InitResult:
     stages: tuple[StageResult, ...]
     reprojection_px: np.ndarray
     depth_sd_m: float | None
+    hypotheses: tuple["InitHypothesis", ...]
+
+
+@dataclass(frozen=True)
+class InitHypothesis:
+    """One interpretation of the first frame, a component of the tracker's first mixture.
+
+    q: (D,) joint vector (MuJoCo qpos order, metres/radians) for InitResult.model; covariance: (D, D)
+    its pose covariance (same units squared); cost: the final stage's objective at q (a negative log
+    likelihood, dimensionless); weight: exp(-cost) normalised over the hypotheses.
+    """
+
+    q: np.ndarray
+    covariance: np.ndarray
+    cost: float
+    weight: float = 1.0
 
 
 class _FitObjective:
@@ -133,13 +175,13 @@ class _FitObjective:
 
     def __init__(self, base: BodyModel, camera: Camera, joints_2d: np.ndarray, config: InitConfig,
                  lower: np.ndarray, upper: np.ndarray, z_std: np.ndarray, z_start: np.ndarray,
-                 shape_index: np.ndarray, features: FrameFeatures | None):
+                 shape_index: np.ndarray, features: FrameFeatures | None, sigma_px: float | None = None):
         D, npr = base.ndof, len(PROPORTION_NAMES)
         self.base, self.camera, self.config = base, camera, config
         self.dim = D + len(base.param_names)
         self.lower, self.upper = lower, upper
         self._D = D
-        self._jrc = JointReprojectionCost(base, camera, joints_2d, config.sigma_px, fit_proportions=True,
+        self._jrc = JointReprojectionCost(base, camera, joints_2d, sigma_px or config.sigma_px, fit_proportions=True,
                                           proportion_tolerance=config.proportion_tolerance)
         self._priors = [
             anthropometric_prior(self.dim, np.arange(D, D + npr), PROPORTION_NAMES),
@@ -263,20 +305,38 @@ def _stage_bounds(model: BodyModel, z: np.ndarray, z_std: np.ndarray, config: In
     return lo, hi
 
 
-def _root_starts(model: BodyModel, camera: Camera, joints_2d: np.ndarray) -> list[np.ndarray]:
-    """Upright root placements: depth from the least foreshortened keypoint pair, four headings."""
+def _depth_guess(model: BodyModel, camera: Camera, joints_2d: np.ndarray, sigma_px: float) -> float:
+    """Root depth (metres along the optical axis) at which the standard body's bones match their clicks.
+
+    A bone (a limb of the skeleton: its length does not depend on the pose) of length L clicked l px
+    long gives depth <= f L / l, with equality when it lies parallel to the image plane. The least
+    foreshortened bone is the tightest bound, but the plain minimum over bones also picks the
+    largest click-noise excursion (a few pixels on bones a few tens of pixels long), which biases
+    the guess toward the camera; each bound is therefore relaxed by one standard deviation of its
+    click noise (sqrt(2) sigma_px on a length), and the median of the three tightest is taken.
+    3 m when no bone is usable.
+    """
+    rest = model.keypoints(model.forward(np.zeros(model.ndof)))
+    names = model.joint_names
+    ok = np.all(np.isfinite(joints_2d), axis=1)
+    bounds = []
+    for p, c in model.spec.limbs:
+        i, j = names.index(p), names.index(c)
+        length_m = float(np.linalg.norm(rest[i] - rest[j]))
+        length_px = float(np.linalg.norm(joints_2d[i] - joints_2d[j])) if ok[i] and ok[j] else 0.0
+        if length_m > _MIN_BONE_M and length_px > 4.0 * sigma_px:
+            bounds.append(length_m / length_px * (1.0 + np.sqrt(2.0) * sigma_px / length_px))
+    focal = float(np.sqrt(camera.K[0, 0] * camera.K[1, 1]))
+    return focal * float(np.median(sorted(bounds)[:3])) if bounds else 3.0
+
+
+def _root_starts(model: BodyModel, camera: Camera, joints_2d: np.ndarray, sigma_px: float) -> list[np.ndarray]:
+    """Upright root placements on the pelvis click's viewing ray at the depth guess, four headings."""
     q = np.zeros(model.ndof)
     names = model.dof_names
     if not all(n in names for n in _ROOT_T + ("root_rz",)) or "pelvis" not in model.joint_names:
         return [q]
-    rest = model.keypoints(model.forward(q))
-    ok = np.all(np.isfinite(joints_2d), axis=1)
-    d3 = np.linalg.norm(rest[:, None] - rest[None], axis=-1)
-    d2 = np.linalg.norm(joints_2d[:, None] - joints_2d[None], axis=-1)
-    pair = ok[:, None] & ok[None] & (d3 > _MIN_PAIR_M) & (d2 > 1.0)
-    focal = float(np.sqrt(camera.K[0, 0] * camera.K[1, 1]))
-    # Foreshortening only shortens image lengths, so the smallest depth estimate is the best one.
-    depth = float(np.min(focal * d3[pair] / d2[pair])) if pair.any() else 3.0
+    depth = _depth_guess(model, camera, joints_2d, sigma_px)
     u = joints_2d[model.joint_names.index("pelvis")]
     ray = np.linalg.solve(camera.K, np.array([u[0], u[1], 1.0]))
     root = cam_to_world(camera.T_cam_world, depth * ray / ray[2])
@@ -291,51 +351,143 @@ def _root_starts(model: BodyModel, camera: Camera, joints_2d: np.ndarray) -> lis
     return starts
 
 
-def _run(objective: _FitObjective, z0: np.ndarray, config: InitConfig) -> OptimizeResult:
-    return minimize(objective, z0, max_iter=config.max_iter, gtol=1e-8, xtol=1e-10, ftol=1e-10, lam0=config.lam0)
+def _run(objective: _FitObjective, z0: np.ndarray, config: InitConfig, max_iter: int | None = None) -> OptimizeResult:
+    return minimize(objective, z0, max_iter=config.max_iter if max_iter is None else max_iter,
+                    gtol=1e-8, xtol=1e-10, ftol=1e-10, lam0=config.lam0)
 
 
 def _stage_result(name: str, res: OptimizeResult, start_costs: tuple[float, ...] = ()) -> StageResult:
     return StageResult(name, StageStatus.RAN, res.cost, res.status, res.iterations, res.cost_evals, start_costs)
 
 
+class _PoseView:
+    """The joints of one body model in the camera frame, as tracker.search.kinematic_jumps reads them."""
+
+    def __init__(self, model: BodyModel, camera: Camera):
+        self.model, self.camera = model, camera
+
+    def joints_cam(self, q: np.ndarray) -> np.ndarray:
+        return self.camera.world_to_cam(self.model.keypoints(self.model.forward(q)))
+
+    def joints_cam_jacobian(self, q: np.ndarray) -> np.ndarray:
+        return np.einsum("ij,kjd->kid", self.camera.R, self.model.keypoint_jacobian(q))
+
+
+def _distinct(view: _PoseView, q: np.ndarray, others: list[np.ndarray], tol_m: float) -> bool:
+    """q's joints differ from every one of `others`' by more than tol_m somewhere (camera frame)."""
+    j = view.joints_cam(q)
+    return all(np.max(np.linalg.norm(j - view.joints_cam(o), axis=1)) > tol_m for o in others)
+
+
+def _stage1(model: BodyModel, camera: Camera, joints_2d: np.ndarray, config: InitConfig, sigma_px: float,
+            z_std: np.ndarray, rng: np.random.Generator) -> tuple[list[OptimizeResult], tuple[float, ...], _FitObjective]:
+    """Stage 1 from several starts with early rejection; the converged results, best first.
+
+    Every start is optimized for `probe_iter` iterations; only the `keep_starts` lowest are
+    optimized to convergence (a start whose probe cost is far above the best rarely overtakes it:
+    its limbs sit in the wrong joint-limit corner). Returns the converged results sorted by cost,
+    the final cost of every start (probe cost for the rejected ones) and the stage's objective.
+    """
+    D = model.ndof
+    none = np.array([], dtype=np.int64)
+    lo, hi = _stage_bounds(model, z_std, z_std, config, True, True, none)
+    objective = _FitObjective(model, camera, joints_2d, config, lo, hi, z_std, z_std, none, None, sigma_px)
+    non_root = np.array([not n.startswith("root_") for n in model.dof_names])
+    roots = _root_starts(model, camera, joints_2d, sigma_px)
+    probes = []
+    for q0 in roots:
+        for k in range(max(1, config.starts // len(roots))):
+            q = q0.copy()
+            if k:
+                q[non_root] += rng.normal(0.0, config.start_sd_rad, int(non_root.sum()))
+            probes.append(_run(objective, np.concatenate([q, z_std[D:]]), config, config.probe_iter))
+    order = np.argsort([p.cost for p in probes], kind="stable")
+    costs = [p.cost for p in probes]
+    finished = []
+    for i in order[:config.keep_starts]:
+        res = _run(objective, probes[i].x, config, config.max_iter - config.probe_iter)
+        res = res if res.cost <= probes[i].cost else probes[i]
+        costs[i] = res.cost
+        finished.append(res)
+    finished.sort(key=lambda r: r.cost)
+    return finished, tuple(costs), objective
+
+
+def _flip_candidates(model: BodyModel, camera: Camera, objective: _FitObjective, best: OptimizeResult,
+                     config: InitConfig) -> list[OptimizeResult]:
+    """Stage-1 optima reached from `best` with one limb flipped in depth (kinematic_jumps), each refitted."""
+    D = model.ndof
+    fitted = model.with_param_vector(best.x[D:])
+    view = _PoseView(fitted, camera)
+    names = model.joint_names
+    out = []
+    for p, c in model.spec.limbs:
+        q = flip_limb(view, best.x[:D], (names.index(p), names.index(c)), fitted.lower, fitted.upper)
+        if q is not None:
+            out.append(_run(objective, np.concatenate([q, best.x[D:]]), config, config.flip_iter))
+    return out
+
+
+def _hypotheses(model: BodyModel, camera: Camera, joints_2d: np.ndarray, config: InitConfig, sigma_px: float,
+                z_std: np.ndarray, final: OptimizeResult, candidates: list[OptimizeResult]) -> tuple[InitHypothesis, ...]:
+    """The first mixture: the final estimate, then the distinct near-tie interpretations of the clicks.
+
+    Each candidate within `hypothesis_cost_gap` of the best stage-1 cost is refitted, pose only, under
+    stage 1's terms (clicks, priors, interpenetration) with the final body model, so that all
+    hypotheses share one body. Every hypothesis, the final estimate included, is scored by that
+    objective: with the stated click noise it is a negative log likelihood, so the weights are
+    exp(-cost). The contour term is left out of the weights: it counts hundreds of strongly
+    correlated nodes as independent, so its differences are no log-likelihood ratios. The final
+    estimate comes first (the single-hypothesis trackers start from it); at most `max_hypotheses`.
+    """
+    D = model.ndof
+    none = np.array([], dtype=np.int64)
+    view = _PoseView(model.with_param_vector(final.x[D:]), camera)
+    lo, hi = _stage_bounds(model, final.x, z_std, config, True, False, none)
+    pose_objective = _FitObjective(model, camera, joints_2d, config, lo, hi, z_std, final.x, none, None, sigma_px)
+    hyps = [InitHypothesis(final.x[:D], final.covariance[:D, :D], pose_objective.cost(final.x))]
+    best_cost = min(c.cost for c in candidates)
+    for cand in sorted(candidates, key=lambda r: r.cost):
+        if len(hyps) >= config.max_hypotheses or cand.cost > best_cost + config.hypothesis_cost_gap:
+            break
+        if not _distinct(view, cand.x[:D], [h.q for h in hyps], config.hypothesis_tol_m):
+            continue
+        res = _run(pose_objective, np.concatenate([cand.x[:D], final.x[D:]]), config, config.flip_iter)
+        if np.all(np.isfinite(res.x)) and _distinct(view, res.x[:D], [h.q for h in hyps], config.hypothesis_tol_m):
+            hyps.append(InitHypothesis(res.x[:D], res.covariance[:D, :D], float(res.cost)))
+    w = weights_from_costs(np.array([h.cost for h in hyps]), 1.0)
+    return tuple(dataclasses.replace(h, weight=float(wi)) for h, wi in zip(hyps, w))
+
+
 def initialize(model: BodyModel, camera: Camera, clicks: InitClicks,
                frame: FrameFeatures | np.ndarray | None = None, *, rng: np.random.Generator,
                config: InitConfig | None = None) -> InitResult:
-    """Initial pose, body model and pose covariance from the first frame's joint clicks.
+    """Initial pose, body model, pose covariance and first mixture from the first frame's joint clicks.
 
     model: the standard-humanoid BodyModel of the sequence's skeleton (its node grid is kept).
-    clicks: InitClicks in model.joint_names order. frame: the first frame's FrameFeatures, or its
-    (H, W, 3) uint8 RGB image (features are extracted), or None (clicks only: stages 2-3 skipped).
-    rng: the tracker's random stream (stage-1 start perturbations).
+    clicks: InitClicks in model.joint_names order; their stated click_noise_px (floored at
+    MIN_CLICK_SD_PX: a click is never exact) sets the click term's sigma, else config.sigma_px.
+    frame: the first frame's FrameFeatures, or its (H, W, 3) uint8 RGB image (features are
+    extracted), or None (clicks only: stages 2-3 skipped). rng: the tracker's random stream
+    (stage-1 start perturbations).
     """
     config = config or InitConfig()
     if tuple(clicks.joint_names) != tuple(model.joint_names):
         raise ValueError(f"clicks name joints {clicks.joint_names}, the model has {model.joint_names}")
+    sigma_px = config.sigma_px if clicks.click_noise_px is None else max(clicks.click_noise_px, MIN_CLICK_SD_PX)
     features = frame
     if isinstance(frame, np.ndarray):
         features = FeatureExtractor(image_size=camera.image_size).extract(None, frame, source="initial frame")
     joints_2d = np.asarray(clicks.joints_2d, dtype=float)
     D = model.ndof
     z_std = np.concatenate([np.zeros(D), model.param_vector()])
-    none = np.array([], dtype=np.int64)
 
-    # Stage 1: pose and proportions from the clicks, several starts.
-    lo, hi = _stage_bounds(model, z_std, z_std, config, True, True, none)
-    stage1 = _FitObjective(model, camera, joints_2d, config, lo, hi, z_std, z_std, none, None)
-    non_root = np.array([not n.startswith("root_") for n in model.dof_names])
-    best, costs = None, []
-    roots = _root_starts(model, camera, joints_2d)
-    for q0 in roots:
-        for k in range(max(1, config.starts // len(roots))):
-            q = q0.copy()
-            if k:
-                q[non_root] += rng.normal(0.0, config.start_sd_rad, int(non_root.sum()))
-            res = _run(stage1, np.concatenate([q, z_std[D:]]), config)
-            costs.append(res.cost)
-            if best is None or res.cost < best.cost:
-                best = res
-    stages = [_stage_result("pose_and_proportions", best, tuple(costs))]
+    # Stage 1: pose and proportions from the clicks, several starts, then the limb flips of the best.
+    finished, start_costs, stage1 = _stage1(model, camera, joints_2d, config, sigma_px, z_std, rng)
+    best = finished[0]
+    candidates = finished + _flip_candidates(model, camera, stage1, best, config)
+    best = min(candidates, key=lambda r: r.cost)
+    stages = [_stage_result("pose_and_proportions", best, start_costs)]
     final = best
 
     if features is None:
@@ -344,20 +496,20 @@ def initialize(model: BodyModel, camera: Camera, clicks: InitClicks,
         z1 = best.x
         shape_index = _volumetric_index(model)
         lo, hi = _stage_bounds(model, z1, z_std, config, False, False, shape_index)
-        res2 = _run(_FitObjective(model, camera, joints_2d, config, lo, hi, z_std, z1, shape_index, features),
-                    z1, config)
+        res2 = _run(_FitObjective(model, camera, joints_2d, config, lo, hi, z_std, z1, shape_index, features, sigma_px),
+                    z1, config, config.contour_iter)
         stages.append(_stage_result("volumetric", res2))
         lo, hi = _stage_bounds(model, res2.x, z_std, config, True, True, shape_index)
-        res3 = _run(_FitObjective(model, camera, joints_2d, config, lo, hi, z_std, res2.x, shape_index, features),
-                    res2.x, config)
+        res3 = _run(_FitObjective(model, camera, joints_2d, config, lo, hi, z_std, res2.x, shape_index, features,
+                                  sigma_px), res2.x, config, config.contour_iter)
         stages.append(_stage_result("full", res3))
         final = res3
 
+    hyps = _hypotheses(model, camera, joints_2d, config, sigma_px, z_std, final, candidates)
     fitted = model.with_param_vector(final.x[D:])
-    q = final.x[:D]
-    cov = final.covariance[:D, :D]
+    q, cov = final.x[:D], final.covariance[:D, :D]
     reproj = np.linalg.norm(camera.project(fitted.keypoints(fitted.forward(q))) - joints_2d, axis=1)
-    return InitResult(fitted, q, cov, tuple(stages), reproj, _depth_sd(model, camera, q, cov))
+    return InitResult(fitted, q, cov, tuple(stages), reproj, _depth_sd(model, camera, q, cov), hyps)
 
 
 def _depth_sd(model: BodyModel, camera: Camera, q: np.ndarray, cov: np.ndarray) -> float | None:

@@ -44,10 +44,26 @@ class LocalOptimum(Protocol):
 
 @dataclass(frozen=True)
 class InitialState:
-    """The tracker's starting distribution: x (D,) state and cov (D, D) its covariance (same units)."""
+    """The tracker's starting distribution.
+
+    x: (D,) the best estimate and cov: (D, D) its covariance (same units squared): what a
+    single-hypothesis tracker starts from. alternatives: further interpretations of frame 0 (the
+    monocular near-ties, e.g. limbs sloped forward or backward) as (x (D,), cov (D, D), weight)
+    triples; `best_weight` is x's own weight (the weights of all components sum to one). A mixture
+    tracker starts from all of them (`components`).
+    """
 
     x: np.ndarray
     cov: np.ndarray
+    alternatives: tuple[tuple[np.ndarray, np.ndarray, float], ...] = ()
+    best_weight: float = 1.0
+
+    def components(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, D) means, (K, D, D) covariances and (K,) weights of the first mixture, the best first."""
+        means = [np.asarray(self.x, float)] + [np.asarray(a[0], float) for a in self.alternatives]
+        covs = [np.asarray(self.cov, float)] + [np.asarray(a[1], float) for a in self.alternatives]
+        weights = np.array([self.best_weight] + [float(a[2]) for a in self.alternatives])
+        return np.stack(means), np.stack(covs), weights
 
 
 class TrackingProblem(Protocol):
@@ -71,7 +87,7 @@ class TrackingProblem(Protocol):
     def bounds(self) -> tuple[np.ndarray, np.ndarray]: ...
 
     def initial_state(self) -> InitialState:
-        """The initialization's estimate at frame 0 and its covariance (seeds the first mixture)."""
+        """The initialization's estimate at frame 0, its covariance and alternatives (the first mixture)."""
 
     def objective(self, t: int, reference: np.ndarray | None) -> Objective:
         """The objective of frame t (0 <= t < num_frames), one static energy for all hypotheses.
@@ -94,7 +110,8 @@ class ImageTrackingProblem:
     """The TrackingProblem of a sequence folder: frames, camera and clicks in, FrameObjectives out.
 
     Construction runs the initialization (section 5) on frame 0's clicks and image: it fits the
-    subject's body model (kept for the whole run) and gives the initial state and covariance. Frame
+    subject's body model (kept for the whole run) and gives the initial state, its covariance and the
+    other initial hypotheses (tracker.initialization.InitHypothesis). Frame
     t's objective is tracker.objective.FrameObjective over that model with the frame's features
     (edges, and the flow from frame t-1) and the variant's ObjectiveConfig; its flow anchors are the
     `reference` state. Features are computed once per frame and cached for the next frame's flow, so
@@ -150,7 +167,9 @@ class ImageTrackingProblem:
         return self._cache[t][1]
 
     def initial_state(self) -> InitialState:
-        return InitialState(np.asarray(self.init_result.q, float), np.asarray(self.init_result.covariance, float))
+        best, *rest = self.init_result.hypotheses
+        return InitialState(np.asarray(best.q, float), np.asarray(best.covariance, float),
+                            tuple((h.q, h.covariance, h.weight) for h in rest), best.weight)
 
     def objective(self, t: int, reference: np.ndarray | None) -> Objective:
         from tracker.objective import FrameObjective

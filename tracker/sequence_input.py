@@ -35,11 +35,13 @@ def frame_name(t: int) -> str:
 
 @dataclass(frozen=True)
 class InitClicks:
-    """The user's initialization: 2D joint positions in frame 0. joints_2d: (J, 2) pixels."""
+    """The user's initialization: 2D joint positions in frame 0. joints_2d: (J, 2) pixels.
+    click_noise_px: the stated standard deviation of the clicks (pixels), None when not stated."""
 
     body_model: str
     joint_names: tuple[str, ...]
     joints_2d: np.ndarray
+    click_noise_px: float | None = None
 
 
 @dataclass(frozen=True)
@@ -132,7 +134,10 @@ def read_init(root: Path, body_model: str, joint_names: tuple[str, ...]) -> Init
         raise InputError(path, "joint_names", f"all joints of {body_model}; missing {', '.join(missing)}")
     j2d = _array(data, path, "joints_2d", (len(names), 2))
     order = [names.index(n) for n in joint_names]
-    return InitClicks(body_model, joint_names, j2d[order])
+    noise = data.get("click_noise_px")
+    if noise is not None and (isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < 1e3):
+        raise InputError(path, "click_noise_px", f"a non-negative number of pixels, got {noise!r}")
+    return InitClicks(body_model, joint_names, j2d[order], None if noise is None else float(noise))
 
 
 def load_sequence_input(root: str | Path) -> SequenceInput:

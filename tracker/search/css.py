@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.mixture import (GaussianMixture, distinct_indices, log_density, log_weights_normalize,
-                             regularize_covariance, reweight_by_prior, same_mode)
+                             normalize_weights, regularize_covariance, reweight_by_prior, same_mode)
 from tracker.problem import Objective, TrackingProblem
 from tracker.sampling import ProposalKind, draw_proposals, project_to_bounds
 from tracker.search import kinematic_jumps
@@ -96,9 +96,9 @@ class MixtureSearchTracker(Tracker):
         self._tol = per_dof(lin, settings.merge_tol_rad, settings.merge_tol_m)
         self._noise = dynamics.noise_std(lin, problem.fps)
         self._lower, self._upper = problem.bounds
-        init = problem.initial_state()
-        self.mixture = GaussianMixture.single(init.x, self._regularize(init.cov))
-        self.velocities = np.zeros((1, problem.dim))
+        means, covs, weights = problem.initial_state().components()
+        self.mixture = GaussianMixture(means, np.stack([self._regularize(c) for c in covs]), normalize_weights(weights))
+        self.velocities = np.zeros_like(means)
 
     def _regularize(self, cov: np.ndarray) -> np.ndarray:
         return regularize_covariance(cov, self._floor, self._ceiling)
