@@ -14,7 +14,7 @@ import sys
 from tracker.errors import InputError
 
 # Subcommand modules, in the order `simbench --help` lists them.
-COMMANDS = ("list_scenes", "generate", "preview", "eval", "run", "report", "gate", "minima", "track", "variants", "bench")
+COMMANDS = ("list_scenes", "generate", "preview", "eval", "run", "report", "gate", "minima", "track", "variants", "bench", "claims")
 
 
 def build_parser() -> argparse.ArgumentParser:
