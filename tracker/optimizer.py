@@ -33,6 +33,8 @@ _SINGULAR = 1e-10    # Cholesky pivots below this (relative) mark a singular Hes
 
 
 class Objective(Protocol):
+    """The objective protocol shared by the optimizer, the likelihood and the search algorithms."""
+
     dim: int
     lower: np.ndarray
     upper: np.ndarray

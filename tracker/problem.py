@@ -11,22 +11,11 @@ every algorithm is developed and tested without a renderer.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 import numpy as np
 
-
-@runtime_checkable
-class Objective(Protocol):
-    """The objective protocol shared by the optimizer, the likelihood and the search algorithms."""
-
-    dim: int
-    lower: np.ndarray
-    upper: np.ndarray
-
-    def cost(self, x: np.ndarray) -> float: ...
-
-    def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]: ...
+from tracker.optimizer import Objective
 
 
 class LocalOptimum(Protocol):

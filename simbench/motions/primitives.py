@@ -290,7 +290,9 @@ PRIMITIVE_LIST: tuple[Primitive, ...] = (
         "rotation_amplitude": _p(0.6, 0.0, 1.0, "rad", "upper-arm rotation amplitude"),
         "depth_amplitude": _p(0.6, 0.0, 1.0, "rad", "forward/backward shoulder swing"),
         "rate_hz": _p(0.35, 0.1, 1.0, "Hz", "depth swings per second"),
-    }, arm_bend_rotate),
+    # A slow fade: the arm starts and ends far from the neutral pose (elbow up to ~2 rad), and a
+    # 0.4 s fade moved the hand over 100 px per frame at 640x480, beyond any tracker's window.
+    }, arm_bend_rotate, ramp_s=1.2, max_ramp_fraction=0.4),
     Primitive("walk_in_place", "marching on the spot", FULL_BODIES, {
         "step_rate_hz": _p(1.6, 0.6, 2.4, "Hz", "steps per second"),
         "knee_lift": _p(0.6, 0.2, 1.1, "rad", "peak hip flexion"),

@@ -27,7 +27,8 @@ from typing import Callable
 import numpy as np
 
 from tracker.mixture import GaussianMixture
-from tracker.problem import LocalOptimum, Objective, TrackingProblem
+from tracker.optimizer import Objective
+from tracker.problem import LocalOptimum, TrackingProblem
 
 
 def setting(default, doc: str, *, min=None, max=None, choices=None):

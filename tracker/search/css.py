@@ -34,7 +34,8 @@ import numpy as np
 
 from tracker.mixture import (GaussianMixture, distinct_indices, log_density, log_weights_normalize,
                              normalize_weights, regularize_covariance, reweight_by_prior, same_mode)
-from tracker.problem import Objective, TrackingProblem
+from tracker.optimizer import Objective
+from tracker.problem import TrackingProblem
 from tracker.sampling import ProposalKind, draw_proposals, project_to_bounds
 from tracker.search import kinematic_jumps
 from tracker.search.base import (BudgetConfig, DynamicsConfig, SearchOutcome, Tracker, per_dof, setting)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.mixture import GaussianMixture, log_weights_normalize, normalize_weights
-from tracker.problem import Objective
+from tracker.optimizer import Objective
 from tracker.sampling import gaussian_noise, project_to_bounds
 from tracker.search.base import SearchOutcome, Tracker, setting
 

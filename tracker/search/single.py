@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.mixture import GaussianMixture, regularize_covariance
-from tracker.problem import Objective
+from tracker.optimizer import Objective
 from tracker.sampling import project_to_bounds
 from tracker.search.base import SearchOutcome, Tracker, per_dof, setting
 
