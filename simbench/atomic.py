@@ -28,13 +28,15 @@ def _publish_mode(path: str | Path, *, directory: bool = False) -> None:
     os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
 
 
-def write_bytes(path: str | Path, data: bytes) -> None:
+@contextlib.contextmanager
+def _replacing(path: str | Path) -> Iterator[object]:
+    """An open binary file that becomes `path` when the block succeeds and vanishes if it fails."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            yield f
             f.flush()
             os.fsync(f.fileno())
         _publish_mode(tmp)
@@ -45,27 +47,22 @@ def write_bytes(path: str | Path, data: bytes) -> None:
         raise
 
 
+def write_bytes(path: str | Path, data: bytes) -> None:
+    with _replacing(path) as f:
+        f.write(data)
+
+
 def write_json(path: str | Path, obj) -> None:
     write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode("utf-8"))
 
 
 def write_npz(path: str | Path, **arrays) -> None:
-    """Save `arrays` to an uncompressed-safe NPZ atomically (object arrays are refused: no pickle)."""
+    """Save `arrays` to a compressed NPZ atomically (object arrays are refused: no pickle)."""
     for k, v in arrays.items():
         if np.asarray(v).dtype == object:
             raise TypeError(f"write_npz: {k} is an object array; pickle is not allowed")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        _publish_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    with _replacing(path) as f:
+        np.savez_compressed(f, **arrays)
 
 
 @contextlib.contextmanager
