@@ -113,10 +113,15 @@ def test_track_cli_writes_a_valid_track_and_is_deterministic(ci_arm, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.render
-@pytest.mark.parametrize("variant", ["robust-single-limits", "condensation", "css-kj"])
-def test_track_to_file_runs_other_variants(ci_arm, tmp_path, variant):
+@pytest.mark.parametrize("variant", [v for v in variant_names() if v != "css"])
+def test_every_other_variant_writes_a_valid_track(ci_arm, tmp_path, variant):
+    from simbench.evaluation import evaluate
     from simbench.track_output import track_to_file
     out = track_to_file(ci_arm, variant, tmp_path / "t.npz", seed=0,
-                        overrides={"budget": {"evals_per_frame": 120, "evals_per_optimization": 30}})
+                        overrides={"budget": {"evals_per_frame": 60, "evals_per_optimization": 20}})
     arr = np.load(out, allow_pickle=False)
+    assert set(arr.files) == DESIGN_KEYS
     assert str(arr["variant"]) == variant and np.isfinite(arr["joints_cam"]).all()
+    assert np.all(arr["cost_evals"] <= 60)
+    # The evaluator accepts it: shapes, joints and frames match the sequence.
+    assert np.isfinite(evaluate(ci_arm, out).metrics["mpjpe_mm"])
