@@ -125,3 +125,18 @@ def test_every_other_variant_writes_a_valid_track(ci_arm, tmp_path, variant):
     assert np.all(arr["cost_evals"] <= 60)
     # The evaluator accepts it: shapes, joints and frames match the sequence.
     assert np.isfinite(evaluate(ci_arm, out).metrics["mpjpe_mm"])
+
+
+@pytest.mark.slow
+@pytest.mark.render
+def test_tracking_never_needs_the_ground_truth(ci_arm, tmp_path):
+    """The same track from a copy of the sequence without gt.npz, masks/, parts/ or depth/."""
+    import shutil
+    bare = tmp_path / "bare"
+    shutil.copytree(ci_arm, bare, ignore=shutil.ignore_patterns("gt.npz", "masks", "parts", "depth"))
+    assert not (bare / "gt.npz").exists()
+    small = {"budget": {"evals_per_frame": 40, "evals_per_optimization": 20}}
+    from simbench.track_output import track_to_file
+    a = np.load(track_to_file(ci_arm, "robust-single", tmp_path / "a.npz", seed=1, overrides=small), allow_pickle=False)
+    b = np.load(track_to_file(bare, "robust-single", tmp_path / "b.npz", seed=1, overrides=small), allow_pickle=False)
+    np.testing.assert_array_equal(a["joints_cam"], b["joints_cam"])
