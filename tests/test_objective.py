@@ -179,3 +179,24 @@ def test_irls_fit_descends_within_its_budget(arm):
     n0 = obj.n_evals
     capped = fit_frame(obj, x0, max_cost_evals=6)
     assert capped.cost_evals <= 6 and obj.n_evals - n0 == capped.cost_evals
+
+
+def test_shared_interpenetration_term_gives_the_same_objective(arm):
+    from tracker.objective import interpenetration_term
+
+    model, cam, q, frame = arm
+    feats = FeatureExtractor(image_size=SIZE).extract(None, frame)
+    config = ObjectiveConfig()
+    x = q.copy()
+    x[5] = 2.4  # the bent elbow makes the interpenetration term non-zero
+    term = interpenetration_term(model, config)
+    shared = FrameObjective(model, cam, feats, None, config, interpenetration=term)
+    own = FrameObjective(model, cam, feats, None, config)
+    assert shared.interpenetration is term and own.interpenetration is not term
+    assert shared.interpenetration.cost(x) > 0
+    f_s, g_s, H_s = shared.cost_grad_hess(x)
+    f_o, g_o, H_o = own.cost_grad_hess(x)
+    assert f_s == f_o and np.array_equal(g_s, g_o) and np.array_equal(H_s, H_o)
+    with pytest.raises(ValueError):
+        FrameObjective(model, cam, feats, None, replace(config, interpenetration_weight=2 * config.interpenetration_weight),
+                       interpenetration=term)

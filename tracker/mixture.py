@@ -99,13 +99,17 @@ def bhattacharyya_distance(mu_a: np.ndarray, cov_a: np.ndarray, mu_b: np.ndarray
     without it (mean_factor = 1), which weights separation of the means more. Covariances must be
     positive definite (regularise singular ones before calling).
     """
+    return _bhattacharyya(mu_a, cov_a, np.linalg.slogdet(cov_a)[1], mu_b, cov_b, np.linalg.slogdet(cov_b)[1],
+                          mean_factor)
+
+
+def _bhattacharyya(mu_a, cov_a, logdet_a, mu_b, cov_b, logdet_b, mean_factor: float) -> float:
+    """bhattacharyya_distance given log|cov_a| and log|cov_b|, which a pairwise table computes once per mode."""
     s = 0.5 * (cov_a + cov_b)
     d = np.asarray(mu_a, float) - np.asarray(mu_b, float)
     chol = np.linalg.cholesky(s)
     y = np.linalg.solve(chol, d)
     logdet_s = 2.0 * np.sum(np.log(np.diag(chol)))
-    logdet_a = np.linalg.slogdet(cov_a)[1]
-    logdet_b = np.linalg.slogdet(cov_b)[1]
     return float(mean_factor * (y @ y) + 0.5 * (logdet_s - 0.5 * (logdet_a + logdet_b)))
 
 
@@ -117,8 +121,10 @@ def match_to_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_factor:
     of prior modes is refilled so that every new mode inherits the weight of its closest ancestor.
     Returns (K_new,) int indices into `prior`.
     """
-    dist = np.array([[bhattacharyya_distance(new.means[j], new.covs[j], prior.means[i], prior.covs[i],
-                                             mean_factor=mean_factor)
+    logdet_new = [np.linalg.slogdet(c)[1] for c in new.covs]
+    logdet_prior = [np.linalg.slogdet(c)[1] for c in prior.covs]
+    dist = np.array([[_bhattacharyya(new.means[j], new.covs[j], logdet_new[j], prior.means[i], prior.covs[i],
+                                     logdet_prior[i], mean_factor)
                       for i in range(prior.size)] for j in range(new.size)])
     match = np.empty(new.size, dtype=int)
     available = np.ones(prior.size, dtype=bool)

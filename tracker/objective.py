@@ -151,6 +151,11 @@ class ObjectiveBreakdown:
         return {**self.observation.as_dict(), "priors": self.priors, "interpenetration": self.interpenetration}
 
 
+def interpenetration_term(model: BodyModel, config: ObjectiveConfig) -> InterpenetrationTerm:
+    """The non-interpenetration prior a FrameObjective of `model` under `config` uses."""
+    return InterpenetrationTerm(model, weight=config.interpenetration_weight)
+
+
 class FrameObjective:
     """The objective of one frame over the joint vector x (model.ndof,), objective protocol.
 
@@ -162,7 +167,8 @@ class FrameObjective:
     """
 
     def __init__(self, model: BodyModel, camera: Camera, features: FrameFeatures, x_prev: np.ndarray | None = None,
-                 config: ObjectiveConfig | None = None, priors: Sequence[PriorTerm] = ()):
+                 config: ObjectiveConfig | None = None, priors: Sequence[PriorTerm] = (), *,
+                 interpenetration: InterpenetrationTerm | None = None):
         self.model, self.camera, self.features = model, camera, features
         self.config = config = config or ObjectiveConfig()
         self.dim = model.ndof
@@ -176,8 +182,15 @@ class FrameObjective:
         self.priors: tuple[PriorTerm, ...] = tuple(priors)
         if config.use_stabiliser:
             self.priors += (stabiliser_prior(model.spec, sigma=config.stabiliser_sigma, weight=config.stabiliser_weight),)
-        self.interpenetration = (InterpenetrationTerm(model, weight=config.interpenetration_weight)
-                                 if config.use_interpenetration else None)
+        self.interpenetration = None
+        if config.use_interpenetration:
+            # Its set-up samples every part's surface (~10 ms), so a tracker passes one term built
+            # for the model once and reuses it on every frame.
+            if interpenetration is None:
+                interpenetration = interpenetration_term(model, config)
+            elif interpenetration.model is not model or interpenetration.weight != config.interpenetration_weight:
+                raise ValueError("interpenetration term was built for another model or weight")
+            self.interpenetration = interpenetration
         self._R = np.ascontiguousarray(camera.R, dtype=np.float64)
         self._t = np.ascontiguousarray(camera.t, dtype=np.float64)
         self._semi_axes = np.ascontiguousarray(model.shape.values[:, :3])
@@ -289,11 +302,12 @@ class FrozenFrameObjective:
 
     def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         # The anchor's evaluation is kept: every IRLS round starts its optimizer run there.
-        if self._at_anchor is not None and np.array_equal(x, self.x_anchor):
+        at_anchor = np.array_equal(x, self.x_anchor)
+        if at_anchor and self._at_anchor is not None:
             f, g, H = self._at_anchor
             return f, g.copy(), H.copy()
         out = self._run(x, True)
-        if np.array_equal(x, self.x_anchor):
+        if at_anchor:
             self._at_anchor = (out[0], out[1].copy(), out[2].copy())
         return out
 

@@ -130,6 +130,7 @@ class ImageTrackingProblem:
         spec = skeleton(sequence.body_model)
         self._extractor = FeatureExtractor(image_size=self.camera.image_size)
         self._cache: dict[int, tuple[np.ndarray, object]] = {}
+        self._interpenetration = None  # built on first use, shared by every frame's objective
         self.init_result = initialize(BodyModel(spec), self.camera, sequence.init, self.features(0), rng=rng)
         self.model = self.init_result.model
         self.dim, self.num_frames, self.fps = self.model.ndof, sequence.num_frames, sequence.fps
@@ -161,9 +162,12 @@ class ImageTrackingProblem:
                             tuple((h.q, h.covariance, h.weight) for h in rest), best.weight)
 
     def objective(self, t: int, reference: np.ndarray | None) -> Objective:
-        from tracker.objective import FrameObjective
+        from tracker.objective import FrameObjective, interpenetration_term
 
-        return FrameObjective(self.model, self.camera, self.features(t), reference, self.config)
+        if self._interpenetration is None and self.config.use_interpenetration:
+            self._interpenetration = interpenetration_term(self.model, self.config)
+        return FrameObjective(self.model, self.camera, self.features(t), reference, self.config,
+                              interpenetration=self._interpenetration)
 
     def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:
         from tracker.objective import fit_frame
