@@ -27,10 +27,11 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from simbench.atomic import write_json
-from simbench.evaluation import METRICS_FILE
+from simbench.evaluation import METRICS_FILE, read_metrics
 from simbench.posecheck import INTERPENETRATION_TOL_M
 from simbench.runner import JobStatus, ResultRow, load_results
 from tracker.errors import InputError
+from tracker.sequence_input import read_meta
 
 SCHEMA_VERSION = 1
 CLAIMS_DIR = "claims"          # results/<suite>/claims/: what the claims add to the suite's jobs
@@ -176,7 +177,7 @@ def track_penetration(track_path: str | Path, seq_dir: str | Path, *, w_min: flo
     seq_dir = Path(seq_dir)
     tr = load_track(track_path, seq_dir)
     gt = load_ground_truth(seq_dir)
-    body = json.loads((seq_dir / "meta.json").read_text(encoding="utf-8"))["body_model"]
+    body = read_meta(seq_dir)["body_model"]
     model = load_model(skeleton(body), gt.proportions())
     x, w = tr["modes_x"].astype(float), tr["modes_w"].astype(float)
     if x.shape[2] != model.nq:
@@ -337,7 +338,7 @@ def load_study(suite_root: str | Path, recover_window: int) -> StudyResults:
     for r in rows:
         if r.status is not JobStatus.OK:
             continue
-        doc = json.loads((r.job_dir / METRICS_FILE).read_text(encoding="utf-8"))
+        doc = read_metrics(r.job_dir / METRICS_FILE)
         pen = read_penetration(penetration_path(suite_root, r.scene, r.seed, r.variant), r.record.get("finished_at"))
         jobs.append(JobView(r.scene, r.seed, r.variant, r.metrics,
                             _series(doc.get("per_frame", {}).get("mpjpe_root_mm", [])), pen))

@@ -282,3 +282,14 @@ def write_metrics(result: EvalResult, path: str | Path) -> Path:
     """Write metrics.json atomically; returns its path."""
     write_json(path, result.to_json())
     return Path(path)
+
+
+def read_metrics(path: str | Path) -> dict:
+    """A metrics.json written by write_metrics; InputError if it is missing or not that document."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc["metrics"]
+    except (FileNotFoundError, json.JSONDecodeError, KeyError, TypeError):
+        raise InputError(path, "metrics", "a metrics.json written by `simbench eval`") from None
+    return doc

@@ -23,7 +23,6 @@ for angles) and their costs differ by at most `MergeTolerance.cost_rel * max(1, 
 from __future__ import annotations
 
 import enum
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -39,7 +38,7 @@ from tracker.mixture import GaussianMixture
 from tracker.optimizer import Objective, minimize
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.sampling import ProposalKind, draw_proposals, project_to_bounds, spherical_radius
-from tracker.sequence_input import META_FILE, load_sequence_input
+from tracker.sequence_input import META_FILE, load_sequence_input, read_meta
 from tracker.skeleton import Proportions, skeleton
 
 FLAT_REL = 1e-9
@@ -386,7 +385,7 @@ def sequence_problem(seq_dir: str | Path, model: str) -> PoseProblem:
     if seq.body_model != model:
         raise InputError(seq_dir / META_FILE, "body_model", f"{model!r} for this study, got {seq.body_model!r}")
     gt = load_ground_truth(seq_dir)
-    meta = json.loads((seq_dir / META_FILE).read_text(encoding="utf-8"))
+    meta = read_meta(seq_dir)
     body = BodyModel(skeleton(model), gt.proportions(), nodes_total=100)
     return PoseProblem(body, seq.camera, seq.init.joints_2d, gt.qpos[0],
                        f"frame 0 of a sequence generated from scene '{meta.get('scene')}' with seed "

@@ -97,22 +97,22 @@ def table1_csv(results: Mapping[int, MinimaStudyResult]) -> str:
 def _claims(agg, results: Mapping[int, MinimaStudyResult], spectra: Mapping[str, StartingMinimum]) -> list[str]:
     """The paper's claims, each beside the measurement and a verdict computed from it."""
     scales = sorted({s for _, s in agg})
+
+    def per_scale(key: str, css_wins, fmt: str, won: str) -> tuple[str, str]:
+        """(measured text, verdict) of 'CSS beats SS on `key` at every scale'."""
+        css = {s: agg[SamplingMethod.CSS, s][key][0] for s in scales}
+        ss = {s: agg[SamplingMethod.SS, s][key][0] for s in scales}
+        wins = [s for s in scales if css_wins(css[s], ss[s])]
+        text = "; ".join(f"s={s:g}: CSS {css[s]:{fmt}}, SS {ss[s]:{fmt}}" for s in scales)
+        verdict = "agrees" if len(wins) == len(scales) else (
+            f"differs: CSS {won} only at s = {', '.join(f'{s:g}' for s in wins) or 'no scale'}")
+        return text, verdict
+
     out = []
-    css_more = [s for s in scales if agg[SamplingMethod.CSS, s]["n_minima"][0] > agg[SamplingMethod.SS, s]["n_minima"][0]]
-    counts = "; ".join(
-        f"s={s:g}: CSS {agg[SamplingMethod.CSS, s]['n_minima'][0]:.1f}, SS {agg[SamplingMethod.SS, s]['n_minima'][0]:.1f}"
-        for s in scales)
-    verdict = "agrees" if len(css_more) == len(scales) else (
-        f"differs: CSS finds more only at s = {', '.join(f'{s:g}' for s in css_more) or 'no scale'}")
+    counts, verdict = per_scale("n_minima", lambda c, s: c > s, ".1f", "finds more")
     out.append(f"| CSS finds more minima than SS at every scale (paper: CSS 8/59/180, SS 0/11/42 at s = 1/4/8) "
                f"| mean minima per seed: {counts} | {verdict} |")
-    lower = [s for s in scales
-             if agg[SamplingMethod.CSS, s]["median_cost_unopt"][0] < agg[SamplingMethod.SS, s]["median_cost_unopt"][0]]
-    costs = "; ".join(
-        f"s={s:g}: CSS {agg[SamplingMethod.CSS, s]['median_cost_unopt'][0]:.4g}, SS {agg[SamplingMethod.SS, s]['median_cost_unopt'][0]:.4g}"
-        for s in scales)
-    verdict = "agrees" if len(lower) == len(scales) else (
-        f"differs: CSS lower only at s = {', '.join(f'{s:g}' for s in lower) or 'no scale'}")
+    costs, verdict = per_scale("median_cost_unopt", lambda c, s: c < s, ".4g", "lower")
     out.append(f"| Median unoptimized cost of CSS samples is lower than SS's at each scale "
                f"(paper: 117 vs 274, 1995 vs 4291, 16201 vs 16856) | {costs} | {verdict} |")
     # The paper states this one at s = 4 and 8 only (its SS found no minima at s = 1).

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,10 +19,10 @@ from typing import Sequence
 import numpy as np
 
 from simbench.atomic import write_bytes
-from simbench.evaluation import METRICS, METRICS_FILE
+from simbench.evaluation import METRICS, METRICS_FILE, read_metrics
 from simbench.runner import TRACK_FILE, JobStatus, ResultRow, load_results
 from tracker.camera import project_cam
-from tracker.sequence_input import FRAMES_DIR, frame_name
+from tracker.sequence_input import FRAMES_DIR, frame_name, read_meta
 from tracker.skeleton import SkeletonSpec, skeleton
 
 # Metrics shown in summary.md, in this order (all of METRICS go to summary.csv).
@@ -120,7 +119,7 @@ def _png(fig) -> bytes:
 
 
 def _metrics_doc(row: ResultRow) -> dict:
-    return json.loads((row.job_dir / METRICS_FILE).read_text(encoding="utf-8"))
+    return read_metrics(row.job_dir / METRICS_FILE)
 
 
 def _series(values: list) -> np.ndarray:
@@ -173,7 +172,7 @@ def plot_frame_strip(scene: str, rows: Sequence[ResultRow]) -> bytes:
     from simbench.sequence import load_ground_truth
 
     seq = Path(rows[0].record["sequence_dir"])
-    meta = json.loads((seq / "meta.json").read_text(encoding="utf-8"))
+    meta = read_meta(seq)
     K = np.asarray(meta["K"], float)
     edges = skeleton_edges(skeleton(meta["body_model"]))
     gt2d = load_ground_truth(seq).joints_2d
@@ -225,7 +224,7 @@ def write_report(results_dir: str | Path, out_dir: str | Path | None = None) -> 
             continue
         seq = Path(ok[0].record["sequence_dir"])
         try:
-            fps = float(json.loads((seq / "meta.json").read_text(encoding="utf-8"))["fps"])
+            fps = float(read_meta(seq)["fps"])
         except (OSError, ValueError, KeyError):
             fps = None
         firsts = _first_seed_rows(ok)

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from simbench.atomic import staging_dir, write_json
-from simbench.evaluation import METRICS_FILE, EvalConfig, evaluate, write_metrics
+from simbench.evaluation import METRICS_FILE, EvalConfig, evaluate, read_metrics, write_metrics
 from simbench.suite import Job, SuiteSpec
 from tracker.errors import InputError
 
@@ -362,9 +362,6 @@ def load_results(root: str | Path) -> tuple[ResultRow, ...]:
             raise InputError(path, "status/scene/seed/variant", "the fields `simbench run` writes") from None
         metrics: Mapping[str, Any] = {}
         if status is JobStatus.OK:
-            try:
-                metrics = json.loads((path.parent / METRICS_FILE).read_text(encoding="utf-8"))["metrics"]
-            except (FileNotFoundError, json.JSONDecodeError, KeyError, TypeError):
-                raise InputError(path.parent / METRICS_FILE, "metrics", "a metrics.json written by `simbench eval`") from None
+            metrics = read_metrics(path.parent / METRICS_FILE)["metrics"]
         rows.append(ResultRow(*key, status, rec.get("error"), metrics, path.parent, rec))
     return tuple(sorted(rows, key=lambda r: (r.scene, r.variant, r.seed)))

@@ -140,13 +140,18 @@ def read_init(root: Path, body_model: str, joint_names: tuple[str, ...]) -> Init
     return InitClicks(body_model, joint_names, j2d[order], None if noise is None else float(noise))
 
 
+def read_meta(root: str | Path) -> dict:
+    """meta.json of the sequence folder `root` as a dict (schema-checked; InputError if unreadable)."""
+    return _read_json(Path(root) / META_FILE)
+
+
 def load_sequence_input(root: str | Path) -> SequenceInput:
     """Read and validate what the tracker may see of the sequence folder `root`."""
     root = Path(root)
     if not root.is_dir():
         raise InputError(root, "sequence folder", "an existing directory made by `simbench generate`")
     path = root / META_FILE
-    meta = _read_json(path)
+    meta = read_meta(root)
     camera = read_camera(meta, path)
     body_model = _get(meta, path, "body_model")
     if body_model not in SKELETONS:
