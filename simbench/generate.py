@@ -13,6 +13,7 @@ Same scene + seed -> identical gt.npz and init.json (and identical frames on the
 from __future__ import annotations
 
 import importlib.metadata
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +30,7 @@ from simbench.clutter import Prop, SweptVolume, layout_clutter, swept_volume
 from simbench.motions import MotionError, MotionSegment, synthesize
 from simbench.render import SceneRenderer, joint_visibility
 from simbench.scene import SceneSpec, view_problem
+from simbench.scenes import load_scene
 from simbench.seeding import rng
 from simbench.sequence import GroundTruth, SequenceWriter, init_json, meta_json, subject_ground_truth
 from simbench.subject import draw_proportions
@@ -257,3 +259,12 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
                 visible=visible, dof_names=spec.dof_names, joint_names=spec.joint_names,
                 **subject_ground_truth(plan.props, tuple(b.name for b in spec.bodies))))
     return out
+
+
+def generate_first_frames(scene_name: str, out_dir: str | Path, num_frames: int, seed: int,
+                          force: bool = False) -> Path:
+    """The first `num_frames` frames of built-in scene `scene_name` (its duration shortened), for
+    benchmarks and tests that need a few real frames rather than a whole sequence."""
+    scene = load_scene(scene_name)
+    seq = dataclasses.replace(scene.sequence, duration_s=num_frames / scene.sequence.fps)
+    return generate(dataclasses.replace(scene, sequence=seq), out_dir, seed, force=force, progress=False)

@@ -4,7 +4,8 @@ to a lower image cost and a lower 3D joint error (generated ci-arm and ci-body, 
 import numpy as np
 import pytest
 
-from simbench.benchmarks.fit import fit_trials, generate_frames
+from simbench.benchmarks.fit import fit_trials
+from simbench.generate import generate_first_frames
 
 pytestmark = [pytest.mark.slow, pytest.mark.render]
 
@@ -15,7 +16,7 @@ DRAWS = 8
 @pytest.fixture(scope="session")
 def sequences(tmp_path_factory):
     root = tmp_path_factory.mktemp("frame_fit")
-    return {name: generate_frames(name, root / name, max(FRAMES) + 1, seed=1) for name in ("ci-arm", "ci-body")}
+    return {name: generate_first_frames(name, root / name, max(FRAMES) + 1, seed=1) for name in ("ci-arm", "ci-body")}
 
 
 def test_body_fit_descends_in_cost_and_3d_error(sequences):
@@ -45,7 +46,7 @@ def test_single_tracker_started_on_the_truth_stays_near_it(tmp_path):
     from tracker.variants import load_variant
 
     variant = load_variant(VARIANT)
-    frames = Frames(generate_frames("ci-body", tmp_path / "ci-body", 9, seed=0))
+    frames = Frames(generate_first_frames("ci-body", tmp_path / "ci-body", 9, seed=0))
     run = drift_run(frames, frames.model(True), variant.objective, variant.budget.evals_per_optimization)
     assert np.all(run.err2d_px[1:] < 9.0)
     assert np.all(run.mpjpe_mm[1:] < 160.0)

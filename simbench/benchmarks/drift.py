@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.benchmarks.fit import generate_frames
+from simbench.generate import generate_first_frames
 from simbench.sequence import load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.camera import project_cam
@@ -155,7 +155,7 @@ def measure(config: ObjectiveConfig | None = None, cases=CASES) -> list[str]:
     with tempfile.TemporaryDirectory(prefix="bench_drift_") as tmp:
         for name, seeds, n in cases:
             for seed in seeds:
-                frames = Frames(generate_frames(name, Path(tmp) / f"{name}-{seed}", n, seed))
+                frames = Frames(generate_first_frames(name, Path(tmp) / f"{name}-{seed}", n, seed))
                 ts = tuple(t for t in BASIN_FRAMES if t < n)
                 for label, true_subject in (("true", True), ("standard", False)):
                     checks = basin_checks(frames, frames.model(true_subject), config, max_evals, ts)

@@ -14,7 +14,6 @@ into its image-plane and depth parts (camera frame).
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import platform
 import tempfile
@@ -25,8 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from simbench.generate import generate
-from simbench.scenes import load_scene
+from simbench.generate import generate_first_frames
 from simbench.sequence import load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.features import FeatureExtractor
@@ -137,13 +135,6 @@ def fit_trials(seq_dir: str | Path, frames, draws: int, rng: np.random.Generator
                      iterations=a[:, 11].astype(int), cost_evals=a[:, 12].astype(int), seconds=a[:, 13])
 
 
-def generate_frames(scene_name: str, out_dir: Path, num_frames: int, seed: int) -> Path:
-    """The first `num_frames` frames of scene `scene_name` (the scene shortened), generated into out_dir."""
-    scene = load_scene(scene_name)
-    seq = dataclasses.replace(scene.sequence, duration_s=num_frames / scene.sequence.fps)
-    return generate(dataclasses.replace(scene, sequence=seq), out_dir, seed=seed, progress=False)
-
-
 def run(repeats: int) -> str:
     """`repeats` is unused: every draw is its own measurement and medians are taken over draws."""
     del repeats
@@ -164,7 +155,7 @@ def run(repeats: int) -> str:
     ]
     with tempfile.TemporaryDirectory(prefix="bench_fit_") as tmp:
         for k, name in enumerate(SCENES):
-            out = generate_frames(name, Path(tmp) / name, max(FRAMES) + 1, SEED)
+            out = generate_first_frames(name, Path(tmp) / name, max(FRAMES) + 1, SEED)
             size = load_sequence_input(out).camera.image_size
             for label, fit in (("IRLS fit_frame", irls_fit), ("plain minimize", plain_fit)):
                 # The same draws for both fits: the same seed.

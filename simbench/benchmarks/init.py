@@ -18,7 +18,6 @@ ImageTrackingProblem runs it. Ground truth is read here only to score the result
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import tempfile
 import time
@@ -55,16 +54,6 @@ class InitScore:
     stature_err_pct: float
     hypotheses: int
     seconds: float
-
-
-def generate_first_frames(scene: str, out_dir: Path, seed: int) -> Path:
-    """Generate the first FIRST_FRAMES frames of `scene` with sequence seed `seed` into `out_dir`."""
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
-
-    spec = load_scene(scene)
-    seq = dataclasses.replace(spec.sequence, duration_s=FIRST_FRAMES / spec.sequence.fps)
-    return generate(dataclasses.replace(spec, sequence=seq), out_dir, seed, force=True, progress=False)
 
 
 def score(scene: str, seed: int, seq_dir: Path, runs: int = 1) -> InitScore:
@@ -110,12 +99,14 @@ def score(scene: str, seed: int, seq_dir: Path, runs: int = 1) -> InitScore:
 
 def measure_all(root: Path, repeats: int = 1, scenes=SCENES, seeds=SEEDS) -> list[InitScore]:
     """Generate (where missing) and score every scene x seed under `root`."""
+    from simbench.generate import generate_first_frames
+
     out = []
     for scene in scenes:
         for seed in seeds:
             seq_dir = root / f"{scene}-{seed}"
             if not (seq_dir / "gt.npz").exists():
-                generate_first_frames(scene, seq_dir, seed)
+                generate_first_frames(scene, seq_dir, FIRST_FRAMES, seed, force=True)
             out.append(score(scene, seed, seq_dir, repeats if seed == seeds[0] else 1))
     return out
 

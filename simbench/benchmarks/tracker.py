@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.generate import generate
-from simbench.scenes import load_scene
+from simbench.generate import generate_first_frames
 from simbench.sequence import load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.features import FeatureExtractor
@@ -163,9 +162,7 @@ def _median_s(fn, repeats: int, inner: int) -> float:
 
 def _real_frames(scene_name: str, tmp: Path):
     """Two consecutive rendered frames of `scene_name` with its camera and ground-truth poses."""
-    scene = load_scene(scene_name)
-    seq = dataclasses.replace(scene.sequence, duration_s=3.0 / scene.sequence.fps)
-    out = generate(dataclasses.replace(scene, sequence=seq), tmp / scene_name, seed=3, progress=False)
+    out = generate_first_frames(scene_name, tmp / scene_name, 3, seed=3)
     return load_sequence_input(out), load_ground_truth(out)
 
 
