@@ -365,8 +365,7 @@ class JointObjective:
         f, g, H = self.base.cost_grad_hess(x)
         f, g, H = float(f), np.array(g, dtype=float), np.array(H, dtype=float)
         for p in self.priors:
-            fp, gp, Hp = p.evaluate(x)
-            f, g, H = f + fp, g + gp, H + Hp
+            f += p.add_to(x, g, H)
         return f, g, H
 
 

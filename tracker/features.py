@@ -217,7 +217,7 @@ class FeatureExtractor:
         return cv2.resize(potential, size, interpolation=cv2.INTER_LINEAR)
 
 
-@numba.njit(cache=True, boundscheck=False)
+@numba.njit(cache=True, nogil=True, boundscheck=False)
 def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
     """out[y, x] = True where the flow f (H, W, 2) from image a to image b is unreliable.
 
@@ -253,7 +253,7 @@ def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
 
 # No fastmath: its vectorised reciprocal square roots round differently from the scalar peel
 # loop, whose length depends on the buffer's alignment, so features would differ run to run.
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _normalise_energy(mag, local_sq, floor, scale2) -> None:
     """mag <- n / sqrt(n^2 + scale2) in place, n = mag / (local RMS gradient + floor).
 

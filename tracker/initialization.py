@@ -214,8 +214,7 @@ class _FitObjective:
         terms = list(self._priors) + ([self._collide] if self._collide is not None else [])
         for term in terms:
             if want:
-                ft, gt, Ht = term.evaluate(z)
-                f, g, H = f + ft, g + gt, H + Ht
+                f += term.add_to(z, g, H)
             else:
                 f += term.cost(z)
         if self._contour is not None:

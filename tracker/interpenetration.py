@@ -129,7 +129,7 @@ def potential(h, power):
     return P, P1, P2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _kernel(pairs, node_start, node_order, nodes, part_R, part_c, prm, depth_scale, radius, reach, box,
             axes, anchors, is_hinge, ancestor, power, want, g, H, depths):
     """Sum of P over all checked (part, node) couples; accumulates g (D,) and H (D, D) if `want`.
@@ -230,7 +230,8 @@ class InterpenetrationTerm:
 
     The joint vector sits at `offset` in an objective vector of length `dim` (default: the joint
     vector itself). `delta`: decay length (m); `power`: the exponent p. Evaluate with
-    `evaluate(x)` / `cost(x)`, or `evaluate_pose(pose, nodes_world)` to reuse a forward pass.
+    `evaluate(x)` / `cost(x)` / `add_to(x, g, H)` (a PriorTerm), or `evaluate_pose(pose, nodes_world)` /
+    `add_pose_to(pose, nodes_world, g, H)` to reuse a forward pass.
     """
 
     def __init__(self, model: BodyModel, *, delta: float = 0.01, power: float = 2.0, weight: float = 1.0,
@@ -271,19 +272,27 @@ class InterpenetrationTerm:
     def cost_pose(self, pose: Pose, nodes_world: np.ndarray) -> float:
         return self._norm * self._run(pose, nodes_world, False, np.empty((0, 3)))[0]
 
+    def add_pose_to(self, pose: Pose, nodes_world: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
+        """E at a pose whose world node positions (N, 3) are known, its gradient and Gauss-Newton
+        Hessian added into g (dim,) and H (dim, dim) in place."""
+        total, gq, Hq = self._run(pose, nodes_world, True, np.empty((0, 3)))
+        sl = slice(self.offset, self.offset + self.model.ndof)
+        g[sl] += self._norm * gq
+        H[sl, sl] += self._norm * Hq
+        return self._norm * total
+
     def evaluate_pose(self, pose: Pose, nodes_world: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """(E, g (dim,), H (dim, dim)) at a pose whose world node positions (N, 3) are known."""
-        total, gq, Hq = self._run(pose, nodes_world, True, np.empty((0, 3)))
-        g = np.zeros(self.dim)
-        H = np.zeros((self.dim, self.dim))
-        sl = slice(self.offset, self.offset + self.model.ndof)
-        g[sl] = self._norm * gq
-        H[sl, sl] = self._norm * Hq
-        return self._norm * total, g, H
+        g, H = np.zeros(self.dim), np.zeros((self.dim, self.dim))
+        return self.add_pose_to(pose, nodes_world, g, H), g, H
 
     def cost(self, x: np.ndarray) -> float:
         pose = self.model.forward(self._joints(x))
         return self.cost_pose(pose, self.model.nodes_world(pose)[0])
+
+    def add_to(self, x: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
+        pose = self.model.forward(self._joints(x))
+        return self.add_pose_to(pose, self.model.nodes_world(pose)[0], g, H)
 
     def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         pose = self.model.forward(self._joints(x))

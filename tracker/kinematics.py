@@ -142,7 +142,7 @@ def kinematic_tree(spec: SkeletonSpec, props: Proportions) -> KinematicTree:
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _fk_kernel(parent, offset, dof_start, axis_local, is_hinge, q, rot, org, axes, anchors):
     nb = parent.shape[0]
     for b in range(nb):

@@ -28,6 +28,7 @@ tracker.objective's IRLS fit holds labels and associations fixed between re-asso
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,8 +85,18 @@ class DofStructure:
 
 
 def dof_structure(ancestor: np.ndarray) -> DofStructure:
-    """DofStructure of an ancestor mask (B, D) (DOF d moves body b); the sets must form a tree."""
-    anc = np.asarray(ancestor, dtype=bool)
+    """DofStructure of an ancestor mask (B, D) (DOF d moves body b); the sets must form a tree.
+
+    Memoised on the mask's contents (every frame objective of a run has the same one, and the
+    pairwise scan costs milliseconds); the returned arrays are read-only.
+    """
+    anc = np.ascontiguousarray(ancestor, dtype=bool)
+    return _dof_structure(anc.tobytes(), anc.shape)
+
+
+@functools.lru_cache(maxsize=32)
+def _dof_structure(mask: bytes, shape: tuple[int, int]) -> DofStructure:
+    anc = np.frombuffer(mask, dtype=bool).reshape(shape)
     sets, dof_set = np.unique(anc.T, axis=0, return_inverse=True)
     dof_set = dof_set.reshape(-1).astype(np.int64)
     nd = anc.shape[1]
@@ -101,7 +112,10 @@ def dof_structure(ancestor: np.ndarray) -> DofStructure:
                 pair[d, e] = dof_set[e]
             else:
                 raise ValueError("ancestor mask is not a kinematic tree: two DOFs share bodies without nesting")
-    return DofStructure(dof_set, np.ascontiguousarray(sets), pair)
+    out = DofStructure(dof_set, np.ascontiguousarray(sets), pair)
+    for a in (out.dof_set, out.set_mask, out.pair_set):
+        a.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)

@@ -65,7 +65,7 @@ def _project(K, p):
     return u, v, K[0, 0] * iz, K[0, 1] * iz, -(u - K[0, 2]) * iz, K[1, 1] * iz, -(v - K[1, 2]) * iz
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential,
               window, edge_threshold, cos_tol, k_motion, sigma2, n_match, match_uv, match_nrm, match_w,
               fused_uv, fused_w):
@@ -156,7 +156,7 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
             M[b, r, c] += wz * z[c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
                n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set,

@@ -98,7 +98,7 @@ class ObjectiveConfig:
                                  self.flow_sigma * scale)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _place_nodes(rot, org, R, t, body, local, normal, part_offset, part_rotation,
                  pos_w, pos_c, nrm_c, occ_centre, occ_rot):
     """World and camera-frame nodes and camera-frame occluder frames of one pose, in one pass.
@@ -236,12 +236,11 @@ class FrameObjective:
         return float(f)
 
     def _add_priors(self, x, pose, pos_w, f, g, H):
+        """The priors added to the observation term's (f, g, H); g and H are updated in place."""
         for p in self.priors:
-            fp, gp, Hp = p.evaluate(x)
-            f, g, H = f + fp, g + gp, H + Hp
+            f = f + p.add_to(x, g, H)
         if self.interpenetration is not None:
-            fp, gp, Hp = self.interpenetration.evaluate_pose(pose, pos_w)
-            f, g, H = f + fp, g + gp, H + Hp
+            f = f + self.interpenetration.add_pose_to(pose, pos_w, g, H)
         return float(f), g, H
 
     def cost(self, x: np.ndarray) -> float:
@@ -295,14 +294,19 @@ class FrozenFrameObjective:
         f, g, H = p.likelihood.evaluate(state, self.assoc)
         return p._add_priors(x, pose, pos_w, f, g, H)
 
+    def _is_anchor(self, x) -> bool:
+        # Not np.array_equal: its generality costs more than a whole prior term, once per evaluation.
+        a = self.x_anchor
+        return isinstance(x, np.ndarray) and x.shape == a.shape and bool((x == a).all())
+
     def cost(self, x: np.ndarray) -> float:
-        if self._at_anchor is not None and np.array_equal(x, self.x_anchor):
+        if self._at_anchor is not None and self._is_anchor(x):
             return self._at_anchor[0]
         return self._run(x, False)
 
     def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         # The anchor's evaluation is kept: every IRLS round starts its optimizer run there.
-        at_anchor = np.array_equal(x, self.x_anchor)
+        at_anchor = self._is_anchor(x)
         if at_anchor and self._at_anchor is not None:
             f, g, H = self._at_anchor
             return f, g.copy(), H.copy()

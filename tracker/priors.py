@@ -38,7 +38,17 @@ class PriorTerm(Protocol):
 
     def cost(self, x: np.ndarray) -> float: ...
 
+    def add_to(self, x: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
+        """Add the term's gradient into g (dim,) and its Gauss-Newton Hessian into H (dim, dim), in
+        place (an objective sums its terms without a dense temporary per term); return its value."""
+
     def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]: ...
+
+
+def evaluate_term(term: PriorTerm, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(f, g (dim,), H (dim, dim)) of one term on its own."""
+    g, H = np.zeros(term.dim), np.zeros((term.dim, term.dim))
+    return term.add_to(x, g, H), g, H
 
 
 def _check_index(index: np.ndarray, dim: int, n: int, what: str) -> np.ndarray:
@@ -76,14 +86,15 @@ class AnthropometricPrior:
         d = x[self.index] - self.mean
         return 0.5 * float(d @ self.precision @ d)
 
-    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def add_to(self, x: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
         d = x[self.index] - self.mean
         Pd = self.precision @ d
-        g = np.zeros(self.dim)
-        g[self.index] = Pd
-        H = np.zeros((self.dim, self.dim))
-        H[np.ix_(self.index, self.index)] = self.precision
-        return 0.5 * float(d @ Pd), g, H
+        g[self.index] += Pd
+        H[np.ix_(self.index, self.index)] += self.precision
+        return 0.5 * float(d @ Pd)
+
+    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        return evaluate_term(self, x)
 
 
 def standard_proportions(names: Sequence[str]) -> np.ndarray:
@@ -130,14 +141,15 @@ class StabiliserPrior:
         d = x[self.index] - self.mean
         return self.weight * float(np.sum(np.log1p((d / self.sigma) ** 2)))
 
-    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def add_to(self, x: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
         d = x[self.index] - self.mean
         denom = self.sigma ** 2 + d * d
-        g = np.zeros(self.dim)
-        g[self.index] = 2.0 * self.weight * d / denom
-        H = np.zeros((self.dim, self.dim))
-        H[self.index, self.index] = 2.0 * self.weight / denom
-        return self.weight * float(np.sum(np.log1p(d * d / self.sigma ** 2))), g, H
+        g[self.index] += 2.0 * self.weight * d / denom
+        H[self.index, self.index] += 2.0 * self.weight / denom
+        return self.weight * float(np.sum(np.log1p(d * d / self.sigma ** 2)))
+
+    def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        return evaluate_term(self, x)
 
 
 def stabiliser_prior(spec: SkeletonSpec, *, sigma: float = 0.1, weight: float = 1.0,

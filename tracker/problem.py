@@ -103,8 +103,7 @@ class ImageTrackingProblem:
     other initial hypotheses (tracker.initialization.InitHypothesis). Frame
     t's objective is tracker.objective.FrameObjective over that model with the frame's features
     (edges, and the flow from frame t-1) and the variant's ObjectiveConfig; its flow anchors are the
-    `reference` state. Features are computed once per frame and cached for the next frame's flow, so
-    frames are expected in order. It reads only what tracker.sequence_input exposes (never gt.npz).
+    `reference` state. Features are computed once per frame, in order, the next frame's ahead. It reads only what tracker.sequence_input exposes (never gt.npz).
 
     Local optimization is tracker.objective.fit_frame, the IRLS fit (frozen labels and edge
     assignments, re-associated between rounds): the full cost is only piecewise smooth, and
@@ -112,12 +111,15 @@ class ImageTrackingProblem:
     times the evaluations and often ending farther from the true pose.
 
     sequence: the SequenceInput; config: the variant's ObjectiveConfig; rng: the initialization's
-    random stream (its perturbed starts); fit: the IRLS schedule of each local optimization.
+    random stream (its perturbed starts); fit: the IRLS schedule of each local optimization;
+    prefetch: extract frame t+1's features in the background while frame t is searched
+    (tracker.feature_stream; the results are the same either way).
     """
 
-    def __init__(self, sequence, config, *, rng: np.random.Generator, fit=None):
+    def __init__(self, sequence, config, *, rng: np.random.Generator, fit=None, prefetch: bool = True):
         # Imported here so the search algorithms (and their toy-problem tests) need no image stack.
         from tracker.body_model import BodyModel
+        from tracker.feature_stream import FeatureStream
         from tracker.features import FeatureExtractor
         from tracker.initialization import initialize
         from tracker.skeleton import skeleton
@@ -128,8 +130,8 @@ class ImageTrackingProblem:
         self.fit = fit if fit is not None else FitSettings()
         self.camera = sequence.camera
         spec = skeleton(sequence.body_model)
-        self._extractor = FeatureExtractor(image_size=self.camera.image_size)
-        self._cache: dict[int, tuple[np.ndarray, object]] = {}
+        self._features = FeatureStream(sequence.frame, sequence.num_frames,
+                                       FeatureExtractor(image_size=self.camera.image_size), prefetch=prefetch)
         self._interpenetration = None  # built on first use, shared by every frame's objective
         self.init_result = initialize(BodyModel(spec), self.camera, sequence.init, self.features(0), rng=rng)
         self.model = self.init_result.model
@@ -147,14 +149,8 @@ class ImageTrackingProblem:
         return self._bounds
 
     def features(self, t: int):
-        """FrameFeatures of frame t (with the flow from frame t-1 when t > 0); cached for t and t+1."""
-        if t not in self._cache:
-            rgb = self.sequence.frame(t)
-            prev = self._cache[t - 1][0] if t - 1 in self._cache else (self.sequence.frame(t - 1) if t else None)
-            feats = self._extractor.extract(prev, rgb, source=f"frame {t}")
-            self._cache = {k: v for k, v in self._cache.items() if k == t - 1}
-            self._cache[t] = (rgb, feats)
-        return self._cache[t][1]
+        """FrameFeatures of frame t (with the flow from frame t-1 when t > 0)."""
+        return self._features.get(t)
 
     def initial_state(self) -> InitialState:
         best, *rest = self.init_result.hypotheses

@@ -38,7 +38,7 @@ class NodeLabel(IntEnum):
     OCCLUDED = 3
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _visibility_kernel(pos, nrm, part, nbrs, centres, rotations, semi_axes, contour_cos, out):
     n_nodes, n_parts = pos.shape[0], centres.shape[0]
     # Per part: M maps camera-frame vectors to the unit-sphere frame of its ellipsoid; y0 is the
