@@ -19,6 +19,7 @@ Image frame: pixel (0, 0) is the centre of the top-left pixel, x right, y down (
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -51,6 +52,10 @@ class FeatureConfig:
         preset's, level 2 for 'fast', where patches of a quarter-resolution image miss most of a
         pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter
         to a third and the drift of a tracker started on the truth).
+    flow_descent_iterations, flow_refinement_iterations: the forward flow's gradient-descent
+        iterations per patch and variational-refinement iterations per level (the 'fast' preset
+        has 16 and 5; 12 and 4 measured the same end-point error on the moving nodes of the four
+        built-in clutter and CI scenes, median 0.34-0.78 px, in three quarters of the time).
     fb_threshold_px, fb_relative: a flow vector f is an outlier where the forward-backward error
         |f(x) + b(x + f(x))|^2 > fb_threshold_px^2 + fb_relative * (|f|^2 + |b|^2).
     brightness_threshold: grey levels (of the smoothed images) by which a flow correspondence may
@@ -66,6 +71,8 @@ class FeatureConfig:
     flow_preset: str = "fast"
     backward_preset: str = "ultrafast"
     flow_finest_scale: int = 1
+    flow_descent_iterations: int = 12
+    flow_refinement_iterations: int = 4
     fb_threshold_px: float = 1.0
     fb_relative: float = 0.05
     brightness_threshold: float = 10.0
@@ -85,6 +92,12 @@ class FeatureConfig:
         w = self.contrast_window_px
         if not (isinstance(w, int) and w >= 3 and w % 2 == 1):
             raise InputError(src, "contrast_window_px", f"an odd integer >= 3, got {w!r}")
+        for name in ("flow_descent_iterations", "flow_refinement_iterations"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and 0 <= v <= 100):
+                raise InputError(src, name, f"an integer in [0, 100], got {v!r}")
+        if self.flow_descent_iterations < 1:
+            raise InputError(src, "flow_descent_iterations", "at least 1")
         fs = self.flow_finest_scale
         if not (isinstance(fs, int) and -1 <= fs <= 4):
             raise InputError(src, "flow_finest_scale", f"an integer in [-1, 4], got {fs!r}")
@@ -150,19 +163,27 @@ class FeatureExtractor:
         self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.flow_preset])
         if self.config.flow_finest_scale >= 0:
             self._dis.setFinestScale(self.config.flow_finest_scale)
+        self._dis.setGradientDescentIterations(self.config.flow_descent_iterations)
+        self._dis.setVariationalRefinementIterations(self.config.flow_refinement_iterations)
         self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward-flow")
 
     def extract(self, prev_rgb: np.ndarray | None, rgb: np.ndarray, source: str = "frame") -> FrameFeatures:
         """Features of `rgb` (H, W, 3) uint8; flow from `prev_rgb` (same size) when it is given."""
         rgb = check_rgb(rgb, source, self.image_size)
         grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        forward = None
+        if prev_rgb is not None:
+            prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
+            prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
+            # The full-resolution forward flow is most of the work, and parts of DIS run on one
+            # core: it runs beside the edges and the backward flow (OpenCV releases the GIL).
+            forward = self._pool.submit(self._dis.calc, prev_grey, grey, None)
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
-        if prev_rgb is None:
+        if forward is None:
             return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge))
-        prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
-        prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
-        flow, outlier_prev, outlier_cur = self._flow(prev_grey, grey, smooth)
+        flow, outlier_prev, outlier_cur = self._flow(prev_grey, grey, smooth, forward)
         return FrameFeatures(edge, edge_dir, flow, outlier_prev,
                              self._motion_potential(outlier_cur, (rgb.shape[1], rgb.shape[0])))
 
@@ -184,11 +205,10 @@ class FeatureExtractor:
                           np.float32(c.edge_scale**2))
         return edge, cv2.phase(gx, gy)
 
-    def _flow(self, prev_grey, grey, smooth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Forward flow (full resolution), its outliers on the previous grid (full resolution, from a
-        half-resolution check), and this frame's outliers at half resolution."""
+    def _flow(self, prev_grey, grey, smooth, forward: Future) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward flow (full resolution, `forward`'s result), its outliers on the previous grid (full
+        resolution, from a half-resolution check), and this frame's outliers at half resolution."""
         c = self.config
-        fwd = self._dis.calc(prev_grey, grey, None)
         h, w = grey.shape
         half = (w // 2, h // 2)
 
@@ -197,10 +217,11 @@ class FeatureExtractor:
 
         prev_h, cur_h = down(prev_grey), down(grey)
         bwd_h = self._dis_back.calc(cur_h, prev_h, None)
-        fwd_h = down(fwd) * np.float32(0.5)
         sigma_h = 0.5 * c.smooth_sigma_px
         prev_sm = cv2.GaussianBlur(prev_h.astype(np.float32), (0, 0), sigma_h)
         cur_sm = down(smooth)
+        fwd = forward.result()
+        fwd_h = down(fwd) * np.float32(0.5)
         thr2 = 0.25 * c.fb_threshold_px**2
         outlier_prev_h = np.empty(half[::-1], np.bool_)
         _flow_outliers(fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_prev_h)

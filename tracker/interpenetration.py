@@ -38,6 +38,22 @@ from tracker.superquadric import angular_grid, deform, surface, undeform
 H_FAR = 4.0   # P(h) < exp(-16) beyond: not evaluated
 H_CAP = 3.0   # quadratic continuation of P below h = -H_CAP
 _EPS = 1e-9
+_CULL_SLACK = 1e-6  # metres: covers the rounding between the culling tests and the per-node tests
+_CHUNK = 16         # nodes per culling chunk (consecutive nodes of one part's angular grid)
+
+
+@numba.njit(cache=True, inline="always")
+def _clears(RA, dx, dy, dz, box, reach, r):
+    """True when a ball of radius r centred at (dx, dy, dz) (world offset from part A's centre)
+    lies wholly outside A's cutoff sphere `reach` or outside its part-frame box (half-extents
+    `box`) along one of A's axes (RA: A's part-to-world rotation): then no point of the ball
+    passes the per-node tests."""
+    if math.sqrt(dx * dx + dy * dy + dz * dz) > reach + r:
+        return True
+    for i in range(3):
+        if abs(RA[0, i] * dx + RA[1, i] * dy + RA[2, i] * dz) > box[i] + r:
+            return True
+    return False
 
 
 def interpenetration_pairs(spec: SkeletonSpec) -> np.ndarray:
@@ -130,11 +146,15 @@ def potential(h, power):
 
 
 @numba.njit(cache=True, nogil=True)
-def _kernel(pairs, node_start, node_order, nodes, part_R, part_c, prm, depth_scale, radius, reach, box,
-            axes, anchors, is_hinge, ancestor, power, want, g, H, depths):
+def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_order, nodes, part_R, part_c, prm,
+            depth_scale, radius, reach, box, ellipsoid, axes, anchors, is_hinge, ancestor, power, want, g, H,
+            depths):
     """Sum of P over all checked (part, node) couples; accumulates g (D,) and H (D, D) if `want`.
 
-    depths (optional, size > 0): collects (inside part, node, h) rows for tests, -1-terminated.
+    Part b's nodes are node_order[chunk_nodes[c]:chunk_nodes[c + 1]] for its chunks c in
+    body_chunks[b]:body_chunks[b + 1]; chunk c lies within chunk_radius[c] of chunk_centre[c]
+    (part frame). depths (optional, size > 0): collects (inside part, node, h) rows for tests,
+    -1-terminated.
     """
     D = axes.shape[0]
     total = 0.0
@@ -145,74 +165,110 @@ def _kernel(pairs, node_start, node_order, nodes, part_R, part_c, prm, depth_sca
         for side in range(2):
             A = pairs[pi, side]
             B = pairs[pi, 1 - side]
-            cA = part_c[A]
-            dc = part_c[B] - cA
-            if math.sqrt(dc[0] ** 2 + dc[1] ** 2 + dc[2] ** 2) > reach[A] + radius[B]:
-                continue
+            ax0, ay0, az0 = part_c[A, 0], part_c[A, 1], part_c[A, 2]
             RA = part_R[A]
-            for kk in range(node_start[B], node_start[B + 1]):
-                n = node_order[kk]
-                px, py, pz = nodes[n, 0] - cA[0], nodes[n, 1] - cA[1], nodes[n, 2] - cA[2]
-                if px * px + py * py + pz * pz > reach[A] * reach[A]:
+            # B's nodes lie within radius[B] of its centre: if that ball clears A's cutoff, every
+            # node fails the per-node tests below, so the pair is skipped without visiting them.
+            if _clears(RA, part_c[B, 0] - ax0, part_c[B, 1] - ay0, part_c[B, 2] - az0, box[A], reach[A],
+                       radius[B] + _CULL_SLACK):
+                continue
+            RB = part_R[B]
+            for ch in range(body_chunks[B], body_chunks[B + 1]):
+                # The same test on each chunk of B's nodes, whose centre is fixed in B's part frame.
+                u, v, w = chunk_centre[ch, 0], chunk_centre[ch, 1], chunk_centre[ch, 2]
+                if _clears(RA, part_c[B, 0] + RB[0, 0] * u + RB[0, 1] * v + RB[0, 2] * w - ax0,
+                           part_c[B, 1] + RB[1, 0] * u + RB[1, 1] * v + RB[1, 2] * w - ay0,
+                           part_c[B, 2] + RB[2, 0] * u + RB[2, 1] * v + RB[2, 2] * w - az0,
+                           box[A], reach[A], chunk_radius[ch] + _CULL_SLACK):
                     continue
-                lx = RA[0, 0] * px + RA[1, 0] * py + RA[2, 0] * pz
-                ly = RA[0, 1] * px + RA[1, 1] * py + RA[2, 1] * pz
-                lz = RA[0, 2] * px + RA[1, 2] * py + RA[2, 2] * pz
-                if abs(lx) > box[A, 0] or abs(ly) > box[A, 1] or abs(lz) > box[A, 2]:
-                    continue
-                f, gx, gy, gz, ok = signed_f_grad_point(prm[A], lx, ly, lz)
-                h = f * depth_scale[A]
-                if not ok or h > H_FAR:
-                    continue
-                if depths.shape[0] > 0 and nrec < depths.shape[0] - 1:
-                    depths[nrec, 0], depths[nrec, 1], depths[nrec, 2] = A, n, h
-                    nrec += 1
-                P, P1, P2 = potential(h, power)
-                total += P
-                if not want:
-                    continue
-                # World gradient of h at the node.
-                wx = depth_scale[A] * (RA[0, 0] * gx + RA[0, 1] * gy + RA[0, 2] * gz)
-                wy = depth_scale[A] * (RA[1, 0] * gx + RA[1, 1] * gy + RA[1, 2] * gz)
-                wz = depth_scale[A] * (RA[2, 0] * gx + RA[2, 1] * gy + RA[2, 2] * gz)
-                m = 0
-                for d in range(D):
-                    sgn = (1.0 if ancestor[B, d] else 0.0) - (1.0 if ancestor[A, d] else 0.0)
-                    if sgn == 0.0:
+                for kk in range(chunk_nodes[ch], chunk_nodes[ch + 1]):
+                    n = node_order[kk]
+                    px, py, pz = nodes[n, 0] - ax0, nodes[n, 1] - ay0, nodes[n, 2] - az0
+                    if px * px + py * py + pz * pz > reach[A] * reach[A]:
                         continue
-                    ax_, ay_, az_ = axes[d, 0], axes[d, 1], axes[d, 2]
-                    if is_hinge[d]:
-                        rx = nodes[n, 0] - anchors[d, 0]
-                        ry = nodes[n, 1] - anchors[d, 1]
-                        rz = nodes[n, 2] - anchors[d, 2]
-                        # axis . (r x w)
-                        val = ax_ * (ry * wz - rz * wy) + ay_ * (rz * wx - rx * wz) + az_ * (rx * wy - ry * wx)
-                    else:
-                        val = ax_ * wx + ay_ * wy + az_ * wz
-                    jac[m] = sgn * val
-                    nz[m] = d
-                    m += 1
-                curv = max(P2, 0.0)
-                for i in range(m):
-                    g[nz[i]] += P1 * jac[i]
-                    if curv > 0.0:
-                        for j in range(m):
-                            H[nz[i], nz[j]] += curv * jac[i] * jac[j]
+                    lx = RA[0, 0] * px + RA[1, 0] * py + RA[2, 0] * pz
+                    ly = RA[0, 1] * px + RA[1, 1] * py + RA[2, 1] * pz
+                    lz = RA[0, 2] * px + RA[1, 2] * py + RA[2, 2] * pz
+                    if abs(lx) > box[A, 0] or abs(ly) > box[A, 1] or abs(lz) > box[A, 2]:
+                        continue
+                    if (lx / box[A, 0]) ** 2 + (ly / box[A, 1]) ** 2 + (lz / box[A, 2]) ** 2 > ellipsoid[A]:
+                        continue
+                    f, gx, gy, gz, ok = signed_f_grad_point(prm[A], lx, ly, lz)
+                    h = f * depth_scale[A]
+                    if not ok or h > H_FAR:
+                        continue
+                    if depths.shape[0] > 0 and nrec < depths.shape[0] - 1:
+                        depths[nrec, 0], depths[nrec, 1], depths[nrec, 2] = A, n, h
+                        nrec += 1
+                    P, P1, P2 = potential(h, power)
+                    total += P
+                    if not want:
+                        continue
+                    # World gradient of h at the node.
+                    wx = depth_scale[A] * (RA[0, 0] * gx + RA[0, 1] * gy + RA[0, 2] * gz)
+                    wy = depth_scale[A] * (RA[1, 0] * gx + RA[1, 1] * gy + RA[1, 2] * gz)
+                    wz = depth_scale[A] * (RA[2, 0] * gx + RA[2, 1] * gy + RA[2, 2] * gz)
+                    m = 0
+                    for d in range(D):
+                        sgn = (1.0 if ancestor[B, d] else 0.0) - (1.0 if ancestor[A, d] else 0.0)
+                        if sgn == 0.0:
+                            continue
+                        ax_, ay_, az_ = axes[d, 0], axes[d, 1], axes[d, 2]
+                        if is_hinge[d]:
+                            rx = nodes[n, 0] - anchors[d, 0]
+                            ry = nodes[n, 1] - anchors[d, 1]
+                            rz = nodes[n, 2] - anchors[d, 2]
+                            # axis . (r x w)
+                            val = ax_ * (ry * wz - rz * wy) + ay_ * (rz * wx - rx * wz) + az_ * (rx * wy - ry * wx)
+                        else:
+                            val = ax_ * wx + ay_ * wy + az_ * wz
+                        jac[m] = sgn * val
+                        nz[m] = d
+                        m += 1
+                    curv = max(P2, 0.0)
+                    for i in range(m):
+                        g[nz[i]] += P1 * jac[i]
+                        if curv > 0.0:
+                            for j in range(m):
+                                H[nz[i], nz[j]] += curv * jac[i] * jac[j]
     if depths.shape[0] > 0:
         depths[nrec, 0] = -1.0
     return total
 
 
-def _cutoff_geometry(model: BodyModel, depth_scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per part: the radius (B,) of its sampled surface, and the bounding radius (B,) and part-frame
-    half-extents (B, 3) of the level set h = H_FAR, beyond which nodes are not evaluated.
+def _culling_chunks(model: BodyModel, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel's chunks of up to _CHUNK nodes: body_chunks (B + 1,), chunk_nodes (C + 1,) into
+    `order` (the nodes sorted by part), and each chunk's centre (C, 3) and bounding radius (C,) in
+    its part's frame."""
+    nb = len(model.body_names)
+    start = np.searchsorted(model.node_body[order], np.arange(nb + 1))
+    body_chunks, chunk_nodes, centres, radii = [0], [], [], []
+    for b in range(nb):
+        local = (model.node_local[order[start[b]:start[b + 1]]] - model.part_offset[b]) @ model.part_rotation[b]
+        for lo in range(0, len(local), _CHUNK):
+            pts = local[lo:lo + _CHUNK]
+            centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            chunk_nodes.append(start[b] + lo)
+            centres.append(centre)
+            radii.append(np.linalg.norm(pts - centre, axis=1).max())
+        body_chunks.append(len(chunk_nodes))
+    chunk_nodes.append(start[nb])
+    return (np.array(body_chunks, np.int64), np.array(chunk_nodes, np.int64),
+            np.array(centres, float).reshape(-1, 3), np.array(radii, float))
+
+
+def _cutoff_geometry(model: BodyModel, depth_scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per part: the radius (B,) of its sampled surface, and the bounding radius (B,), part-frame
+    half-extents (B, 3) `box` and axis-aligned bounding ellipsoid (B,) of the level set h = H_FAR,
+    beyond which nodes are not evaluated. The ellipsoid is sum_i (p_i / box_i)^2 <= ellipsoid in
+    the part frame: cheaper than the superquadric, it spares most of the box's corners.
 
     The level set f = c is the deformation of the base superquadric scaled by 1 + c (F0^(e1/2) is
     homogeneous of degree 1), so it is sampled as deform((1 + c) undeform(s)) over a dense angular
     grid of surface points s; 10% slack covers the gaps between samples.
     """
     nb = len(model.body_names)
-    radius, reach, box = np.zeros(nb), np.zeros(nb), np.zeros((nb, 3))
+    radius, reach, box, ellipsoid = np.zeros(nb), np.zeros(nb), np.zeros((nb, 3)), np.zeros(nb)
     eta, omega, _ = angular_grid(32, 64)
     for b in range(nb):
         sel = model.node_body == b
@@ -222,7 +278,9 @@ def _cutoff_geometry(model: BodyModel, depth_scale: np.ndarray) -> tuple[np.ndar
         radius[b] = np.linalg.norm(local, axis=1).max()
         reach[b] = 1.1 * np.linalg.norm(level, axis=1).max()
         box[b] = 1.1 * np.abs(level).max(axis=0)
-    return radius, reach, box
+        # The same 10% slack in radius: (1.1)^2 times the level set's largest value of the form.
+        ellipsoid[b] = 1.21 * float(np.max(np.sum((level / box[b]) ** 2, axis=1)))
+    return radius, reach, box, ellipsoid
 
 
 class InterpenetrationTerm:
@@ -230,8 +288,8 @@ class InterpenetrationTerm:
 
     The joint vector sits at `offset` in an objective vector of length `dim` (default: the joint
     vector itself). `delta`: decay length (m); `power`: the exponent p. Evaluate with
-    `evaluate(x)` / `cost(x)` / `add_to(x, g, H)` (a PriorTerm), or `evaluate_pose(pose, nodes_world)` /
-    `add_pose_to(pose, nodes_world, g, H)` to reuse a forward pass.
+    `evaluate(x)` / `cost(x)` / `add_to(x, g, H)` (a PriorTerm), or `cost_frames` / `add_frames_to`
+    to reuse a forward pass.
     """
 
     def __init__(self, model: BodyModel, *, delta: float = 0.01, power: float = 2.0, weight: float = 1.0,
@@ -244,11 +302,11 @@ class InterpenetrationTerm:
         self.pairs = interpenetration_pairs(model.spec)
         order = np.argsort(model.node_body, kind="stable")
         self._node_order = order.astype(np.int64)
-        self._node_start = np.searchsorted(model.node_body[order], np.arange(len(model.body_names) + 1)).astype(np.int64)
         self._prm = np.ascontiguousarray(model.shape.values, dtype=float)
         a_min = self._prm[:, :3].min(axis=1)
         self._depth_scale = a_min / self.delta
-        self._radius, self._reach, self._box = _cutoff_geometry(model, self._depth_scale)
+        self._radius, self._reach, self._box, self._ellipsoid = _cutoff_geometry(model, self._depth_scale)
+        self._chunks = _culling_chunks(model, self._node_order)
         self._norm = self.weight / model.nnodes
 
     def _frames(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -256,53 +314,53 @@ class InterpenetrationTerm:
         c = np.einsum("bij,bj->bi", pose.rotations, self.model.part_offset) + pose.origins
         return R, c
 
-    def _run(self, pose: Pose, nodes: np.ndarray, want: bool, depths: np.ndarray):
+    def _run(self, nodes, part_R, part_c, axes, anchors, want: bool, depths: np.ndarray):
         D = self.model.ndof
         g = np.zeros(D if want else 0)
         H = np.zeros((D, D) if want else (0, 0))
-        R, c = self._frames(pose)
-        total = _kernel(self.pairs, self._node_start, self._node_order, np.ascontiguousarray(nodes), R, c,
-                        self._prm, self._depth_scale, self._radius, self._reach, self._box, pose.axes, pose.anchors,
-                        pose.is_hinge, pose.ancestor, self.power, want, g, H, depths)
+        tree = self.model.tree
+        total = _kernel(self.pairs, *self._chunks, self._node_order, nodes, part_R, part_c,
+                        self._prm, self._depth_scale, self._radius, self._reach, self._box, self._ellipsoid,
+                        axes, anchors, tree.is_hinge, tree.ancestor, self.power, want, g, H, depths)
         return total, g, H
 
-    def _joints(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(x, dtype=float)[self.offset:self.offset + self.model.ndof]
+    # The term is invariant under a rigid motion of everything, so the *_frames methods take the
+    # model in any one frame: nodes (N, 3), part_R (B, 3, 3) and part_c (B, 3) (each part's
+    # rotation and centre, tracker.body_model's part frames), DOF axes and anchors (D, 3). A frame
+    # objective passes the camera-frame ones it has already computed for visibility.
+    def cost_frames(self, nodes, part_R, part_c, axes, anchors) -> float:
+        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, False, np.empty((0, 3)))[0]
 
-    def cost_pose(self, pose: Pose, nodes_world: np.ndarray) -> float:
-        return self._norm * self._run(pose, nodes_world, False, np.empty((0, 3)))[0]
-
-    def add_pose_to(self, pose: Pose, nodes_world: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
-        """E at a pose whose world node positions (N, 3) are known, its gradient and Gauss-Newton
-        Hessian added into g (dim,) and H (dim, dim) in place."""
-        total, gq, Hq = self._run(pose, nodes_world, True, np.empty((0, 3)))
+    def add_frames_to(self, nodes, part_R, part_c, axes, anchors, g: np.ndarray, H: np.ndarray) -> float:
+        """E, its gradient and Gauss-Newton Hessian added into g (dim,) and H (dim, dim) in place."""
+        total, gq, Hq = self._run(nodes, part_R, part_c, axes, anchors, True, np.empty((0, 3)))
         sl = slice(self.offset, self.offset + self.model.ndof)
         g[sl] += self._norm * gq
         H[sl, sl] += self._norm * Hq
         return self._norm * total
 
-    def evaluate_pose(self, pose: Pose, nodes_world: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """(E, g (dim,), H (dim, dim)) at a pose whose world node positions (N, 3) are known."""
-        g, H = np.zeros(self.dim), np.zeros((self.dim, self.dim))
-        return self.add_pose_to(pose, nodes_world, g, H), g, H
+    def _joints(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=float)[self.offset:self.offset + self.model.ndof]
+
+    def _world(self, x: np.ndarray) -> tuple:
+        pose = self.model.forward(self._joints(x))
+        R, c = self._frames(pose)
+        return np.ascontiguousarray(self.model.nodes_world(pose)[0]), R, c, pose.axes, pose.anchors
 
     def cost(self, x: np.ndarray) -> float:
-        pose = self.model.forward(self._joints(x))
-        return self.cost_pose(pose, self.model.nodes_world(pose)[0])
+        return self.cost_frames(*self._world(x))
 
     def add_to(self, x: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
-        pose = self.model.forward(self._joints(x))
-        return self.add_pose_to(pose, self.model.nodes_world(pose)[0], g, H)
+        return self.add_frames_to(*self._world(x), g, H)
 
     def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        pose = self.model.forward(self._joints(x))
-        return self.evaluate_pose(pose, self.model.nodes_world(pose)[0])
+        g, H = np.zeros(self.dim), np.zeros((self.dim, self.dim))
+        return self.add_to(x, g, H), g, H
 
     def depths(self, x: np.ndarray, max_records: int = 100000) -> np.ndarray:
         """(K, 3) rows (inside part index, node index, depth h) of every couple within the cutoff;
         h < 0 means the node is inside the part (in units of delta)."""
-        pose = self.model.forward(self._joints(x))
         rec = np.full((max_records + 1, 3), -1.0)
-        self._run(pose, self.model.nodes_world(pose)[0], False, rec)
+        self._run(*self._world(x), False, rec)
         end = int(np.argmax(rec[:, 0] < 0))
         return rec[:end]

@@ -144,38 +144,45 @@ def kinematic_tree(spec: SkeletonSpec, props: Proportions) -> KinematicTree:
 
 @numba.njit(cache=True, nogil=True)
 def _fk_kernel(parent, offset, dof_start, axis_local, is_hinge, q, rot, org, axes, anchors):
+    # Scalar 3x3 arithmetic in place: numba's `@` on small arrays goes through BLAS and allocates,
+    # which cost ten times the arithmetic.
     nb = parent.shape[0]
+    R = np.empty((3, 3))
+    T = np.empty((3, 3))
+    o = np.empty(3)
     for b in range(nb):
         p = parent[b]
-        if p < 0:
-            R = np.eye(3)
-            o = offset[b].copy()
-        else:
-            R = rot[p].copy()
-            o = org[p] + R @ offset[b]
+        for i in range(3):
+            if p < 0:
+                for j in range(3):
+                    R[i, j] = 1.0 if i == j else 0.0
+                o[i] = offset[b, i]
+            else:
+                for j in range(3):
+                    R[i, j] = rot[p, i, j]
+                o[i] = org[p, i] + rot[p, i, 0] * offset[b, 0] + rot[p, i, 1] * offset[b, 1] \
+                    + rot[p, i, 2] * offset[b, 2]
         for d in range(dof_start[b], dof_start[b + 1]):
-            a = axis_local[d]
-            aw = R @ a
-            axes[d] = aw
-            anchors[d] = o
+            x, y, z = axis_local[d, 0], axis_local[d, 1], axis_local[d, 2]
+            for i in range(3):
+                axes[d, i] = R[i, 0] * x + R[i, 1] * y + R[i, 2] * z
+                anchors[d, i] = o[i]
             if is_hinge[d]:
                 # Rodrigues rotation about the local axis, composed on the right (body frame).
                 c, s = np.cos(q[d]), np.sin(q[d])
-                x, y, z = a[0], a[1], a[2]
                 C = 1.0 - c
-                Q = np.empty((3, 3))
-                Q[0, 0] = c + x * x * C
-                Q[0, 1] = x * y * C - z * s
-                Q[0, 2] = x * z * C + y * s
-                Q[1, 0] = y * x * C + z * s
-                Q[1, 1] = c + y * y * C
-                Q[1, 2] = y * z * C - x * s
-                Q[2, 0] = z * x * C - y * s
-                Q[2, 1] = z * y * C + x * s
-                Q[2, 2] = c + z * z * C
-                R = R @ Q
+                q00, q01, q02 = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+                q10, q11, q12 = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+                q20, q21, q22 = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+                for i in range(3):
+                    r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
+                    T[i, 0] = r0 * q00 + r1 * q10 + r2 * q20
+                    T[i, 1] = r0 * q01 + r1 * q11 + r2 * q21
+                    T[i, 2] = r0 * q02 + r1 * q12 + r2 * q22
+                R[:, :] = T
             else:
-                o = o + aw * q[d]
+                for i in range(3):
+                    o[i] += axes[d, i] * q[d]
         rot[b] = R
         org[b] = o
 
@@ -188,9 +195,16 @@ def forward_kinematics(tree: KinematicTree, q: np.ndarray) -> Pose:
     nb, nd = tree.nbody, tree.ndof
     rot, org = np.empty((nb, 3, 3)), np.empty((nb, 3))
     axes, anchors = np.empty((nd, 3)), np.empty((nd, 3))
+    forward_kinematics_into(tree, q, rot, org, axes, anchors)
+    return Pose(q, rot, org, axes, anchors, tree.is_hinge, tree.ancestor)
+
+
+def forward_kinematics_into(tree: KinematicTree, q: np.ndarray, rot: np.ndarray, org: np.ndarray,
+                            axes: np.ndarray, anchors: np.ndarray) -> None:
+    """forward_kinematics without the checks and allocations, for an objective's inner loop: q (D,)
+    contiguous float64; writes the Pose fields rot (B, 3, 3), org (B, 3), axes and anchors (D, 3)."""
     _fk_kernel(tree.body_parent, tree.body_offset, tree.body_dof_start, tree.dof_axis_local,
                tree.is_hinge, q, rot, org, axes, anchors)
-    return Pose(q, rot, org, axes, anchors, tree.is_hinge, tree.ancestor)
 
 
 def body_points_to_world(pose: Pose, body: np.ndarray, local: np.ndarray) -> np.ndarray:

@@ -235,6 +235,7 @@ class ObservationLikelihood:
         self.camera, self.features, self.params = camera, features, params
         self.structure = dof_structure(ancestor)
         self.flow = flow
+        self._no_flow: tuple[np.ndarray, np.ndarray] | None = None
         self._K = np.ascontiguousarray(camera.K, dtype=np.float64)
         self._cos_tol = float(np.cos(np.deg2rad(params.orientation_tol_deg)))
         self.unmeasured_cost = float(params.k_unmeasured * params.potential.nu)
@@ -255,9 +256,11 @@ class ObservationLikelihood:
         return out
 
     def _flow_arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        if self.flow is None:
-            return np.zeros((n, 2)), np.zeros(n, dtype=bool)
-        return self.flow.target, self.flow.valid
+        if self.flow is not None:
+            return self.flow.target, self.flow.valid
+        if self._no_flow is None or len(self._no_flow[1]) != n:
+            self._no_flow = (np.zeros((n, 2)), np.zeros(n, dtype=bool))
+        return self._no_flow
 
     def _accumulate(self, state: NodeState, assoc: Associations, derivs: bool):
         n, nd = len(state.positions), len(state.axes)

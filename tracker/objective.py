@@ -35,7 +35,7 @@ from tracker.camera import Camera
 from tracker.errors import InputError
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
-from tracker.kinematics import Pose
+from tracker.kinematics import forward_kinematics_into
 from tracker.likelihood import Associations, CostBreakdown, NodeState, ObservationLikelihood, ObservationParams, flow_targets
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.optimizer import OptimizeResult, Status, free_covariance, minimize
@@ -99,12 +99,13 @@ class ObjectiveConfig:
 
 
 @numba.njit(cache=True, nogil=True)
-def _place_nodes(rot, org, R, t, body, local, normal, part_offset, part_rotation,
-                 pos_w, pos_c, nrm_c, occ_centre, occ_rot):
-    """World and camera-frame nodes and camera-frame occluder frames of one pose, in one pass.
+def _place_nodes(rot, org, axes_w, anchors_w, R, t, body, local, normal, part_offset, part_rotation,
+                 pos_c, nrm_c, occ_centre, occ_rot, axes_c, anchors_c):
+    """Camera-frame nodes, part frames and DOF axes of one pose, in one pass.
 
-    rot, org: (B, 3, 3), (B, 3) world body frames; R, t: world->camera. Writes pos_w (N, 3) world,
-    pos_c, nrm_c (N, 3) camera frame, occ_centre (B, 3) and occ_rot (B, 3, 3) camera-from-part.
+    rot, org: (B, 3, 3), (B, 3) world body frames; axes_w, anchors_w: (D, 3) world DOF axes and
+    anchors; R, t: world->camera. Writes pos_c, nrm_c (N, 3), occ_centre (B, 3) and occ_rot
+    (B, 3, 3) camera-from-part (each part's centre and rotation), axes_c and anchors_c (D, 3).
     """
     nb = rot.shape[0]
     Rb = np.empty((nb, 3, 3))
@@ -120,14 +121,34 @@ def _place_nodes(rot, org, R, t, body, local, normal, part_offset, part_rotation
             for j in range(3):
                 occ_rot[b, i, j] = Rb[b, i, 0] * part_rotation[b, 0, j] + Rb[b, i, 1] * part_rotation[b, 1, j] \
                     + Rb[b, i, 2] * part_rotation[b, 2, j]
+    for d in range(axes_w.shape[0]):
+        for i in range(3):
+            axes_c[d, i] = R[i, 0] * axes_w[d, 0] + R[i, 1] * axes_w[d, 1] + R[i, 2] * axes_w[d, 2]
+            anchors_c[d, i] = R[i, 0] * anchors_w[d, 0] + R[i, 1] * anchors_w[d, 1] + R[i, 2] * anchors_w[d, 2] + t[i]
     for n in range(body.shape[0]):
         b = body[n]
         x, y, z = local[n, 0], local[n, 1], local[n, 2]
         nx, ny, nz = normal[n, 0], normal[n, 1], normal[n, 2]
         for i in range(3):
-            pos_w[n, i] = org[b, i] + rot[b, i, 0] * x + rot[b, i, 1] * y + rot[b, i, 2] * z
             pos_c[n, i] = ob[b, i] + Rb[b, i, 0] * x + Rb[b, i, 1] * y + Rb[b, i, 2] * z
             nrm_c[n, i] = Rb[b, i, 0] * nx + Rb[b, i, 1] * ny + Rb[b, i, 2] * nz
+
+
+class _PoseBuffers:
+    """World forward kinematics of one evaluation, reused from call to call (B bodies, D DOFs)."""
+
+    def __init__(self, nb: int, nd: int):
+        self.rot, self.org = np.empty((nb, 3, 3)), np.empty((nb, 3))
+        self.axes, self.anchors = np.empty((nd, 3)), np.empty((nd, 3))
+
+
+@dataclass(frozen=True)
+class _PartFrames:
+    """Each body part's centre (B, 3) and camera-from-part rotation (B, 3, 3), camera frame, metres:
+    the occluders of visibility and the frames of the interpenetration term."""
+
+    centres: np.ndarray
+    rotations: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -196,6 +217,7 @@ class FrameObjective:
         self._semi_axes = np.ascontiguousarray(model.shape.values[:, :3])
         self._part_rotation = np.ascontiguousarray(model.part_rotation, dtype=np.float64)
         self._part_offset = np.ascontiguousarray(model.part_offset, dtype=np.float64)
+        self._world = _PoseBuffers(len(model.body_names), self.dim)
         flow = None
         if config.use_flow and features.has_flow and x_prev is not None:
             prev = self._state(np.asarray(x_prev, dtype=float))[0]
@@ -204,65 +226,69 @@ class FrameObjective:
                                                 config.observation_params(features.image_size[0]), flow)
         self.n_evals = 0
 
-    def _state(self, x: np.ndarray, labels: np.ndarray | None = None) -> tuple[NodeState, Pose, np.ndarray]:
-        """(NodeState in the camera frame, Pose, world node positions (N, 3)) at joint vector x.
+    def _state(self, x: np.ndarray, labels: np.ndarray | None = None) -> tuple[NodeState, _PartFrames]:
+        """(NodeState, part frames), both in the camera frame, at joint vector x (D,) float64.
 
         With `labels` (N,) given, visibility is not recomputed and the state carries those labels.
+        The world pose goes into buffers reused by the next call; everything returned is fresh.
         """
-        m = self.model
-        pose = m.forward(x)
+        m, w = self.model, self._world
+        forward_kinematics_into(m.tree, x, w.rot, w.org, w.axes, w.anchors)
         n, nb = m.nnodes, len(m.body_names)
-        pos_w, pos_c, nrm_c = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-        occ_c, occ_r = np.empty((nb, 3)), np.empty((nb, 3, 3))
-        _place_nodes(pose.rotations, pose.origins, self._R, self._t, m.node_body, m.node_local,
-                     m.node_local_normal, self._part_offset, self._part_rotation, pos_w, pos_c, nrm_c, occ_c, occ_r)
+        pos_c, nrm_c = np.empty((n, 3)), np.empty((n, 3))
+        parts = _PartFrames(np.empty((nb, 3)), np.empty((nb, 3, 3)))
+        axes_c, anchors_c = np.empty((self.dim, 3)), np.empty((self.dim, 3))
+        _place_nodes(w.rot, w.org, w.axes, w.anchors, self._R, self._t, m.node_body, m.node_local,
+                     m.node_local_normal, self._part_offset, self._part_rotation, pos_c, nrm_c, parts.centres,
+                     parts.rotations, axes_c, anchors_c)
         if labels is None:
-            labels = visibility(pos_c, nrm_c, m.node_body, m.node_neighbours, occ_c, occ_r, self._semi_axes,
-                                self.config.contour_cos)
-        state = NodeState(pos_c, nrm_c, m.node_body, labels, pose.axes @ self._R.T, pose.anchors @ self._R.T + self._t,
-                          pose.is_hinge)
-        return state, pose, pos_w
+            labels = visibility(pos_c, nrm_c, m.node_body, m.node_neighbours, parts.centres, parts.rotations,
+                                self._semi_axes, self.config.contour_cos)
+        return NodeState(pos_c, nrm_c, m.node_body, labels, axes_c, anchors_c, m.tree.is_hinge), parts
 
     def _check(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
+        x = np.ascontiguousarray(x, dtype=float)
         if x.shape != (self.dim,):
             raise ValueError(f"x must have shape ({self.dim},), got {x.shape}")
         return x
 
-    def _priors_cost(self, x: np.ndarray, pose: Pose, pos_w: np.ndarray) -> float:
+    def _priors_cost(self, x: np.ndarray, state: NodeState, parts: _PartFrames) -> float:
         f = sum(p.cost(x) for p in self.priors)
         if self.interpenetration is not None:
-            f += self.interpenetration.cost_pose(pose, pos_w)
+            f += self.interpenetration.cost_frames(state.positions, parts.rotations, parts.centres, state.axes,
+                                                   state.anchors)
         return float(f)
 
-    def _add_priors(self, x, pose, pos_w, f, g, H):
+    def _add_priors(self, x, state: NodeState, parts: _PartFrames, f, g, H):
         """The priors added to the observation term's (f, g, H); g and H are updated in place."""
         for p in self.priors:
             f = f + p.add_to(x, g, H)
         if self.interpenetration is not None:
-            f = f + self.interpenetration.add_pose_to(pose, pos_w, g, H)
+            f = f + self.interpenetration.add_frames_to(state.positions, parts.rotations, parts.centres,
+                                                        state.axes, state.anchors, g, H)
         return float(f), g, H
 
     def cost(self, x: np.ndarray) -> float:
         x = self._check(x)
         self.n_evals += 1
-        state, pose, pos_w = self._state(x)
-        return float(self.likelihood.cost(state)) + self._priors_cost(x, pose, pos_w)
+        state, parts = self._state(x)
+        return float(self.likelihood.cost(state)) + self._priors_cost(x, state, parts)
 
     def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         x = self._check(x)
         self.n_evals += 1
-        state, pose, pos_w = self._state(x)
+        state, parts = self._state(x)
         f, g, H = self.likelihood.cost_grad_hess(state)
-        return self._add_priors(x, pose, pos_w, f, g, H)
+        return self._add_priors(x, state, parts, f, g, H)
 
     def breakdown(self, x: np.ndarray) -> "ObjectiveBreakdown":
         """The full cost at x (labels and edges re-associated there) split into its terms."""
         x = self._check(x)
-        state, pose, pos_w = self._state(x)
+        state, parts = self._state(x)
         obs = self.likelihood.breakdown(state, self.likelihood.associate(state))
-        inter = 0.0 if self.interpenetration is None else float(self.interpenetration.cost_pose(pose, pos_w))
-        return ObjectiveBreakdown(obs, float(sum(p.cost(x) for p in self.priors)), inter)
+        inter = 0.0 if self.interpenetration is None else self.interpenetration.cost_frames(
+            state.positions, parts.rotations, parts.centres, state.axes, state.anchors)
+        return ObjectiveBreakdown(obs, float(sum(p.cost(x) for p in self.priors)), float(inter))
 
     def freeze(self, x: np.ndarray) -> "FrozenFrameObjective":
         """This objective with the node labels and edge assignments of pose x held fixed."""
@@ -288,11 +314,11 @@ class FrozenFrameObjective:
         p = self.parent
         x = p._check(x)
         p.n_evals += 1
-        state, pose, pos_w = p._state(x, self.labels)
+        state, parts = p._state(x, self.labels)
         if not derivs:
-            return float(p.likelihood.evaluate(state, self.assoc, derivs=False)) + p._priors_cost(x, pose, pos_w)
+            return float(p.likelihood.evaluate(state, self.assoc, derivs=False)) + p._priors_cost(x, state, parts)
         f, g, H = p.likelihood.evaluate(state, self.assoc)
-        return p._add_priors(x, pose, pos_w, f, g, H)
+        return p._add_priors(x, state, parts, f, g, H)
 
     def _is_anchor(self, x) -> bool:
         # Not np.array_equal: its generality costs more than a whole prior term, once per evaluation.

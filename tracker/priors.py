@@ -20,8 +20,10 @@ Every term acts on a slice of an objective's parameter vector (given by `index`)
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Protocol, Sequence
 
+import numba
 import numpy as np
 
 from tracker.skeleton import STANDARD_STATURE_M, SkeletonSpec
@@ -142,14 +144,25 @@ class StabiliserPrior:
         return self.weight * float(np.sum(np.log1p((d / self.sigma) ** 2)))
 
     def add_to(self, x: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
-        d = x[self.index] - self.mean
-        denom = self.sigma ** 2 + d * d
-        g[self.index] += 2.0 * self.weight * d / denom
-        H[self.index, self.index] += 2.0 * self.weight / denom
-        return self.weight * float(np.sum(np.log1p(d * d / self.sigma ** 2)))
+        # Compiled: it runs in every objective evaluation, where a dozen small numpy calls cost
+        # more than the observation kernel's per-node work on some poses.
+        return _stabiliser_add(np.asarray(x, dtype=float), self.index, self.mean, self.sigma, float(self.weight), g, H)
 
     def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         return evaluate_term(self, x)
+
+
+@numba.njit(cache=True, nogil=True)
+def _stabiliser_add(x, index, mean, sigma, weight, g, H):
+    f = 0.0
+    for k in range(index.size):
+        i = index[k]
+        d = x[i] - mean[k]
+        denom = sigma[k] * sigma[k] + d * d
+        g[i] += 2.0 * weight * d / denom
+        H[i, i] += 2.0 * weight / denom
+        f += math.log1p(d * d / (sigma[k] * sigma[k]))
+    return weight * f
 
 
 def stabiliser_prior(spec: SkeletonSpec, *, sigma: float = 0.1, weight: float = 1.0,
