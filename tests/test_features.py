@@ -142,3 +142,20 @@ def test_finer_flow_pyramid_recovers_a_subpixel_shift_better():
         errors.append(np.median(np.hypot(f[20:-20, 20:-20, 0] - 1.5, f[20:-20, 20:-20, 1])))
     assert errors[1] < errors[0]
     assert errors[1] < 0.3
+
+
+@pytest.mark.parametrize("size", [(640, 480), (320, 240), (322, 241)])
+def test_forward_flow_on_half_resolution_equals_dis_on_the_full_frames(size):
+    """The extractor's level-1 forward flow (DIS at level 0 on the half-resolution images, then
+    upsampled) is bit-identical to OpenCV's DIS at finest level 1 on the full frames."""
+    a = cv2.resize(skimage.data.astronaut(), size)
+    b = cv2.warpAffine(a, np.float32([[1, 0, 2.3], [0, 1, -1.1]]), size, borderMode=cv2.BORDER_REFLECT)
+    config = FeatureConfig()
+    assert config.flow_finest_scale == 1
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+    dis.setFinestScale(1)
+    dis.setGradientDescentIterations(config.flow_descent_iterations)
+    dis.setVariationalRefinementIterations(config.flow_refinement_iterations)
+    expected = dis.calc(cv2.cvtColor(a, cv2.COLOR_RGB2GRAY), cv2.cvtColor(b, cv2.COLOR_RGB2GRAY), None)
+    got = FeatureExtractor(config, size).extract(a, b).flow
+    np.testing.assert_array_equal(got, expected)

@@ -53,9 +53,9 @@ class FeatureConfig:
         pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter
         to a third and the drift of a tracker started on the truth).
     flow_descent_iterations, flow_refinement_iterations: the forward flow's gradient-descent
-        iterations per patch and variational-refinement iterations per level (the 'fast' preset
-        has 16 and 5; 12 and 4 measured the same end-point error on the moving nodes of the four
-        built-in clutter and CI scenes, median 0.34-0.78 px, in three quarters of the time).
+        iterations per patch and variational-refinement iterations per level (the 'fast' preset's
+        16 and 5; 12 and 4 measured the same median end-point error on moving nodes in three
+        quarters of the time, yet the CI suite's css error on ci-body rose from 174 to 211 mm).
     fb_threshold_px, fb_relative: a flow vector f is an outlier where the forward-backward error
         |f(x) + b(x + f(x))|^2 > fb_threshold_px^2 + fb_relative * (|f|^2 + |b|^2).
     brightness_threshold: grey levels (of the smoothed images) by which a flow correspondence may
@@ -71,8 +71,8 @@ class FeatureConfig:
     flow_preset: str = "fast"
     backward_preset: str = "ultrafast"
     flow_finest_scale: int = 1
-    flow_descent_iterations: int = 12
-    flow_refinement_iterations: int = 4
+    flow_descent_iterations: int = 16
+    flow_refinement_iterations: int = 5
     fb_threshold_px: float = 1.0
     fb_relative: float = 0.05
     brightness_threshold: float = 10.0
@@ -161,8 +161,14 @@ class FeatureExtractor:
         self.config = config or FeatureConfig()
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.flow_preset])
-        if self.config.flow_finest_scale >= 0:
-            self._dis.setFinestScale(self.config.flow_finest_scale)
+        # A finest level k >= 1 runs DIS on the half-resolution images (which the backward flow
+        # needs anyway) with finest level k - 1, then upsamples as DIS itself does: for k = 1 this
+        # equals DIS on the full images to the bit (tests/test_features.py) and skips DIS's own
+        # full-resolution pyramid level.
+        fs = self.config.flow_finest_scale
+        self._forward_on_half = fs >= 1
+        if fs >= 0:
+            self._dis.setFinestScale(fs - 1 if self._forward_on_half else fs)
         self._dis.setGradientDescentIterations(self.config.flow_descent_iterations)
         self._dis.setVariationalRefinementIterations(self.config.flow_refinement_iterations)
         self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
@@ -172,20 +178,27 @@ class FeatureExtractor:
         """Features of `rgb` (H, W, 3) uint8; flow from `prev_rgb` (same size) when it is given."""
         rgb = check_rgb(rgb, source, self.image_size)
         grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-        forward = None
-        if prev_rgb is not None:
-            prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
-            prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
-            # The full-resolution forward flow is most of the work, and parts of DIS run on one
-            # core: it runs beside the edges and the backward flow (OpenCV releases the GIL).
-            forward = self._pool.submit(self._dis.calc, prev_grey, grey, None)
+        if prev_rgb is None:
+            edge, edge_dir = self._edges(self._smooth(grey))
+            return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge))
+        prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
+        prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
+        h, w = grey.shape
+        prev_h, cur_h = _half(prev_grey), _half(grey)
+        # The forward flow is most of the work and parts of DIS run on one core: it runs beside
+        # the edges and the backward flow (OpenCV and the kernels here release the GIL).
+        forward = self._pool.submit(self._forward_flow, prev_grey, grey, prev_h, cur_h)
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
-        if forward is None:
-            return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge))
-        flow, outlier_prev, outlier_cur = self._flow(prev_grey, grey, smooth, forward)
-        return FrameFeatures(edge, edge_dir, flow, outlier_prev,
-                             self._motion_potential(outlier_cur, (rgb.shape[1], rgb.shape[0])))
+        flow, outlier_prev, outlier_cur = self._flow(prev_h, cur_h, smooth, forward)
+        return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)))
+
+    def _forward_flow(self, prev_grey, grey, prev_h, cur_h) -> np.ndarray:
+        """(H, W, 2) float32 forward flow at full resolution."""
+        if not self._forward_on_half:
+            return self._dis.calc(prev_grey, grey, None)
+        flow_h = self._dis.calc(prev_h, cur_h, None)
+        return cv2.resize(flow_h * np.float32(2.0), (grey.shape[1], grey.shape[0]), interpolation=cv2.INTER_LINEAR)
 
     def _smooth(self, grey: np.ndarray) -> np.ndarray:
         return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.smooth_sigma_px)
@@ -205,28 +218,25 @@ class FeatureExtractor:
                           np.float32(c.edge_scale**2))
         return edge, cv2.phase(gx, gy)
 
-    def _flow(self, prev_grey, grey, smooth, forward: Future) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _flow(self, prev_h, cur_h, smooth, forward: Future) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward flow (full resolution, `forward`'s result), its outliers on the previous grid (full
         resolution, from a half-resolution check), and this frame's outliers at half resolution."""
         c = self.config
-        h, w = grey.shape
-        half = (w // 2, h // 2)
-
-        def down(a):
-            return cv2.resize(a, half, interpolation=cv2.INTER_AREA)
-
-        prev_h, cur_h = down(prev_grey), down(grey)
+        h, w = smooth.shape
         bwd_h = self._dis_back.calc(cur_h, prev_h, None)
         sigma_h = 0.5 * c.smooth_sigma_px
         prev_sm = cv2.GaussianBlur(prev_h.astype(np.float32), (0, 0), sigma_h)
-        cur_sm = down(smooth)
+        cur_sm = _half(smooth)
         fwd = forward.result()
-        fwd_h = down(fwd) * np.float32(0.5)
+        fwd_h = _half(fwd) * np.float32(0.5)
         thr2 = 0.25 * c.fb_threshold_px**2
-        outlier_prev_h = np.empty(half[::-1], np.bool_)
-        _flow_outliers(fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_prev_h)
-        outlier_cur = np.empty(half[::-1], np.bool_)
+        outlier_prev_h = np.empty(prev_h.shape, np.bool_)
+        # The two checks are independent: one runs in the worker thread (nogil kernel).
+        other = self._pool.submit(_flow_outliers, fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative,
+                                  c.brightness_threshold, outlier_prev_h)
+        outlier_cur = np.empty(prev_h.shape, np.bool_)
         _flow_outliers(bwd_h, fwd_h, cur_sm, prev_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_cur)
+        other.result()
         outlier_prev = cv2.resize(outlier_prev_h.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).view(np.bool_)
         return fwd, outlier_prev, outlier_cur
 
@@ -236,6 +246,11 @@ class FeatureExtractor:
         # S_p = 1 - min(density / saturation, 1) at half resolution, then upsampled (linear maps commute).
         potential = 1.0 - np.minimum(density, np.float32(c.boundary_saturation)) * np.float32(1.0 / c.boundary_saturation)
         return cv2.resize(potential, size, interpolation=cv2.INTER_LINEAR)
+
+
+def _half(a: np.ndarray) -> np.ndarray:
+    """`a` at half resolution (W // 2, H // 2), area-averaged (DIS builds its pyramid the same way)."""
+    return cv2.resize(a, (a.shape[1] // 2, a.shape[0] // 2), interpolation=cv2.INTER_AREA)
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)

@@ -160,6 +160,17 @@ def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_or
     total = 0.0
     jac = np.empty(D)
     nz = np.empty(D, np.int64)
+    z, zg, M = np.empty(6), np.empty(6), np.empty((6, 6))
+    # DOF twists xi_d = (a_d, c_d x a_d) for a hinge (axis a, anchor c), (0, a_d) for a slide.
+    xi = np.zeros((D, 6))
+    for d in range(D):
+        ax_, ay_, az_ = axes[d, 0], axes[d, 1], axes[d, 2]
+        if is_hinge[d]:
+            cx, cy, cz = anchors[d, 0], anchors[d, 1], anchors[d, 2]
+            xi[d, 0], xi[d, 1], xi[d, 2] = ax_, ay_, az_
+            xi[d, 3], xi[d, 4], xi[d, 5] = cy * az_ - cz * ay_, cz * ax_ - cx * az_, cx * ay_ - cy * ax_
+        else:
+            xi[d, 3], xi[d, 4], xi[d, 5] = ax_, ay_, az_
     nrec = 0
     for pi in range(pairs.shape[0]):
         for side in range(2):
@@ -173,6 +184,12 @@ def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_or
                        radius[B] + _CULL_SLACK):
                 continue
             RB = part_R[B]
+            # Per pair side, the couples' twist sums (the DOFs that move B relative to A are the
+            # same for all of B's nodes): M (6, 6, upper triangle) and zg (6,), projected once.
+            if want:
+                M[:, :] = 0.0
+                zg[:] = 0.0
+            touched = False
             for ch in range(body_chunks[B], body_chunks[B + 1]):
                 # The same test on each chunk of B's nodes, whose centre is fixed in B's part frame.
                 u, v, w = chunk_centre[ch, 0], chunk_centre[ch, 1], chunk_centre[ch, 2]
@@ -204,36 +221,55 @@ def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_or
                     total += P
                     if not want:
                         continue
-                    # World gradient of h at the node.
+                    # World gradient w of h at the node; dh/dq_d = sgn_d z . xi_d with z = (p x w, w).
                     wx = depth_scale[A] * (RA[0, 0] * gx + RA[0, 1] * gy + RA[0, 2] * gz)
                     wy = depth_scale[A] * (RA[1, 0] * gx + RA[1, 1] * gy + RA[1, 2] * gz)
                     wz = depth_scale[A] * (RA[2, 0] * gx + RA[2, 1] * gy + RA[2, 2] * gz)
-                    m = 0
-                    for d in range(D):
-                        sgn = (1.0 if ancestor[B, d] else 0.0) - (1.0 if ancestor[A, d] else 0.0)
-                        if sgn == 0.0:
-                            continue
-                        ax_, ay_, az_ = axes[d, 0], axes[d, 1], axes[d, 2]
-                        if is_hinge[d]:
-                            rx = nodes[n, 0] - anchors[d, 0]
-                            ry = nodes[n, 1] - anchors[d, 1]
-                            rz = nodes[n, 2] - anchors[d, 2]
-                            # axis . (r x w)
-                            val = ax_ * (ry * wz - rz * wy) + ay_ * (rz * wx - rx * wz) + az_ * (rx * wy - ry * wx)
-                        else:
-                            val = ax_ * wx + ay_ * wy + az_ * wz
-                        jac[m] = sgn * val
-                        nz[m] = d
-                        m += 1
+                    x, y, zz = nodes[n, 0], nodes[n, 1], nodes[n, 2]
+                    z[0], z[1], z[2] = y * wz - zz * wy, zz * wx - x * wz, x * wy - y * wx
+                    z[3], z[4], z[5] = wx, wy, wz
                     curv = max(P2, 0.0)
-                    for i in range(m):
-                        g[nz[i]] += P1 * jac[i]
-                        if curv > 0.0:
-                            for j in range(m):
-                                H[nz[i], nz[j]] += curv * jac[i] * jac[j]
+                    for r in range(6):
+                        zg[r] += P1 * z[r]
+                        cz = curv * z[r]
+                        for c in range(r, 6):
+                            M[r, c] += cz * z[c]
+                    touched = True
+            if touched:
+                _project_twists(M, zg, xi, ancestor, A, B, jac, nz, g, H)
     if depths.shape[0] > 0:
         depths[nrec, 0] = -1.0
     return total
+
+
+@numba.njit(cache=True, inline="always")
+def _project_twists(M, zg, xi, ancestor, A, B, jac, nz, g, H):
+    """g += P' dh/dq and H += (curvature-weighted) dh/dq dh/dq^T of one pair side from its twist
+    sums M (upper triangle) and zg, over the DOFs that move B relative to A."""
+    m = 0
+    for d in range(xi.shape[0]):
+        sgn = (1.0 if ancestor[B, d] else 0.0) - (1.0 if ancestor[A, d] else 0.0)
+        if sgn != 0.0:
+            jac[m] = sgn
+            nz[m] = d
+            m += 1
+    Mx = np.empty((6, m))
+    for i in range(m):
+        d = nz[i]
+        acc = 0.0
+        for r in range(6):
+            acc += zg[r] * xi[d, r]
+            v = 0.0
+            for c in range(6):
+                v += (M[r, c] if c >= r else M[c, r]) * xi[d, c]
+            Mx[r, i] = v
+        g[d] += jac[i] * acc
+    for i in range(m):
+        for j in range(m):
+            v = 0.0
+            for r in range(6):
+                v += xi[nz[i], r] * Mx[r, j]
+            H[nz[i], nz[j]] += jac[i] * jac[j] * v
 
 
 def _culling_chunks(model: BodyModel, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -170,17 +170,24 @@ def same_mode(x_a: np.ndarray, x_b: np.ndarray, tol: np.ndarray) -> bool:
     return bool(np.all(np.abs(np.asarray(x_a) - np.asarray(x_b)) <= tol))
 
 
+def near_any(x: np.ndarray, points: np.ndarray, tol: np.ndarray) -> bool:
+    """Whether `x` (D,) is the same minimum (same_mode) as any row of `points` (M, D)."""
+    points = np.asarray(points, float).reshape(-1, np.size(x))
+    return bool(np.any(np.all(np.abs(points - np.asarray(x)) <= tol, axis=1)))
+
+
 def distinct_indices(points: np.ndarray, costs: np.ndarray, tol: np.ndarray) -> np.ndarray:
     """Indices of the distinct minima among optimized `points` (N, D), lowest cost kept per group.
 
     Points are visited by increasing cost; one is kept unless it lies within `tol` (D,) of a point
     already kept (step 2.3: "if the mode has been previously found, discard it").
     """
+    points = np.asarray(points, float)
     kept: list[int] = []
     for n in np.argsort(np.asarray(costs, float), kind="stable"):
         if not np.isfinite(costs[n]):
             continue
-        if not any(same_mode(points[n], points[m], tol) for m in kept):
+        if not near_any(points[n], points[kept], tol):
             kept.append(int(n))
     return np.array(kept, dtype=int)
 

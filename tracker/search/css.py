@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.mixture import (GaussianMixture, distinct_indices, log_density, log_weights_normalize,
-                             normalize_weights, regularize_covariance, reweight_by_prior, same_mode)
+                             near_any, normalize_weights, regularize_covariance, reweight_by_prior)
 from tracker.optimizer import Objective
 from tracker.problem import TrackingProblem
 from tracker.sampling import ProposalKind, draw_proposals, project_to_bounds
@@ -135,7 +135,7 @@ class MixtureSearchTracker(Tracker):
         if probe:
             if costs and res.cost > min(costs) + s.temperature * s.prune_log_weight:
                 return
-            if any(same_mode(res.x, x, self._tol) for x in xs):
+            if xs and near_any(res.x, np.array(xs), self._tol):
                 return
             if res.cost_evals >= probe and self.remaining_evals > 0:
                 rest = self._optimize(objective, res.x, self.budget.evals_per_optimization - int(res.cost_evals))
@@ -143,7 +143,8 @@ class MixtureSearchTracker(Tracker):
                     res = rest
         xs.append(np.asarray(res.x, float))
         costs.append(float(res.cost))
-        covs.append(self._regularize(self.settings.temperature * np.asarray(res.covariance, float)))
+        # Regularised only once pruned (most minima are merged or pruned away).
+        covs.append(self.settings.temperature * np.asarray(res.covariance, float))
 
     def _first_frame(self, objective: Objective) -> SearchOutcome:
         costs = self._costs(objective, self.mixture.means)
@@ -182,6 +183,7 @@ class MixtureSearchTracker(Tracker):
         unpruned = GaussianMixture(x_arr, s_arr, log_weights_normalize(logw))
         top = unpruned.order()[:s.max_modes]
         pruned = unpruned.take(top)
+        pruned = GaussianMixture(pruned.means, np.stack([self._regularize(c) for c in pruned.covs]), pruned.weights)
         reweighted, match = reweight_by_prior(pruned, prior, mean_factor=s.bhattacharyya_mean_factor)
         if s.prior_density_weights:
             reweighted = GaussianMixture(reweighted.means, reweighted.covs, pruned.weights)
