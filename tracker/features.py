@@ -53,9 +53,11 @@ class FeatureConfig:
         pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter
         to a third and the drift of a tracker started on the truth).
     flow_descent_iterations, flow_refinement_iterations: the forward flow's gradient-descent
-        iterations per patch and variational-refinement iterations per level (the 'fast' preset's
-        16 and 5; 12 and 4 measured the same median end-point error on moving nodes in three
-        quarters of the time, yet the CI suite's css error on ci-body rose from 174 to 211 mm).
+        iterations per patch and variational-refinement iterations per level. The 'fast' preset
+        has 16 and 5; 12 and 4 measured the same end-point error on the moving nodes of arm-clutter,
+        body-pivot-clutter, ci-body and ci-arm (medians 0.40 / 0.34 / 0.78 / 0.67 px against 0.41 /
+        0.34 / 0.78 / 0.66) and css the same error over 6 seeds of ci-body and ci-arm (145 / 144 mm
+        against 138 / 171), for about 2 ms less per 640x480 frame.
     fb_threshold_px, fb_relative: a flow vector f is an outlier where the forward-backward error
         |f(x) + b(x + f(x))|^2 > fb_threshold_px^2 + fb_relative * (|f|^2 + |b|^2).
     brightness_threshold: grey levels (of the smoothed images) by which a flow correspondence may
@@ -71,8 +73,8 @@ class FeatureConfig:
     flow_preset: str = "fast"
     backward_preset: str = "ultrafast"
     flow_finest_scale: int = 1
-    flow_descent_iterations: int = 16
-    flow_refinement_iterations: int = 5
+    flow_descent_iterations: int = 12
+    flow_refinement_iterations: int = 4
     fb_threshold_px: float = 1.0
     fb_relative: float = 0.05
     brightness_threshold: float = 10.0

@@ -1,73 +1,96 @@
-"""`simbench bench track`: seconds per frame of every tracker variant on arm-clutter and body-pivot-clutter.
+"""`simbench bench track`: seconds per frame of every tracker variant on arm-clutter and body-pivot-clutter,
+and of CSS on body34 with N = 100 samples and K = 7 modes (body-complex-dark).
 
-Each scene is generated once (seed 0) into a temporary folder; each variant then tracks its first
-FRAMES frames `repeats` times (fresh tracker, same seed). Reported: the median step time over the
-frames after the first (frame 0 also pays for the initialization's features) and repeats, the
-median objective evaluations per frame, and the ratio to css. The initialization, common to all
-variants, is timed separately.
+Each scene is generated once (seed 0, its first FRAMES frames) into a temporary folder; each
+configuration then tracks it `repeats` times (fresh tracker, same seed). Reported: the median step
+time over the frames after the first (frame 0 also pays for the initialization) and repeats, which
+includes waiting for the frame's features (decoded and extracted in the background while the
+previous frame was searched, tracker.feature_stream); the median objective evaluations and tried
+seeds per frame; and the ratio to css. The initialization, common to all variants, is timed
+separately. The CSS rows are also run with the features extracted in line (no prefetch), to show
+what the overlap buys; the tracks are the same either way.
 """
 
 from __future__ import annotations
 
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-DESCRIPTION = "tracker variants: seconds per frame on arm-clutter and body-pivot-clutter"
+DESCRIPTION = "tracker variants: seconds per frame on arm-clutter and body-pivot-clutter, css N=100 K=7 on body34"
 RESULTS_FILE = "results/bench_track.md"
 SCENES = ("arm-clutter", "body-pivot-clutter")
 FRAMES = 5
+# The issue's body34 configuration: N samples per frame, K modes kept, and a frame budget that
+# lets every sample through its probe (a cap: the measured evaluations are reported).
+BODY34_SCENE = "body-complex-dark"
+BODY34_OVERRIDES = {"search": {"samples": 100, "max_modes": 7}, "budget": {"evals_per_frame": 1500}}
 
 
-def _measure(seq_dir: Path, name: str, repeats: int) -> tuple[float, float, float]:
-    """(median s/frame, median evals/frame, median init s) of variant `name` on `seq_dir`."""
+@dataclass(frozen=True)
+class Timing:
+    """Medians over frames 1.. and repeats: step seconds, evaluations and tried seeds per frame;
+    init_s: the initialization's seconds."""
+
+    step_s: float
+    evals: float
+    samples: float
+    init_s: float
+
+
+def _measure(seq_dir: Path, name: str, repeats: int, overrides=None, prefetch: bool = True) -> Timing:
     from simbench.seeding import rng
     from tracker.problem import ImageTrackingProblem
     from tracker.sequence_input import load_sequence_input
     from tracker.variants import build_tracker, load_variant
 
-    config = load_variant(name)
+    config = load_variant(name, overrides)
     seq = load_sequence_input(seq_dir)
-    times, evals, inits = [], [], []
+    times, evals, samples, inits = [], [], [], []
     for _ in range(repeats):
         start = time.perf_counter()
-        problem = ImageTrackingProblem(seq, config.objective, rng=rng(0, "tracker", "initialization"))
+        problem = ImageTrackingProblem(seq, config.objective, rng=rng(0, "tracker", "initialization"),
+                                       prefetch=prefetch)
         inits.append(time.perf_counter() - start)
         tracker = build_tracker(config, problem, rng(0, "tracker"))
         for t in range(min(FRAMES, problem.num_frames)):
             tracker.step(t)
         times += [s.time_s for s in tracker.stats[1:]]
         evals += [s.cost_evals for s in tracker.stats[1:]]
-    return float(np.median(times)), float(np.median(evals)), float(np.median(inits))
+        samples += [s.samples for s in tracker.stats[1:]]
+    return Timing(*(float(np.median(v)) for v in (times, evals, samples, inits)))
 
 
 def run(repeats: int = 3) -> str:
     import os
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generate import generate_first_frames
     from tracker.variants import load_variant, variant_names
 
     names = variant_names()
-    rows: dict[str, dict[str, tuple[float, float]]] = {n: {} for n in names}
-    init_s: dict[str, float] = {}
+    rows: dict[str, dict[str, Timing]] = {n: {} for n in names}
+    inline: dict[str, Timing] = {}
     with tempfile.TemporaryDirectory(prefix="bench-track-") as tmp:
+        dirs = {s: Path(generate_first_frames(s, Path(tmp) / s, FRAMES, 0)) for s in (*SCENES, BODY34_SCENE)}
         for scene in SCENES:
-            seq_dir = generate(load_scene(scene), Path(tmp) / scene, 0, force=True, progress=False)
             for name in names:
-                sec, ev, ini = _measure(Path(seq_dir), name, repeats)
-                rows[name][scene] = (sec, ev)
-                init_s.setdefault(scene, ini)
+                rows[name][scene] = _measure(dirs[scene], name, repeats)
+            inline[scene] = _measure(dirs[scene], "css", repeats, prefetch=False)
+        body34 = _measure(dirs[BODY34_SCENE], "css", repeats, BODY34_OVERRIDES)
+        body34_inline = _measure(dirs[BODY34_SCENE], "css", repeats, BODY34_OVERRIDES, prefetch=False)
+    init = {s: rows["css"][s].init_s for s in SCENES}
     lines = [
         "# Tracker variants: seconds per frame",
         "",
         f"Command: `simbench bench track --repeats {repeats}`. Median step time over frames 1-{FRAMES - 1} "
-        f"of each scene (seed 0) and {repeats} repeat(s); evaluations = objective evaluations per frame; "
-        "ratio = time / css time on the same scene. Initialization (shared by all variants): "
-        + ", ".join(f"{s} {init_s[s]:.2f} s" for s in SCENES) + ".",
+        f"of each scene (seed 0) and {repeats} repeat(s), the wait for the frame's features included (they are "
+        "decoded and extracted in a background thread while the previous frame is searched); evals = objective "
+        "evaluations per frame; ratio = time / css time on the same scene. Initialization (shared by all "
+        "variants): " + ", ".join(f"{s} {init[s]:.2f} s" for s in SCENES) + ".",
         "",
         "| variant | algorithm | " + " | ".join(f"{s} s/frame | evals | ratio" for s in SCENES) + " |",
         "|---|---|" + "---:|---:|---:|" * len(SCENES),
@@ -75,7 +98,23 @@ def run(repeats: int = 3) -> str:
     for name in names:
         cells = []
         for scene in SCENES:
-            sec, ev = rows[name][scene]
-            cells.append(f"{sec:.3f} | {ev:.0f} | {sec / rows['css'][scene][0]:.2f}")
+            r = rows[name][scene]
+            cells.append(f"{r.step_s:.3f} | {r.evals:.0f} | {r.step_s / rows['css'][scene].step_s:.2f}")
         lines.append(f"| {name} | {load_variant(name).algorithm} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"css with the features extracted in line instead (same tracks): "
+        + ", ".join(f"{s} {inline[s].step_s:.3f} s/frame (prefetch {rows['css'][s].step_s / inline[s].step_s:.2f}x)"
+                    for s in SCENES) + ".",
+        "",
+        f"## css on body34, N = 100 samples, K = 7 modes ({BODY34_SCENE})",
+        "",
+        f"Overrides {BODY34_OVERRIDES} (every sample gets at least its probe; the frame budget is a cap). "
+        f"Initialization {body34.init_s:.2f} s.",
+        "",
+        "| features | s/frame | evals | seeds tried (samples + prior means) |",
+        "|---|---:|---:|---:|",
+        f"| prefetched (default) | {body34.step_s:.3f} | {body34.evals:.0f} | {body34.samples:.0f} |",
+        f"| in line | {body34_inline.step_s:.3f} | {body34_inline.evals:.0f} | {body34_inline.samples:.0f} |",
+    ]
     return "\n".join(lines) + "\n"
