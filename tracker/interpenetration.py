@@ -19,8 +19,16 @@ Derivatives are with respect to the joint DOFs. A node p of B moves relative to 
 velocity (ancestor[B, d] - ancestor[A, d]) * (axis_d x (p - anchor_d)) for a hinge (axis_d for a
 slide): DOFs moving both parts cancel. dh/dq = grad_world(h) . velocity; the gradient is
 P'(h) dh/dq and the Gauss-Newton Hessian max(P''(h), 0) dh/dq dh/dq^T (the second derivative of h
-itself is dropped). A bounding-sphere test per part pair and per node, inside the numba kernel,
-skips everything farther than the cutoff.
+itself is dropped). Since dh/dq_d = z . xi_d with z = (p x w, w) (w the world gradient of h) and
+xi_d the DOF's twist, the kernel sums z and z z^T over a pair's couples and projects onto the DOFs
+once per pair, as the likelihood kernel does per body. Culling, all inside the numba kernel:
+bounding balls per part pair and per chunk of 16 nodes against A's cutoff sphere and box, then per
+node the sphere, the box and a bounding ellipsoid of the cutoff level set, before the superquadric
+is evaluated.
+
+The kernel is frame-free (everything it computes is invariant under a rigid motion): a frame
+objective passes the camera-frame nodes and part frames it already has, `cost(x)` and `evaluate(x)`
+the world ones.
 """
 
 from __future__ import annotations

@@ -104,8 +104,8 @@ def run(repeats: int = 3) -> str:
     lines += [
         "",
         f"css with the features extracted in line instead (same tracks): "
-        + ", ".join(f"{s} {inline[s].step_s:.3f} s/frame (prefetch {rows['css'][s].step_s / inline[s].step_s:.2f}x)"
-                    for s in SCENES) + ".",
+        + ", ".join(f"{s} {inline[s].step_s:.3f} s/frame (prefetched / in line: "
+                    f"{rows['css'][s].step_s / inline[s].step_s:.2f})" for s in SCENES) + ".",
         "",
         f"## css on body34, N = 100 samples, K = 7 modes ({BODY34_SCENE})",
         "",

@@ -215,7 +215,7 @@ def _measure(scene_name: str, expected_body: str, repeats: int, tmp: Path) -> li
         ("nodes (visible/contour/back/occluded)", f"{model.nnodes} ({'/'.join(map(str, labels))}), {model.ndof} DOFs"),
         ("feature extraction, 640x480 (edges + DIS flow fwd/bwd + checks)", f"{t_feat * 1e3:.1f} ms"),
         ("observation cost, kernel (association + cost)", f"{t_kernel_cost * 1e6:.0f} us"),
-        ("observation cost + gradient + GN Hessian, fused numba kernel", f"{t_kernel * 1e6:.0f} us"),
+        ("observation cost + gradient + GN Hessian, fused numba kernel (association included)", f"{t_kernel * 1e6:.0f} us"),
         ("same, plain numpy reference", f"{t_numpy * 1e6:.0f} us"),
         ("numpy / numba ratio", f"{t_numpy / t_kernel:.0f}x"),
         ("FrameObjective.cost (FK + nodes + visibility + kernel + priors)", f"{t_cost * 1e6:.0f} us"),
