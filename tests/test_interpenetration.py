@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from tracker.body_model import BodyModel
-from tracker.interpenetration import H_CAP, InterpenetrationTerm, interpenetration_pairs, potential, signed_f_grad_point
+from tracker.interpenetration import (H_CAP, H_FAR, InterpenetrationTerm, interpenetration_pairs, potential,
+                                      signed_f_grad_point)
 from tracker.optimizer import minimize
 from tracker.skeleton import SKELETONS
-from tracker.superquadric import Superquadric, signed_f_grad
+from tracker.superquadric import Superquadric, signed_f, signed_f_grad
 
 # arm8: the right hand pushed into the torso (found by sampling joint angles within the limits).
 HAND_IN_TORSO = np.array([0.37, 0.15, 2.1, 1.28, 0.51, 2.45, -0.14, 0.26])
@@ -138,3 +139,31 @@ def test_term_embeds_in_a_longer_vector(arm):
     np.testing.assert_array_equal(g[2:2 + model.ndof], g_ref)
     assert not g[:2].any() and not g[2 + model.ndof:].any()
     np.testing.assert_array_equal(H[2:2 + model.ndof, 2:2 + model.ndof], H_ref)
+
+
+@pytest.mark.parametrize("name", ["body34", "arm8"])
+def test_culling_keeps_every_couple_within_the_cutoff(name):
+    """The kernel's culling (balls per part pair and per node chunk, then per node the sphere, the
+    box and the ellipsoid) against a brute-force sum over every (part, node) couple with the
+    superquadric module: the same total on random poses within the joint limits."""
+    model = BodyModel(SKELETONS[name])
+    term = InterpenetrationTerm(model)
+    rng = np.random.default_rng(3)
+    lo = np.where(np.isfinite(model.lower), model.lower, -0.2)
+    hi = np.where(np.isfinite(model.upper), model.upper, 0.2)
+    couples = 0
+    for _ in range(12):
+        q = rng.uniform(lo, hi)
+        pose = model.forward(q)
+        nodes = model.nodes_world(pose)[0]
+        R, c = term._frames(pose)
+        total = 0.0
+        for pair in term.pairs:
+            for a, b in (pair, pair[::-1]):
+                local = (nodes[model.node_body == b] - c[a]) @ R[a]
+                h = signed_f(model.shape.part(a), local) * term._depth_scale[a]
+                near = h[np.isfinite(h) & (h <= H_FAR)]
+                couples += near.size
+                total += sum(potential(v, term.power)[0] for v in near)
+        assert term.cost(q) == pytest.approx(term._norm * total, rel=1e-9, abs=1e-14)
+    assert couples > 100  # the poses do bring parts within each other's cutoff
