@@ -94,12 +94,10 @@ class FeatureConfig:
         w = self.contrast_window_px
         if not (isinstance(w, int) and w >= 3 and w % 2 == 1):
             raise InputError(src, "contrast_window_px", f"an odd integer >= 3, got {w!r}")
-        for name in ("flow_descent_iterations", "flow_refinement_iterations"):
+        for name, lowest in (("flow_descent_iterations", 1), ("flow_refinement_iterations", 0)):
             v = getattr(self, name)
-            if not (isinstance(v, int) and 0 <= v <= 100):
-                raise InputError(src, name, f"an integer in [0, 100], got {v!r}")
-        if self.flow_descent_iterations < 1:
-            raise InputError(src, "flow_descent_iterations", "at least 1")
+            if not (isinstance(v, int) and lowest <= v <= 100):
+                raise InputError(src, name, f"an integer in [{lowest}, 100], got {v!r}")
         fs = self.flow_finest_scale
         if not (isinstance(fs, int) and -1 <= fs <= 4):
             raise InputError(src, "flow_finest_scale", f"an integer in [-1, 4], got {fs!r}")

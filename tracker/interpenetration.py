@@ -40,6 +40,7 @@ import numpy as np
 
 from tracker.body_model import BodyModel
 from tracker.kinematics import Pose
+from tracker.priors import evaluate_term
 from tracker.skeleton import SkeletonSpec
 from tracker.superquadric import angular_grid, deform, surface, undeform
 
@@ -398,8 +399,7 @@ class InterpenetrationTerm:
         return self.add_frames_to(*self._world(x), g, H)
 
     def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        g, H = np.zeros(self.dim), np.zeros((self.dim, self.dim))
-        return self.add_to(x, g, H), g, H
+        return evaluate_term(self, x)
 
     def depths(self, x: np.ndarray, max_records: int = 100000) -> np.ndarray:
         """(K, 3) rows (inside part index, node index, depth h) of every couple within the cutoff;

@@ -165,13 +165,9 @@ def prune(mixture: GaussianMixture, k: int) -> GaussianMixture:
     return mixture.take(mixture.order()[:k])
 
 
-def same_mode(x_a: np.ndarray, x_b: np.ndarray, tol: np.ndarray) -> bool:
-    """Whether two optimizer end points are the same minimum: every |x_a - x_b| within `tol` (D,)."""
-    return bool(np.all(np.abs(np.asarray(x_a) - np.asarray(x_b)) <= tol))
-
-
 def near_any(x: np.ndarray, points: np.ndarray, tol: np.ndarray) -> bool:
-    """Whether `x` (D,) is the same minimum (same_mode) as any row of `points` (M, D)."""
+    """Whether optimizer end point `x` (D,) is the same minimum as any row of `points` (M, D, M >= 0):
+    every |x - point| within `tol` (D,)."""
     points = np.asarray(points, float).reshape(-1, np.size(x))
     return bool(np.any(np.all(np.abs(points - np.asarray(x)) <= tol, axis=1)))
 

@@ -151,6 +151,11 @@ class _PartFrames:
     rotations: np.ndarray
 
 
+def _model_frames(state: NodeState, parts: _PartFrames) -> tuple:
+    """The camera-frame model as InterpenetrationTerm's *_frames methods take it."""
+    return state.positions, parts.rotations, parts.centres, state.axes, state.anchors
+
+
 @dataclass(frozen=True)
 class ObjectiveBreakdown:
     """A frame objective's value split into its terms (all in the objective's units).
@@ -255,8 +260,7 @@ class FrameObjective:
     def _priors_cost(self, x: np.ndarray, state: NodeState, parts: _PartFrames) -> float:
         f = sum(p.cost(x) for p in self.priors)
         if self.interpenetration is not None:
-            f += self.interpenetration.cost_frames(state.positions, parts.rotations, parts.centres, state.axes,
-                                                   state.anchors)
+            f += self.interpenetration.cost_frames(*_model_frames(state, parts))
         return float(f)
 
     def _add_priors(self, x, state: NodeState, parts: _PartFrames, f, g, H):
@@ -264,8 +268,7 @@ class FrameObjective:
         for p in self.priors:
             f = f + p.add_to(x, g, H)
         if self.interpenetration is not None:
-            f = f + self.interpenetration.add_frames_to(state.positions, parts.rotations, parts.centres,
-                                                        state.axes, state.anchors, g, H)
+            f = f + self.interpenetration.add_frames_to(*_model_frames(state, parts), g, H)
         return float(f), g, H
 
     def cost(self, x: np.ndarray) -> float:
@@ -287,7 +290,7 @@ class FrameObjective:
         state, parts = self._state(x)
         obs = self.likelihood.breakdown(state, self.likelihood.associate(state))
         inter = 0.0 if self.interpenetration is None else self.interpenetration.cost_frames(
-            state.positions, parts.rotations, parts.centres, state.axes, state.anchors)
+            *_model_frames(state, parts))
         return ObjectiveBreakdown(obs, float(sum(p.cost(x) for p in self.priors)), float(inter))
 
     def freeze(self, x: np.ndarray) -> "FrozenFrameObjective":

@@ -103,7 +103,8 @@ class ImageTrackingProblem:
     other initial hypotheses (tracker.initialization.InitHypothesis). Frame
     t's objective is tracker.objective.FrameObjective over that model with the frame's features
     (edges, and the flow from frame t-1) and the variant's ObjectiveConfig; its flow anchors are the
-    `reference` state. Features are computed once per frame, in order, the next frame's ahead. It reads only what tracker.sequence_input exposes (never gt.npz).
+    `reference` state. Features are computed once per frame, in order, the next frame's ahead. It
+    reads only what tracker.sequence_input exposes (never gt.npz).
 
     Local optimization is tracker.objective.fit_frame, the IRLS fit (frozen labels and edge
     assignments, re-associated between rounds): the full cost is only piecewise smooth, and

@@ -135,7 +135,7 @@ class MixtureSearchTracker(Tracker):
         if probe:
             if costs and res.cost > min(costs) + s.temperature * s.prune_log_weight:
                 return
-            if xs and near_any(res.x, np.array(xs), self._tol):
+            if near_any(res.x, np.array(xs), self._tol):
                 return
             if res.cost_evals >= probe and self.remaining_evals > 0:
                 rest = self._optimize(objective, res.x, self.budget.evals_per_optimization - int(res.cost_evals))
