@@ -29,9 +29,12 @@ from tracker.skeleton import SEGMENT_GROUPS, Proportions
 
 GT_SCHEMA_VERSION = 1
 MASKS_DIR, DEPTH_DIR, PARTS_DIR = "masks", "depth", "parts"
-# Lossless and fast: zlib level 1 with Huffman-only coding encodes a noisy 640x480 frame ~30 %
-# faster than level 1's default strategy here, and the files come out smaller.
-_PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+# Lossless and fast both ways: zlib level 1 with Huffman-only coding encodes a noisy 640x480 frame
+# ~30 % faster than level 1's default strategy here, and the files come out smaller; the 'up'
+# filter alone (by default libpng picks one of all five per row) decodes a frame in 5.6 ms
+# instead of 8.3 (the tracker reads every frame) for 3 % larger files.
+_PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
 
 
 @dataclass(frozen=True)
@@ -154,7 +157,7 @@ def _imwrite(path: Path, img: np.ndarray) -> None:
 def _write_rgb(path: Path, rgb: np.ndarray, postprocess: Callable[[np.ndarray], np.ndarray] | None) -> None:
     if postprocess is not None:
         rgb = postprocess(rgb)
-    _imwrite(path, np.ascontiguousarray(rgb[..., ::-1]))
+    _imwrite(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
 class SequenceWriter:

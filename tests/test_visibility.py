@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at, project_cam
@@ -104,3 +105,42 @@ def test_full_body_side_view_hides_the_far_arm():
     facing = np.einsum("ij,ij->i", view.positions_cam, view.normals_cam) < 0
     assert np.mean(labels[far_arm & facing] == NodeLabel.OCCLUDED) > 0.8
     assert np.mean(labels[near_arm & facing] == NodeLabel.OCCLUDED) < 0.2
+
+
+def _occluded_brute_force(pos, part, centres, rotations, semi_axes, eps=1e-9):
+    """(N,) bool: the segment camera -> node crosses another part's ellipsoid (no culling), numpy."""
+    occluded = np.zeros(len(pos), bool)
+    for p in range(len(centres)):
+        # Unit-sphere coordinates of the camera centre (y0) and of each node (y1).
+        y0 = (rotations[p].T @ -centres[p]) / semi_axes[p]
+        y1 = ((pos - centres[p]) @ rotations[p]) / semi_axes[p]
+        d = y1 - y0
+        a, b, c = np.sum(d * d, 1), d @ y0, y0 @ y0 - 1.0
+        disc = b * b - a * c
+        root = np.sqrt(np.maximum(disc, 0.0))
+        t0, t1 = (-b - root) / a, (-b + root) / a
+        occluded |= (part != p) & (disc > 0) & (t0 < 1 - eps) & (t1 > eps)
+    return occluded
+
+
+@pytest.mark.parametrize("name", ["body34", "arm8"])
+def test_occlusion_culling_keeps_every_crossing(name):
+    """The kernel's bounding-sphere culling changes no label: random poses against the exact
+    ray-ellipsoid test over every part (fails with a culling sphere narrower than the longest axis)."""
+    model = BodyModel(skeleton(name))
+    rng = np.random.default_rng(5)
+    cam = Camera(K, look_at([0.4, -3.0, 1.4], [0.0, 0.0, 1.2]), (640, 480))
+    tested = 0
+    for _ in range(12):
+        q = rng.uniform(np.maximum(model.lower, -2.0), np.minimum(model.upper, 2.0))
+        if name == "body34":
+            q[:3] = [0.0, 0.0, 1.0]
+        pose = model.forward(q)
+        view = view_nodes(model, pose, cam)
+        centres, rotations, semi_axes = model.occluders(pose)
+        R, t = cam.R, cam.t
+        facing = (np.einsum("ij,ij->i", view.positions_cam, view.normals_cam) < 0) & (view.positions_cam[:, 2] > 0)
+        exact = _occluded_brute_force(view.positions_cam, model.node_body, centres @ R.T + t, R @ rotations, semi_axes)
+        np.testing.assert_array_equal(view.labels[facing] == NodeLabel.OCCLUDED, exact[facing])
+        tested += int(exact[facing].sum())
+    assert tested > 100

@@ -38,11 +38,23 @@ TERM_NAMES = ("edge", "flow", "back_facing", "occluded", "off_image", "contour_n
 
 
 @numba.njit(cache=True, inline="always")
+def _inside(img, x, y):
+    h, w = img.shape
+    return x >= 0.0 and y >= 0.0 and x <= w - 1.0 and y <= h - 1.0
+
+
+@numba.njit(cache=True, inline="always")
 def _bilinear(img, x, y):
     """img (H, W) sampled at (x, y) pixels; NaN outside the image."""
-    h, w = img.shape
-    if not (x >= 0.0 and y >= 0.0 and x <= w - 1.0 and y <= h - 1.0):
+    if not _inside(img, x, y):
         return np.nan
+    return _bilinear_inside(img, x, y)
+
+
+@numba.njit(cache=True, inline="always")
+def _bilinear_inside(img, x, y):
+    """img (H, W) sampled at (x, y) pixels, a point known to be inside the image."""
+    h, w = img.shape
     x0 = min(int(x), w - 2)
     y0 = min(int(y), h - 2)
     ax = x - x0
@@ -101,9 +113,15 @@ def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential
         nx, ny = nu_ / norm, nv_ / norm
         match_nrm[i, 0] = nx
         match_nrm[i, 1] = ny
-        for s in range(ns):
-            t = s - window
-            energy[s] = _bilinear(edge, u + t * nx, v + t * ny)
+        # A search line with both ends inside the image lies inside it: no per-sample test.
+        if _inside(edge, u - window * nx, v - window * ny) and _inside(edge, u + window * nx, v + window * ny):
+            for s in range(ns):
+                t = s - window
+                energy[s] = _bilinear_inside(edge, u + t * nx, v + t * ny)
+        else:
+            for s in range(ns):
+                t = s - window
+                energy[s] = _bilinear(edge, u + t * nx, v + t * ny)
         count = 0
         p_sum, t_sum, w_sum = 0.0, 0.0, 0.0
         # Nearest candidates first, so a full buffer drops the farthest matches.
@@ -181,6 +199,12 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
     nb = set_mask.shape[1]
     M = np.zeros((nb, 6, 6))
     wb = np.zeros((nb, 6))
+    # A body that no DOF moves (the arm model's torso and head) has a constant cost: its twist
+    # sums are never read, so its nodes skip the derivative work.
+    moved = np.zeros(nb, np.bool_)
+    for k in range(set_mask.shape[0]):
+        for b in range(nb):
+            moved[b] |= set_mask[k, b]
     cost = 0.0
     for i in range(n_nodes):
         lab = label[i]
@@ -204,7 +228,7 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
             node_term[i] = TERM_EDGE
             force = d1 * w * r
             weight = w * (max(d1 + 2.0 * s * d2, 0.0) if second_order else d1)
-            if want_derivs:
+            if want_derivs and moved[b]:
                 _add_rank1(M, wb, b, pos[i], nx * a0, nx * a1 + ny * b1, nx * a2 + ny * b2, weight, force)
         elif lab == visible_code and flow_valid[i] and np.isfinite(u):
             du = u - flow_target[i, 0]
@@ -213,7 +237,7 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
             rho, d1, d2 = rho_terms(potential, s, flow_sigma2, nu)
             c = 0.5 * rho
             node_term[i] = TERM_FLOW
-            if want_derivs:
+            if want_derivs and moved[b]:
                 # Split the 2x2 weight into the residual direction (curvature d1 + 2 s d2 when
                 # second-order) and its perpendicular (d1): two rank-1 terms.
                 rn = np.sqrt(s)

@@ -296,8 +296,8 @@ class FrameObjective:
     def freeze(self, x: np.ndarray) -> "FrozenFrameObjective":
         """This objective with the node labels and edge assignments of pose x held fixed."""
         x = self._check(x)
-        state = self._state(x)[0]
-        return FrozenFrameObjective(self, x, state.labels, self.likelihood.associate(state))
+        state, parts = self._state(x)
+        return FrozenFrameObjective(self, x, state.labels, self.likelihood.associate(state), (state, parts))
 
 
 class FrozenFrameObjective:
@@ -308,16 +308,23 @@ class FrozenFrameObjective:
     likelihood kernel. At x_anchor it equals the full objective.
     """
 
-    def __init__(self, parent: FrameObjective, x_anchor: np.ndarray, labels: np.ndarray, assoc: Associations):
+    def __init__(self, parent: FrameObjective, x_anchor: np.ndarray, labels: np.ndarray, assoc: Associations,
+                 anchor_state: tuple[NodeState, _PartFrames] | None = None):
         self.parent, self.x_anchor, self.labels, self.assoc = parent, x_anchor.copy(), labels, assoc
         self.dim, self.lower, self.upper = parent.dim, parent.lower, parent.upper
         self._at_anchor: tuple[float, np.ndarray, np.ndarray] | None = None
+        # The anchor's node state, when the caller has it (freeze): the first evaluation, at the
+        # anchor, then needs no forward kinematics.
+        self._anchor_state = anchor_state
 
-    def _run(self, x: np.ndarray, derivs: bool):
+    def _run(self, x: np.ndarray, derivs: bool, at_anchor: bool = False):
         p = self.parent
         x = p._check(x)
         p.n_evals += 1
-        state, parts = p._state(x, self.labels)
+        if at_anchor and self._anchor_state is not None:
+            state, parts = self._anchor_state
+        else:
+            state, parts = p._state(x, self.labels)
         if not derivs:
             return float(p.likelihood.evaluate(state, self.assoc, derivs=False)) + p._priors_cost(x, state, parts)
         f, g, H = p.likelihood.evaluate(state, self.assoc)
@@ -329,9 +336,10 @@ class FrozenFrameObjective:
         return isinstance(x, np.ndarray) and x.shape == a.shape and bool((x == a).all())
 
     def cost(self, x: np.ndarray) -> float:
-        if self._at_anchor is not None and self._is_anchor(x):
+        at_anchor = self._is_anchor(x)
+        if at_anchor and self._at_anchor is not None:
             return self._at_anchor[0]
-        return self._run(x, False)
+        return self._run(x, False, at_anchor)
 
     def cost_grad_hess(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         # The anchor's evaluation is kept: every IRLS round starts its optimizer run there.
@@ -339,7 +347,7 @@ class FrozenFrameObjective:
         if at_anchor and self._at_anchor is not None:
             f, g, H = self._at_anchor
             return f, g.copy(), H.copy()
-        out = self._run(x, True)
+        out = self._run(x, True, at_anchor)
         if at_anchor:
             self._at_anchor = (out[0], out[1].copy(), out[2].copy())
         return out

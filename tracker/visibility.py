@@ -45,6 +45,12 @@ def _visibility_kernel(pos, nrm, part, nbrs, centres, rotations, semi_axes, cont
     # camera centre there.
     M = np.empty((n_parts, 3, 3))
     y0 = np.empty((n_parts, 3))
+    # A part's bounding sphere (a hair wider than its longest semi-axis): a segment that misses it
+    # misses the ellipsoid by a margin far above rounding, so the exact test is skipped there.
+    r2 = np.empty(n_parts)
+    for p in range(n_parts):
+        r = 1.001 * max(semi_axes[p, 0], max(semi_axes[p, 1], semi_axes[p, 2]))
+        r2[p] = r * r
     for p in range(n_parts):
         for i in range(3):
             for j in range(3):
@@ -63,8 +69,15 @@ def _visibility_kernel(pos, nrm, part, nbrs, centres, rotations, semi_axes, cont
             out[n] = 2
             continue
         label = 0
+        xx = x0 * x0 + x1 * x1 + x2 * x2
         for p in range(n_parts):
             if p == part[n]:
+                continue
+            # Closest point of the segment camera -> node to the part's centre.
+            c0, c1, c2 = centres[p, 0], centres[p, 1], centres[p, 2]
+            s = min(max((c0 * x0 + c1 * x1 + c2 * x2) / xx, 0.0), 1.0)
+            e0, e1, e2 = c0 - s * x0, c1 - s * x1, c2 - s * x2
+            if e0 * e0 + e1 * e1 + e2 * e2 > r2[p]:
                 continue
             d0 = M[p, 0, 0] * (x0 - centres[p, 0]) + M[p, 0, 1] * (x1 - centres[p, 1]) + M[p, 0, 2] * (x2 - centres[p, 2]) - y0[p, 0]
             d1 = M[p, 1, 0] * (x0 - centres[p, 0]) + M[p, 1, 1] * (x1 - centres[p, 1]) + M[p, 1, 2] * (x2 - centres[p, 2]) - y0[p, 1]
