@@ -13,7 +13,7 @@ from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.features import FeatureExtractor
 from tracker.likelihood import (
-    NodeState, ObservationLikelihood, ObservationParams, dof_structure, flow_targets, node_state,
+    NodeState, ObservationLikelihood, ObservationParams, _AssociationMemo, dof_structure, flow_targets, node_state,
 )
 from tracker.robust import make_potential
 from tracker.skeleton import skeleton
@@ -241,3 +241,32 @@ def test_flow_targets_follow_a_known_translation(scene):
     assert not ft.valid[prev.labels == NodeLabel.BACK_FACING].any()
     shift = ft.target[ft.valid] - uv[ft.valid]
     assert np.median(np.abs(shift - [2.0, 1.0])) < 0.1
+
+
+def _assert_same_associations(a, b):
+    for name in ("n_match", "match_uv", "match_nrm", "match_w", "fused_uv", "fused_w"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_edge_searches_of_unmoved_bodies_are_reused_exactly(scene):
+    """arm8's torso and head never move: their searches, made once per frame, give what a fresh
+    search gives at every pose, and a model of other proportions (nodes elsewhere) is searched anew."""
+    _, cam, _, feats = scene
+    model = BodyModel(skeleton("arm8"))
+    lik = make_likelihood(model, cam, feats)
+    fresh = ObservationLikelihood(cam, feats, model.tree.ancestor, lik.params)
+    rng = np.random.default_rng(3)
+    unmoved = ~model.tree.ancestor.any(axis=1)[model.node_body]
+    reused = 0
+    for _ in range(6):
+        st = state_at(model, cam, rng.uniform(model.lower, model.upper))
+        got = lik.associate(st)
+        # The reference: every contour node searched (a new likelihood per pose has no earlier searches).
+        _assert_same_associations(got, ObservationLikelihood(cam, feats, model.tree.ancestor, lik.params)
+                                  ._associate(st.positions, st.normals, st.labels, _AssociationMemo.empty(len(got.n_match))))
+        contour = st.labels == NodeLabel.CONTOUR
+        reused += int((contour & unmoved & (got.n_match > 0)).sum())
+    assert reused > 20
+    other = model.with_params(replace(model.props, stature=1.05 * model.props.stature))
+    st = state_at(other, cam, np.zeros(other.ndof))
+    _assert_same_associations(lik.associate(st), fresh.associate(st))

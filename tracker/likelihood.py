@@ -206,6 +206,25 @@ class Associations:
 
 
 @dataclass(frozen=True)
+class _AssociationMemo:
+    """Edge searches made earlier in a frame: valid (N,) bool, the nodes they cover; positions and
+    normals (N, 3), where those nodes were; assoc, the results (a node matches only where it is
+    again exactly there)."""
+
+    valid: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    assoc: Associations
+
+    @staticmethod
+    def empty(n: int) -> "_AssociationMemo":
+        return _AssociationMemo(np.zeros(n, bool), np.empty((0, 3)), np.empty((0, 3)),
+                                Associations(np.empty(0, np.int64), np.empty((0, kern.MAX_MATCHES, 2)),
+                                             np.empty((0, 2)), np.empty((0, kern.MAX_MATCHES)), np.empty((0, 2)),
+                                             np.empty(0)))
+
+
+@dataclass(frozen=True)
 class CostBreakdown:
     """The observation cost split by term (the names in TERM_NAMES: matched contour edges, flow,
     back-facing, occluded, off-image, contour without a match, interior without flow).
@@ -242,18 +261,39 @@ class ObservationLikelihood:
         """Cost of a visible node without a measurement (no edge match, no valid flow)."""
         flow_sigma = params.potential.sigma if params.flow_sigma is None else params.flow_sigma
         self._flow_sigma2 = float(flow_sigma) ** 2
+        self._memo: _AssociationMemo | None = None
 
     def associate(self, state: NodeState) -> Associations:
         """Edge matches (and their fusion) of the contour nodes of `state`."""
-        n = len(state.positions)
+        return self._associate(state.positions, state.normals, state.labels, self._memo_for(state))
+
+    def _associate(self, pos, nrm, labels, memo: _AssociationMemo) -> Associations:
+        n = len(pos)
         out = Associations(np.zeros(n, np.int64), np.zeros((n, kern.MAX_MATCHES, 2)), np.zeros((n, 2)),
                            np.zeros((n, kern.MAX_MATCHES)), np.zeros((n, 2)), np.zeros(n))
-        p, f = self.params, self.features
-        kern.associate(state.positions, state.normals, state.labels, int(NodeLabel.CONTOUR), self._K,
+        p, f, m = self.params, self.features, memo.assoc
+        kern.associate(pos, nrm, labels, int(NodeLabel.CONTOUR), self._K,
                        f.edge, f.edge_dir, f.motion_potential, int(p.window_px), float(p.edge_threshold),
                        self._cos_tol, float(p.k_motion), p.potential.sigma**2, out.n_match, out.match_uv,
-                       out.match_nrm, out.match_w, out.fused_uv, out.fused_w)
+                       out.match_nrm, out.match_w, out.fused_uv, out.fused_w, memo.valid, memo.positions,
+                       memo.normals, m.n_match, m.match_uv, m.match_nrm, m.match_w, m.fused_uv, m.fused_w)
         return out
+
+    def _memo_for(self, state: NodeState) -> "_AssociationMemo":
+        """The edge search of every node on a body no DOF moves (such a node is where it was in any
+        pose of this model), made once per frame on first use, whatever those nodes' labels."""
+        n = len(state.positions)
+        if self._memo is not None and len(self._memo.valid) == n:
+            return self._memo
+        static = ~self.structure.set_mask.any(axis=0)[state.node_body]
+        empty = _AssociationMemo.empty(n)
+        if not static.any():
+            self._memo = empty
+            return empty
+        labels = np.where(static, np.int8(NodeLabel.CONTOUR), np.int8(NodeLabel.VISIBLE))
+        assoc = self._associate(state.positions, state.normals, labels, empty)
+        self._memo = _AssociationMemo(static, state.positions.copy(), state.normals.copy(), assoc)
+        return self._memo
 
     def _flow_arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         if self.flow is not None:

@@ -77,13 +77,23 @@ def _project(K, p):
     return u, v, K[0, 0] * iz, K[0, 1] * iz, -(u - K[0, 2]) * iz, K[1, 1] * iz, -(v - K[1, 2]) * iz
 
 
+@numba.njit(cache=True, inline="always")
+def _same_node(pos, nrm, memo_pos, memo_nrm, i):
+    return (pos[i, 0] == memo_pos[i, 0] and pos[i, 1] == memo_pos[i, 1] and pos[i, 2] == memo_pos[i, 2]
+            and nrm[i, 0] == memo_nrm[i, 0] and nrm[i, 1] == memo_nrm[i, 1] and nrm[i, 2] == memo_nrm[i, 2])
+
+
 @numba.njit(cache=True, nogil=True)
 def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential,
               window, edge_threshold, cos_tol, k_motion, sigma2, n_match, match_uv, match_nrm, match_w,
-              fused_uv, fused_w):
+              fused_uv, fused_w, memo_valid, memo_pos, memo_nrm, memo_n_match, memo_match_uv, memo_match_nrm,
+              memo_match_w, memo_fused_uv, memo_fused_w):
     """Edge matches of the contour nodes at the linearisation point (written into the match arrays).
 
     pos, nrm: (N, 3) camera-frame node positions (m) and unit normals; label: (N,) node labels.
+    memo_*: earlier results of this kernel on the same feature maps, for the nodes with memo_valid
+    (N,) set, at positions memo_pos and normals memo_nrm (each array indexed like its output): a
+    contour node exactly there is copied instead of searched (the nodes of bodies no DOF moves).
     edge, edge_dir, motion_potential: (H, W) float32 feature maps. window: search half-length (px).
     sigma2: squared inlier scale of the potential (px^2), the width of the assignment probabilities.
     Outputs: n_match (N,) int64; match_uv (N, MAX_MATCHES, 2) matched pixels; match_nrm (N, 2) the
@@ -100,6 +110,17 @@ def associate(pos, nrm, label, contour_code, K, edge, edge_dir, motion_potential
     for i in range(n_nodes):
         n_match[i] = 0
         if label[i] != contour_code:
+            continue
+        if memo_valid[i] and _same_node(pos, nrm, memo_pos, memo_nrm, i):
+            n_match[i] = memo_n_match[i]
+            for c in range(2):
+                match_nrm[i, c] = memo_match_nrm[i, c]
+                fused_uv[i, c] = memo_fused_uv[i, c]
+            for m in range(MAX_MATCHES):
+                match_uv[i, m, 0] = memo_match_uv[i, m, 0]
+                match_uv[i, m, 1] = memo_match_uv[i, m, 1]
+                match_w[i, m] = memo_match_w[i, m]
+            fused_w[i] = memo_fused_w[i]
             continue
         u, v, a0, a1, a2, b1, b2 = _project(K, pos[i])
         if not np.isfinite(u):
