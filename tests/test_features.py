@@ -125,6 +125,8 @@ def test_previous_frame_must_match_size_without_a_fixed_size():
     (dict(smooth_sigma_px=0.0), "smooth_sigma_px"),
     (dict(fb_relative=1.5), "fb_relative"),
     (dict(flow_finest_scale=7), "flow_finest_scale"),
+    (dict(flow_patch_stride=9), "flow_patch_stride"),
+    (dict(flow_descent_iterations=0), "flow_descent_iterations"),
 ])
 def test_bad_config_raises_input_error(kwargs, field):
     with pytest.raises(InputError, match=field):
@@ -156,6 +158,7 @@ def test_forward_flow_on_half_resolution_equals_dis_on_the_full_frames(size):
     dis.setFinestScale(1)
     dis.setGradientDescentIterations(config.flow_descent_iterations)
     dis.setVariationalRefinementIterations(config.flow_refinement_iterations)
+    dis.setPatchStride(config.flow_patch_stride)
     expected = dis.calc(cv2.cvtColor(a, cv2.COLOR_RGB2GRAY), cv2.cvtColor(b, cv2.COLOR_RGB2GRAY), None)
     got = FeatureExtractor(config, size).extract(a, b).flow
     np.testing.assert_array_equal(got, expected)

@@ -58,6 +58,11 @@ class FeatureConfig:
         body-pivot-clutter, ci-body and ci-arm (medians 0.40 / 0.34 / 0.78 / 0.67 px against 0.41 /
         0.34 / 0.78 / 0.66) and css the same error over 6 seeds of ci-body and ci-arm (145 / 144 mm
         against 138 / 171), for about 2 ms less per 640x480 frame.
+    flow_patch_stride: pixels between the forward flow's patches (the 'fast' preset's 4). 6 measured
+        about the same end-point error on the moving nodes (medians 0.38 / 0.33 / 0.75 / 0.75 px on
+        arm-clutter, body-pivot-clutter, ci-body and ci-arm against 0.40 / 0.34 / 0.78 / 0.67) and
+        css the same error over 6 seeds of ci-body and ci-arm (143 / 148 mm against 145 / 144), for
+        30 % less flow time (12.5 against 17.9 ms of one core per 640x480 frame).
     fb_threshold_px, fb_relative: a flow vector f is an outlier where the forward-backward error
         |f(x) + b(x + f(x))|^2 > fb_threshold_px^2 + fb_relative * (|f|^2 + |b|^2).
     brightness_threshold: grey levels (of the smoothed images) by which a flow correspondence may
@@ -75,6 +80,7 @@ class FeatureConfig:
     flow_finest_scale: int = 1
     flow_descent_iterations: int = 12
     flow_refinement_iterations: int = 4
+    flow_patch_stride: int = 6
     fb_threshold_px: float = 1.0
     fb_relative: float = 0.05
     brightness_threshold: float = 10.0
@@ -94,10 +100,12 @@ class FeatureConfig:
         w = self.contrast_window_px
         if not (isinstance(w, int) and w >= 3 and w % 2 == 1):
             raise InputError(src, "contrast_window_px", f"an odd integer >= 3, got {w!r}")
-        for name, lowest in (("flow_descent_iterations", 1), ("flow_refinement_iterations", 0)):
+        # A stride above the patch size (the presets' 8 pixels) would leave pixels in no patch.
+        for name, lowest, highest in (("flow_descent_iterations", 1, 100), ("flow_refinement_iterations", 0, 100),
+                                      ("flow_patch_stride", 1, 8)):
             v = getattr(self, name)
-            if not (isinstance(v, int) and lowest <= v <= 100):
-                raise InputError(src, name, f"an integer in [{lowest}, 100], got {v!r}")
+            if not (isinstance(v, int) and lowest <= v <= highest):
+                raise InputError(src, name, f"an integer in [{lowest}, {highest}], got {v!r}")
         fs = self.flow_finest_scale
         if not (isinstance(fs, int) and -1 <= fs <= 4):
             raise InputError(src, "flow_finest_scale", f"an integer in [-1, 4], got {fs!r}")
@@ -171,6 +179,7 @@ class FeatureExtractor:
             self._dis.setFinestScale(fs - 1 if self._forward_on_half else fs)
         self._dis.setGradientDescentIterations(self.config.flow_descent_iterations)
         self._dis.setVariationalRefinementIterations(self.config.flow_refinement_iterations)
+        self._dis.setPatchStride(self.config.flow_patch_stride)
         self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward-flow")
 
