@@ -353,6 +353,13 @@ class InterpenetrationTerm:
         self._radius, self._reach, self._box, self._ellipsoid = _cutoff_geometry(model, self._depth_scale)
         self._chunks = _culling_chunks(model, self._node_order)
         self._norm = self.weight / model.nnodes
+        # The kernel's arguments that never change, gathered once: an evaluation is tens of
+        # microseconds, of which the argument handling would otherwise be a tenth.
+        self._geometry = (self.pairs, *self._chunks, self._node_order)
+        self._shape = (self._prm, self._depth_scale, self._radius, self._reach, self._box, self._ellipsoid)
+        self._joints_args = (model.tree.is_hinge, model.tree.ancestor, self.power)
+        self._no_records = np.empty((0, 3))
+        self._slice = slice(self.offset, self.offset + model.ndof)
 
     def _frames(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         R = np.ascontiguousarray(pose.rotations @ self.model.part_rotation)
@@ -363,10 +370,8 @@ class InterpenetrationTerm:
         D = self.model.ndof
         g = np.zeros(D if want else 0)
         H = np.zeros((D, D) if want else (0, 0))
-        tree = self.model.tree
-        total = _kernel(self.pairs, *self._chunks, self._node_order, nodes, part_R, part_c,
-                        self._prm, self._depth_scale, self._radius, self._reach, self._box, self._ellipsoid,
-                        axes, anchors, tree.is_hinge, tree.ancestor, self.power, want, g, H, depths)
+        total = _kernel(*self._geometry, nodes, part_R, part_c, *self._shape, axes, anchors, *self._joints_args,
+                        want, g, H, depths)
         return total, g, H
 
     # The term is invariant under a rigid motion of everything, so the *_frames methods take the
@@ -374,14 +379,15 @@ class InterpenetrationTerm:
     # rotation and centre, tracker.body_model's part frames), DOF axes and anchors (D, 3). A frame
     # objective passes the camera-frame ones it has already computed for visibility.
     def cost_frames(self, nodes, part_R, part_c, axes, anchors) -> float:
-        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, False, np.empty((0, 3)))[0]
+        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, False, self._no_records)[0]
 
     def add_frames_to(self, nodes, part_R, part_c, axes, anchors, g: np.ndarray, H: np.ndarray) -> float:
         """E, its gradient and Gauss-Newton Hessian added into g (dim,) and H (dim, dim) in place."""
-        total, gq, Hq = self._run(nodes, part_R, part_c, axes, anchors, True, np.empty((0, 3)))
-        sl = slice(self.offset, self.offset + self.model.ndof)
-        g[sl] += self._norm * gq
-        H[sl, sl] += self._norm * Hq
+        total, gq, Hq = self._run(nodes, part_R, part_c, axes, anchors, True, self._no_records)
+        gq *= self._norm
+        Hq *= self._norm
+        g[self._slice] += gq
+        H[self._slice, self._slice] += Hq
         return self._norm * total
 
     def _joints(self, x: np.ndarray) -> np.ndarray:

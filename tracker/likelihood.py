@@ -262,6 +262,11 @@ class ObservationLikelihood:
         flow_sigma = params.potential.sigma if params.flow_sigma is None else params.flow_sigma
         self._flow_sigma2 = float(flow_sigma) ** 2
         self._memo: _AssociationMemo | None = None
+        pot, st = params.potential, self.structure
+        # The accumulation kernel's arguments that are fixed for the frame, gathered once.
+        self._structure_args = (st.dof_set, st.set_mask, st.pair_set)
+        self._scalar_args = (pot.code, pot.sigma**2, self._flow_sigma2, pot.nu, float(params.k_occ),
+                             self.unmeasured_cost, *features.image_size, bool(params.second_order_hessian))
 
     def associate(self, state: NodeState) -> Associations:
         """Edge matches (and their fusion) of the contour nodes of `state`."""
@@ -307,13 +312,10 @@ class ObservationLikelihood:
         target, valid = self._flow_arrays(n)
         g, H = np.zeros(nd), np.zeros((nd, nd))
         term, node_cost = np.empty(n, np.int8), np.empty(n)
-        pot, s = self.params.potential, self.structure
         f = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K, target, valid,
                             assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
-                            state.axes, state.anchors, state.is_hinge, s.dof_set, s.set_mask, s.pair_set,
-                            pot.code, pot.sigma**2, self._flow_sigma2, pot.nu, float(self.params.k_occ), self.unmeasured_cost,
-                            *self.features.image_size,
-                            bool(self.params.second_order_hessian), derivs, g, H, term, node_cost)
+                            state.axes, state.anchors, state.is_hinge, *self._structure_args, *self._scalar_args,
+                            derivs, g, H, term, node_cost)
         return f, g, H, term, node_cost
 
     def evaluate(self, state: NodeState, assoc: Associations, derivs: bool = True):

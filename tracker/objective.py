@@ -411,5 +411,5 @@ def fit_frame(objective: FrameObjective, x0: np.ndarray, *, settings: FitSetting
             break
     lo, hi = objective.lower, objective.upper
     active = (lo == hi) | ((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0))
-    return OptimizeResult(x, float(f), g, H, free_covariance(H, active), active, iterations,
+    return OptimizeResult(x, float(f), g, H, active, iterations,
                           objective.n_evals - start, status)

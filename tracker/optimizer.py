@@ -20,6 +20,8 @@ most steps are accepted and then the derivatives are needed anyway.
 from __future__ import annotations
 
 import enum
+import functools
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -65,9 +67,10 @@ class OptimizeResult:
 
     x: (D,) final point (inside the box). cost: f(x). grad: (D,) full gradient at x (non-zero on
     active variables at a constrained minimum). hessian: (D, D) the objective's Hessian at x.
-    covariance: (D, D) inverse Hessian restricted to the free variables, zero rows/columns for the
-    active ones (regularised where the free Hessian is singular). active: (D,) bool, variables held
-    on a bound at x. iterations: trial steps taken (accepted or rejected). cost_evals: calls of
+    active: (D,) bool, variables held on a bound at x. covariance (computed on first use: a fit of
+    several optimizer runs reads only its last one's): (D, D) inverse Hessian restricted to the free
+    variables, zero rows/columns for the active ones (regularised where the free Hessian is
+    singular), zero where the cost, gradient or Hessian is not finite. iterations: trial steps taken (accepted or rejected). cost_evals: calls of
     cost_grad_hess (iterations + 1 unless stopped by NOT_FINITE at x0).
     """
 
@@ -75,7 +78,6 @@ class OptimizeResult:
     cost: float
     grad: np.ndarray
     hessian: np.ndarray
-    covariance: np.ndarray
     active: np.ndarray
     iterations: int
     cost_evals: int
@@ -84,6 +86,12 @@ class OptimizeResult:
     @property
     def converged(self) -> bool:
         return self.status in _CONVERGED
+
+    @functools.cached_property
+    def covariance(self) -> np.ndarray:
+        if not _finite(self.cost, self.grad, self.hessian):
+            return np.zeros(self.hessian.shape)
+        return free_covariance(self.hessian, self.active)
 
 
 @numba.njit(cache=True)
@@ -136,14 +144,17 @@ def _cholesky_solve(L, b):
 
 @numba.njit(cache=True)
 def _damped_step(x, g, H, lo, hi, lam):
-    """One projected LM step. Returns (x_new, predicted decrease, ok, max |projected g|, max |step|)."""
+    """One projected LM step. Returns (x_new, predicted decrease, ok, max |projected g|, max |step|,
+    max |x|)."""
     n = x.size
     active = _active_mask(x, g, lo, hi)
     free = np.empty(n, np.int64)
     m = 0
     pg = 0.0
     dmax = 0.0
+    xmax = 0.0
     for i in range(n):
+        xmax = max(xmax, abs(x[i]))
         if not active[i]:
             free[m] = i
             m += 1
@@ -160,14 +171,14 @@ def _damped_step(x, g, H, lo, hi, lam):
         A[a, a] += lam * max(H[i, i], floor)
     x_new = x.copy()
     if not _cholesky(A, 0.0):
-        return x_new, 0.0, False, pg, 0.0
+        return x_new, 0.0, False, pg, 0.0, xmax
     dx = _cholesky_solve(A, b)
     for a in range(m):
         i = free[a]
         x_new[i] = min(max(x[i] + dx[a], lo[i]), hi[i])
     s = x_new - x
     pred = -(g @ s + 0.5 * (s @ (H @ s)))
-    return x_new, pred, True, pg, np.max(np.abs(s)) if n > 0 else 0.0
+    return x_new, pred, True, pg, np.max(np.abs(s)) if n > 0 else 0.0, xmax
 
 
 @numba.njit(cache=True)
@@ -241,7 +252,7 @@ def _evaluate(objective: Objective, x: np.ndarray) -> tuple[float, np.ndarray, n
 
 
 def _finite(f: float, g: np.ndarray, H: np.ndarray) -> bool:
-    return bool(np.isfinite(f)) and _all_finite(g, H)
+    return math.isfinite(f) and _all_finite(g, H)
 
 
 def minimize(
@@ -279,16 +290,16 @@ def minimize(
     f, g, H = _evaluate(objective, x)
     evals, iterations = 1, 0
     if not _finite(f, g, H):
-        return OptimizeResult(x, float(f), g, H, np.zeros((dim, dim)), np.zeros(dim, bool), 0, evals,
+        return OptimizeResult(x, float(f), g, H, np.zeros(dim, bool), 0, evals,
                               Status.NOT_FINITE)
 
     lam, nu = lam0, 2.0
     while True:
-        x_new, pred, ok, pg, smax = _damped_step(x, g, H, lo, hi, lam)
+        x_new, pred, ok, pg, smax, xmax = _damped_step(x, g, H, lo, hi, lam)
         if pg <= gtol:
             status = Status.CONVERGED_GRADIENT
             break
-        if ok and smax <= xtol * (xtol + np.max(np.abs(x))):
+        if ok and smax <= xtol * (xtol + xmax):
             status = Status.CONVERGED_STEP
             break
         if iterations >= max_iter:
@@ -320,4 +331,4 @@ def minimize(
             lam, nu = lam * nu, nu * 2.0
 
     active = _active_mask(x, g, lo, hi)
-    return OptimizeResult(x, float(f), g, H, free_covariance(H, active), active, iterations, evals, status)
+    return OptimizeResult(x, float(f), g, H, active, iterations, evals, status)
