@@ -200,3 +200,25 @@ def test_shared_interpenetration_term_gives_the_same_objective(arm):
     with pytest.raises(ValueError):
         FrameObjective(model, cam, feats, None, replace(config, interpenetration_weight=2 * config.interpenetration_weight),
                        interpenetration=term)
+
+
+def test_frozen_evaluations_equal_fresh_ones_exactly(arm):
+    """A frozen view visits arm8's unmoved leading nodes (torso, head) once and resumes from their
+    cost afterwards; every later evaluation equals a fresh view's full pass to the bit."""
+    model, cam, q, frame = arm
+    moved = cv2.warpAffine(frame, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    feats = FeatureExtractor(image_size=SIZE).extract(frame, moved)
+    obj = FrameObjective(model, cam, feats, q, ObjectiveConfig())
+    frozen = obj.freeze(q)
+    rng = np.random.default_rng(11)
+    for k in range(5):
+        x = np.clip(q + rng.normal(0.0, 0.05, q.size), model.lower, model.upper)
+        fresh = obj.freeze(q)
+        if k % 2:
+            assert frozen.cost(x) == fresh.cost(x)
+        else:
+            for a, b in zip(frozen.cost_grad_hess(x), fresh.cost_grad_hess(x)):
+                np.testing.assert_array_equal(a, b)
+    prefix = frozen._prefix
+    assert prefix is not None and prefix[0] == np.count_nonzero(~model.tree.ancestor.any(axis=1)[model.node_body])
+    assert prefix[0] > 0 and prefix[1] > 0

@@ -262,6 +262,7 @@ class ObservationLikelihood:
         flow_sigma = params.potential.sigma if params.flow_sigma is None else params.flow_sigma
         self._flow_sigma2 = float(flow_sigma) ** 2
         self._memo: _AssociationMemo | None = None
+        self._node_scratch: tuple[np.ndarray, np.ndarray] | None = None
         pot, st = params.potential, self.structure
         # The accumulation kernel's arguments that are fixed for the frame, gathered once.
         self._structure_args = (st.dof_set, st.set_mask, st.pair_set)
@@ -307,25 +308,52 @@ class ObservationLikelihood:
             self._no_flow = (np.zeros((n, 2)), np.zeros(n, dtype=bool))
         return self._no_flow
 
-    def _accumulate(self, state: NodeState, assoc: Associations, derivs: bool):
+    def _accumulate(self, state: NodeState, assoc: Associations, derivs: bool, per_node: bool = False,
+                    resume: tuple[int, float] = (0, 0.0), split: int = 0):
+        """(f, g, H, per-node terms (N,) int8, per-node costs (N,), running sum before node `split`);
+        the per-node arrays are fresh with `per_node`, else scratch that the next call overwrites.
+        resume: (start node, running sum there), see likelihood_kernel.accumulate."""
         n, nd = len(state.positions), len(state.axes)
         target, valid = self._flow_arrays(n)
         g, H = np.zeros(nd), np.zeros((nd, nd))
-        term, node_cost = np.empty(n, np.int8), np.empty(n)
-        f = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K, target, valid,
-                            assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
-                            state.axes, state.anchors, state.is_hinge, *self._structure_args, *self._scalar_args,
-                            derivs, g, H, term, node_cost)
-        return f, g, H, term, node_cost
+        if per_node:
+            term, node_cost = np.empty(n, np.int8), np.empty(n)
+        else:
+            if self._node_scratch is None or len(self._node_scratch[0]) != n:
+                self._node_scratch = (np.empty(n, np.int8), np.empty(n))
+            term, node_cost = self._node_scratch
+        f, split_cost = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K,
+                                        target, valid, assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
+                                        state.axes, state.anchors, state.is_hinge, *self._structure_args,
+                                        *self._scalar_args, derivs, g, H, term, node_cost, resume[0], resume[1], split)
+        return f, g, H, term, node_cost, split_cost
 
     def evaluate(self, state: NodeState, assoc: Associations, derivs: bool = True):
         """f for fixed associations and labels; with `derivs`, (f, g (D,), H (D, D)) Gauss-Newton."""
         f, g, H = self._accumulate(state, assoc, derivs)[:3]
         return (f, g, H) if derivs else f
 
+    def unmoved_prefix(self, node_body: np.ndarray) -> int:
+        """How many leading nodes lie on bodies no DOF moves (arm8's torso and head come first)."""
+        moving = self.structure.set_mask.any(axis=0)[node_body]
+        return int(np.argmax(moving)) if moving.any() else len(node_body)
+
+    def evaluate_resumed(self, state: NodeState, assoc: Associations, derivs: bool, prefix: tuple[int, float] | None):
+        """evaluate for a caller that holds the labels and associations fixed: with `prefix` =
+        (P, their running cost), the P leading unmoved nodes are not visited again (their cost
+        cannot change); without it they are, and the pair to pass next time is returned.
+        Returns (f, g, H, prefix) (g and H None without `derivs`)."""
+        if prefix is None:
+            p = self.unmoved_prefix(state.node_body)
+            f, g, H, _, _, partial = self._accumulate(state, assoc, derivs, split=p)
+            prefix = (p, partial)
+        else:
+            f, g, H, _, _, _ = self._accumulate(state, assoc, derivs, resume=prefix, split=prefix[0])
+        return (f, g, H, prefix) if derivs else (f, None, None, prefix)
+
     def breakdown(self, state: NodeState, assoc: Associations) -> "CostBreakdown":
         """The cost of `state` with associations `assoc`, split by what each node contributed."""
-        f, _, _, term, node_cost = self._accumulate(state, assoc, False)
+        f, _, _, term, node_cost, _ = self._accumulate(state, assoc, False, per_node=True)
         scale = 1.0 / (len(term) * self.params.potential.nu)
         k = len(kern.TERM_NAMES)
         return CostBreakdown(float(f), np.bincount(term, weights=node_cost, minlength=k) * scale,

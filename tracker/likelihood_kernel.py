@@ -200,7 +200,7 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
                n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set,
                potential, sigma2, flow_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order, want_derivs, grad, hess,
-               node_term, node_cost):
+               node_term, node_cost, start, start_cost, split):
     """Observation cost (eqs. 5-9, normalised by 1 / (N nu)) for fixed labels and associations.
 
     codes: (4,) label values (visible, contour, back-facing, occluded). flow_target (N, 2) pixels and
@@ -213,7 +213,10 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
     `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the Gauss-Newton Hessian:
     IRLS weights rho'(s), or with `second_order` the clamped curvature rho'(s) + 2 s rho''(s)
     along each residual. node_term (N,) int8 and node_cost (N,) float64 receive each node's TERM_*
-    code and its unnormalised cost. Returns the cost.
+    code and its unnormalised cost. Returns the cost and the running (unnormalised) sum before node
+    `split`. The loop starts at node `start` from the running sum `start_cost`: nodes before it
+    are taken as they were when that sum was returned (node_term and node_cost not written there),
+    which is exact for nodes that add no derivatives and hold their labels and associations.
     """
     visible_code, contour_code, back_code, occ_code = codes[0], codes[1], codes[2], codes[3]
     n_nodes = pos.shape[0]
@@ -226,8 +229,11 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
     for k in range(set_mask.shape[0]):
         for b in range(nb):
             moved[b] |= set_mask[k, b]
-    cost = 0.0
-    for i in range(n_nodes):
+    cost = start_cost
+    split_cost = start_cost
+    for i in range(start, n_nodes):
+        if i == split:
+            split_cost = cost
         lab = label[i]
         if lab == back_code:
             cost += nu
@@ -277,11 +283,13 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
             node_term[i] = TERM_NOFLOW
         cost += c
         node_cost[i] = c
+    if split >= n_nodes:
+        split_cost = cost
     scale = 1.0 / (n_nodes * nu)
     if not want_derivs:
-        return cost * scale
+        return cost * scale, split_cost
     _reduce(M, wb, axes, anchors, is_hinge, dof_set, set_mask, pair_set, scale, grad, hess)
-    return cost * scale
+    return cost * scale, split_cost
 
 
 @numba.njit(cache=True)

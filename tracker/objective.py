@@ -231,25 +231,33 @@ class FrameObjective:
                                                 config.observation_params(features.image_size[0]), flow)
         self.n_evals = 0
 
-    def _state(self, x: np.ndarray, labels: np.ndarray | None = None) -> tuple[NodeState, _PartFrames]:
-        """(NodeState, part frames), both in the camera frame, at joint vector x (D,) float64.
+    def _state(self, x: np.ndarray) -> tuple[NodeState, _PartFrames]:
+        """(NodeState, part frames), both in the camera frame, at joint vector x (D,) float64, with
+        the visibility labels of that pose. The world pose goes into buffers reused by the next
+        call; everything returned is fresh."""
+        m = self.model
+        state, parts = self._state_buffers(None)
+        self._place(x, state, parts)
+        labels = visibility(state.positions, state.normals, m.node_body, m.node_neighbours, parts.centres,
+                            parts.rotations, self._semi_axes, self.config.contour_cos)
+        return dataclasses.replace(state, labels=labels), parts
 
-        With `labels` (N,) given, visibility is not recomputed and the state carries those labels.
-        The world pose goes into buffers reused by the next call; everything returned is fresh.
-        """
+    def _state_buffers(self, labels: np.ndarray | None) -> tuple[NodeState, _PartFrames]:
+        """A NodeState with `labels` and part frames whose arrays _place fills."""
+        m = self.model
+        n, nb = m.nnodes, len(m.body_names)
+        return (NodeState(np.empty((n, 3)), np.empty((n, 3)), m.node_body, labels, np.empty((self.dim, 3)),
+                          np.empty((self.dim, 3)), m.tree.is_hinge),
+                _PartFrames(np.empty((nb, 3)), np.empty((nb, 3, 3))))
+
+    def _place(self, x: np.ndarray, state: NodeState, parts: _PartFrames) -> None:
+        """Forward kinematics at x, the camera-frame nodes, DOFs and part frames written into the
+        arrays of `state` and `parts` (its labels untouched)."""
         m, w = self.model, self._world
         forward_kinematics_into(m.tree, x, w.rot, w.org, w.axes, w.anchors)
-        n, nb = m.nnodes, len(m.body_names)
-        pos_c, nrm_c = np.empty((n, 3)), np.empty((n, 3))
-        parts = _PartFrames(np.empty((nb, 3)), np.empty((nb, 3, 3)))
-        axes_c, anchors_c = np.empty((self.dim, 3)), np.empty((self.dim, 3))
         _place_nodes(w.rot, w.org, w.axes, w.anchors, self._R, self._t, m.node_body, m.node_local,
-                     m.node_local_normal, self._part_offset, self._part_rotation, pos_c, nrm_c, parts.centres,
-                     parts.rotations, axes_c, anchors_c)
-        if labels is None:
-            labels = visibility(pos_c, nrm_c, m.node_body, m.node_neighbours, parts.centres, parts.rotations,
-                                self._semi_axes, self.config.contour_cos)
-        return NodeState(pos_c, nrm_c, m.node_body, labels, axes_c, anchors_c, m.tree.is_hinge), parts
+                     m.node_local_normal, self._part_offset, self._part_rotation, state.positions, state.normals,
+                     parts.centres, parts.rotations, state.axes, state.anchors)
 
     def _check(self, x) -> np.ndarray:
         x = np.ascontiguousarray(x, dtype=float)
@@ -316,6 +324,10 @@ class FrozenFrameObjective:
         # The anchor's node state, when the caller has it (freeze): the first evaluation, at the
         # anchor, then needs no forward kinematics.
         self._anchor_state = anchor_state
+        # Every other evaluation places the model into one scratch state: nothing of it outlives
+        # the evaluation, and allocating it would cost a sixth of an arm8 evaluation.
+        self._scratch = parent._state_buffers(labels)
+        self._prefix: tuple[int, float] | None = None  # the unmoved nodes' cost, after the first evaluation
 
     def _run(self, x: np.ndarray, derivs: bool, at_anchor: bool = False):
         p = self.parent
@@ -324,10 +336,11 @@ class FrozenFrameObjective:
         if at_anchor and self._anchor_state is not None:
             state, parts = self._anchor_state
         else:
-            state, parts = p._state(x, self.labels)
+            state, parts = self._scratch
+            p._place(x, state, parts)
+        f, g, H, self._prefix = p.likelihood.evaluate_resumed(state, self.assoc, derivs, self._prefix)
         if not derivs:
-            return float(p.likelihood.evaluate(state, self.assoc, derivs=False)) + p._priors_cost(x, state, parts)
-        f, g, H = p.likelihood.evaluate(state, self.assoc)
+            return float(f) + p._priors_cost(x, state, parts)
         return p._add_priors(x, state, parts, f, g, H)
 
     def _is_anchor(self, x) -> bool:
