@@ -244,8 +244,11 @@ def test_flow_targets_follow_a_known_translation(scene):
 
 
 def _assert_same_associations(a, b):
-    for name in ("n_match", "match_uv", "match_nrm", "match_w", "fused_uv", "fused_w"):
+    for name in ("n_match", "match_nrm", "fused_uv", "fused_w"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for i in np.flatnonzero(a.n_match):  # the match slots a node filled
+        np.testing.assert_array_equal(a.match_uv[i, :a.n_match[i]], b.match_uv[i, :a.n_match[i]])
+        np.testing.assert_array_equal(a.match_w[i, :a.n_match[i]], b.match_w[i, :a.n_match[i]])
 
 
 def test_edge_searches_of_unmoved_bodies_are_reused_exactly(scene):

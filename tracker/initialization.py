@@ -237,7 +237,8 @@ class _FitObjective:
         uv = project_cam(self.camera.K, view.positions_cam[idx])                       # (k, 2)
         nrm = assoc.match_nrm[idx]                                                     # (k, 2)
         valid = np.arange(assoc.match_uv.shape[1])[None, :] < assoc.n_match[idx, None]  # (k, M)
-        r = np.einsum("kc,kmc->km", nrm, uv[:, None, :] - assoc.match_uv[idx])
+        with np.errstate(invalid="ignore", over="ignore"):  # slots beyond n_match hold anything
+            r = np.where(valid, np.einsum("kc,kmc->km", nrm, uv[:, None, :] - assoc.match_uv[idx]), 0.0)
         w = np.where(valid, assoc.match_w[idx], 0.0)
         s = w * r * r
         scale = cfg.contour_weight / pot.nu

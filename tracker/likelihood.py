@@ -192,7 +192,8 @@ class Associations:
     """Edge matches of the contour nodes at a linearisation point.
 
     n_match: (N,) int64; match_uv: (N, MAX_MATCHES, 2) matched pixels; match_nrm: (N, 2) unit
-    image normal of each node's search line; match_w: (N, MAX_MATCHES) edge weights W;
+    image normal of each node's search line; match_w: (N, MAX_MATCHES) edge weights W (match_uv
+    and match_w are unspecified beyond each node's n_match: left unwritten, not zeroed);
     fused_uv: (N, 2) pixels, fused_w: (N,) the probabilistically fused target and weight of each
     node with n_match > 0 (what the likelihood uses).
     """
@@ -275,8 +276,9 @@ class ObservationLikelihood:
 
     def _associate(self, pos, nrm, labels, memo: _AssociationMemo) -> Associations:
         n = len(pos)
-        out = Associations(np.zeros(n, np.int64), np.zeros((n, kern.MAX_MATCHES, 2)), np.zeros((n, 2)),
-                           np.zeros((n, kern.MAX_MATCHES)), np.zeros((n, 2)), np.zeros(n))
+        # The match arrays are four fifths of the output: zeroing them cost a sixth of a search.
+        out = Associations(np.zeros(n, np.int64), np.empty((n, kern.MAX_MATCHES, 2)), np.zeros((n, 2)),
+                           np.empty((n, kern.MAX_MATCHES)), np.zeros((n, 2)), np.zeros(n))
         p, f, m = self.params, self.features, memo.assoc
         kern.associate(pos, nrm, labels, int(NodeLabel.CONTOUR), self._K,
                        f.edge, f.edge_dir, f.motion_potential, int(p.window_px), float(p.edge_threshold),
