@@ -162,3 +162,17 @@ def test_forward_flow_on_half_resolution_equals_dis_on_the_full_frames(size):
     expected = dis.calc(cv2.cvtColor(a, cv2.COLOR_RGB2GRAY), cv2.cvtColor(b, cv2.COLOR_RGB2GRAY), None)
     got = FeatureExtractor(config, size).extract(a, b).flow
     np.testing.assert_array_equal(got, expected)
+
+
+def test_fused_gradient_magnitude_rounds_as_numpy_does():
+    """The one-pass magnitude kernel gives numpy's float32 sqrt(gx^2 + gy^2) and its square to the
+    bit (fastmath or a fused multiply-add would change the edge maps run to run or against earlier runs)."""
+    from tracker.features import _magnitude
+
+    rng = np.random.default_rng(4)
+    gx, gy = (rng.normal(0.0, 30.0, (2, 241, 322)) * rng.uniform(0.0, 2.0, (2, 241, 322))).astype(np.float32)
+    mag, mag_sq = np.empty_like(gx), np.empty_like(gx)
+    _magnitude(gx, gy, mag, mag_sq)
+    ref = np.sqrt(gx * gx + gy * gy)
+    np.testing.assert_array_equal(mag, ref)
+    np.testing.assert_array_equal(mag_sq, ref * ref)

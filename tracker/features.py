@@ -218,11 +218,12 @@ class FeatureExtractor:
         gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
         gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
         # Not cv2.magnitude: its SIMD path rounds differently on differently aligned buffers.
-        edge = np.sqrt(gx * gx + gy * gy)
+        edge, edge_sq = np.empty_like(gx), np.empty_like(gx)
+        _magnitude(gx, gy, edge, edge_sq)
         # A separable box filter sums each window directly; cv2.blur's running sums restart per
         # thread stripe, so its result would change in the last bit from run to run.
         box = np.full(c.contrast_window_px, 1.0 / c.contrast_window_px, np.float32)
-        local = cv2.sepFilter2D(cv2.multiply(edge, edge), cv2.CV_32F, box, box, borderType=cv2.BORDER_REFLECT_101)
+        local = cv2.sepFilter2D(edge_sq, cv2.CV_32F, box, box, borderType=cv2.BORDER_REFLECT_101)
         _normalise_energy(edge, local, np.float32(c.contrast_floor),
                           np.float32(c.edge_scale**2))
         return edge, cv2.phase(gx, gy)
@@ -294,6 +295,17 @@ def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
             inconsistent = ex * ex + ey * ey > t2 + r * (fx * fx + fy * fy + bx * bx + by * by)
             mismatch = abs(i0 + ay * (i1 - i0) - img_a[y, x]) > br
             out[y, x] = inconsistent or mismatch or not inside
+
+
+@numba.njit(cache=True, nogil=True)
+def _magnitude(gx, gy, mag, mag_sq) -> None:
+    """mag <- sqrt(gx^2 + gy^2) and mag_sq <- mag^2, float32 (H, W), in one pass instead of five
+    array operations; each value rounds as numpy's float32 operations would (no fastmath)."""
+    x, y, m, q = gx.ravel(), gy.ravel(), mag.ravel(), mag_sq.ravel()
+    for i in range(x.size):
+        v = np.sqrt(x[i] * x[i] + y[i] * y[i])
+        m[i] = v
+        q[i] = v * v
 
 
 # No fastmath: its vectorised reciprocal square roots round differently from the scalar peel
