@@ -76,12 +76,14 @@ class DofStructure:
 
     dof_set: (D,) int64, index of each DOF's ancestor column (the set of bodies it moves) among
     the S distinct ones; set_mask: (S, B) bool, those sets; pair_set: (D, D) int64, the set of
-    bodies both DOFs move (the deeper DOF's set), -1 where they share none.
+    bodies both DOFs move (the deeper DOF's set), -1 where they share none; moved: (B,) bool, the
+    bodies some DOF moves (the others, like arm8's torso and head, keep one pose).
     """
 
     dof_set: np.ndarray
     set_mask: np.ndarray
     pair_set: np.ndarray
+    moved: np.ndarray
 
 
 def dof_structure(ancestor: np.ndarray) -> DofStructure:
@@ -112,8 +114,8 @@ def _dof_structure(mask: bytes, shape: tuple[int, int]) -> DofStructure:
                 pair[d, e] = dof_set[e]
             else:
                 raise ValueError("ancestor mask is not a kinematic tree: two DOFs share bodies without nesting")
-    out = DofStructure(dof_set, np.ascontiguousarray(sets), pair)
-    for a in (out.dof_set, out.set_mask, out.pair_set):
+    out = DofStructure(dof_set, np.ascontiguousarray(sets), pair, anc.any(axis=1))
+    for a in (out.dof_set, out.set_mask, out.pair_set, out.moved):
         a.setflags(write=False)
     return out
 
@@ -266,7 +268,7 @@ class ObservationLikelihood:
         self._node_scratch: tuple[np.ndarray, np.ndarray] | None = None
         pot, st = params.potential, self.structure
         # The accumulation kernel's arguments that are fixed for the frame, gathered once.
-        self._structure_args = (st.dof_set, st.set_mask, st.pair_set)
+        self._structure_args = (st.dof_set, st.set_mask, st.pair_set, st.moved)
         self._scalar_args = (pot.code, pot.sigma**2, self._flow_sigma2, pot.nu, float(params.k_occ),
                              self.unmeasured_cost, *features.image_size, bool(params.second_order_hessian))
 
@@ -293,7 +295,7 @@ class ObservationLikelihood:
         n = len(state.positions)
         if self._memo is not None and len(self._memo.valid) == n:
             return self._memo
-        static = ~self.structure.set_mask.any(axis=0)[state.node_body]
+        static = ~self.structure.moved[state.node_body]
         empty = _AssociationMemo.empty(n)
         if not static.any():
             self._memo = empty
@@ -337,7 +339,7 @@ class ObservationLikelihood:
 
     def unmoved_prefix(self, node_body: np.ndarray) -> int:
         """How many leading nodes lie on bodies no DOF moves (arm8's torso and head come first)."""
-        moving = self.structure.set_mask.any(axis=0)[node_body]
+        moving = self.structure.moved[node_body]
         return int(np.argmax(moving)) if moving.any() else len(node_body)
 
     def evaluate_resumed(self, state: NodeState, assoc: Associations, derivs: bool, prefix: tuple[int, float] | None):

@@ -198,7 +198,7 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
 @numba.njit(cache=True, nogil=True)
 def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
                n_match, fused_uv, match_nrm, fused_w,
-               axes, anchors, is_hinge, dof_set, set_mask, pair_set,
+               axes, anchors, is_hinge, dof_set, set_mask, pair_set, moved,
                potential, sigma2, flow_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order, want_derivs, grad, hess,
                node_term, node_cost, start, start_cost, split):
     """Observation cost (eqs. 5-9, normalised by 1 / (N nu)) for fixed labels and associations.
@@ -223,12 +223,8 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
     nb = set_mask.shape[1]
     M = np.zeros((nb, 6, 6))
     wb = np.zeros((nb, 6))
-    # A body that no DOF moves (the arm model's torso and head) has a constant cost: its twist
-    # sums are never read, so its nodes skip the derivative work.
-    moved = np.zeros(nb, np.bool_)
-    for k in range(set_mask.shape[0]):
-        for b in range(nb):
-            moved[b] |= set_mask[k, b]
+    # A body that no DOF moves (`moved` False: the arm model's torso and head) has a constant cost:
+    # its twist sums are never read, so its nodes skip the derivative work.
     cost = start_cost
     split_cost = start_cost
     for i in range(start, n_nodes):

@@ -38,7 +38,7 @@ from tracker.interpenetration import InterpenetrationTerm
 from tracker.kinematics import forward_kinematics_into
 from tracker.likelihood import Associations, CostBreakdown, NodeState, ObservationLikelihood, ObservationParams, flow_targets
 from tracker.priors import PriorTerm, stabiliser_prior
-from tracker.optimizer import OptimizeResult, Status, free_covariance, minimize
+from tracker.optimizer import OptimizeResult, Status, minimize
 from tracker.robust import POTENTIALS, make_potential
 from tracker.visibility import visibility
 

@@ -70,8 +70,9 @@ class OptimizeResult:
     active: (D,) bool, variables held on a bound at x. covariance (computed on first use: a fit of
     several optimizer runs reads only its last one's): (D, D) inverse Hessian restricted to the free
     variables, zero rows/columns for the active ones (regularised where the free Hessian is
-    singular), zero where the cost, gradient or Hessian is not finite. iterations: trial steps taken (accepted or rejected). cost_evals: calls of
-    cost_grad_hess (iterations + 1 unless stopped by NOT_FINITE at x0).
+    singular), zero where the cost, gradient or Hessian is not finite. iterations: trial steps
+    taken (accepted or rejected). cost_evals: calls of cost_grad_hess (iterations + 1 unless
+    stopped by NOT_FINITE at x0).
     """
 
     x: np.ndarray

@@ -51,7 +51,6 @@ def _visibility_kernel(pos, nrm, part, nbrs, centres, rotations, semi_axes, cont
     for p in range(n_parts):
         r = 1.001 * max(semi_axes[p, 0], max(semi_axes[p, 1], semi_axes[p, 2]))
         r2[p] = r * r
-    for p in range(n_parts):
         for i in range(3):
             for j in range(3):
                 M[p, i, j] = rotations[p, j, i] / semi_axes[p, i]
