@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from tracker.mixture import (GaussianMixture, bhattacharyya_distance, distinct_indices, log_density, match_to_prior,
-                             prune,
-                             regularize_covariance, reweight_by_prior, weights_from_costs)
+from tracker.mixture import (GaussianMixture, bhattacharyya_distance, bhattacharyya_table, distinct_indices,
+                             log_density, match_to_prior, prune, regularize_covariance, reweight_by_prior,
+                             weights_from_costs)
 from tracker.sampling import ProposalKind, draw_proposals, regular_offsets, spherical_radius
 
 
@@ -29,6 +29,34 @@ def test_bhattacharyya_figure6_form_by_hand():
     # dmu = 2, S = (1 + 3)/2 = 2: Mahalanobis term 4/2 = 2 (no 1/8), log term 0.5 log(2 / sqrt(3)).
     b = bhattacharyya_distance(np.array([0.0]), np.eye(1), np.array([2.0]), 3 * np.eye(1), mean_factor=1.0)
     assert b == pytest.approx(2.0 + 0.5 * np.log(2.0 / np.sqrt(3.0)))
+
+
+def _spd(rng, k, d):
+    a = rng.normal(size=(k, d, d))
+    return a @ a.transpose(0, 2, 1) + 0.1 * np.eye(d)
+
+
+@pytest.mark.parametrize("d", [1, 8, 34])
+def test_bhattacharyya_table_matches_the_formula_in_numpy(d):
+    rng = np.random.default_rng(d)
+    ma, mb = rng.normal(size=(5, d)), rng.normal(size=(3, d))
+    ca, cb = _spd(rng, 5, d), _spd(rng, 3, d)
+    table = bhattacharyya_table(ma, ca, mb, cb, mean_factor=0.125)
+    for j in range(5):
+        for i in range(3):
+            s = 0.5 * (ca[j] + cb[i])
+            dm = ma[j] - mb[i]
+            want = (0.125 * dm @ np.linalg.solve(s, dm)
+                    + 0.5 * (np.linalg.slogdet(s)[1] - 0.5 * (np.linalg.slogdet(ca[j])[1] + np.linalg.slogdet(cb[i])[1])))
+            assert table[j, i] == pytest.approx(want, rel=1e-9, abs=1e-9)
+
+
+def test_bhattacharyya_table_rejects_a_singular_covariance():
+    rng = np.random.default_rng(0)
+    cb = _spd(rng, 2, 3)
+    cb[1] = np.diag([1.0, 1.0, 0.0])
+    with pytest.raises(ValueError, match="positive definite"):
+        bhattacharyya_table(rng.normal(size=(2, 3)), _spd(rng, 2, 3), rng.normal(size=(2, 3)), cb, mean_factor=1.0)
 
 
 def test_matching_carries_prior_weights_forward_hand_computed():

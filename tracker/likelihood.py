@@ -342,15 +342,16 @@ class ObservationLikelihood:
         moving = self.structure.moved[node_body]
         return int(np.argmax(moving)) if moving.any() else len(node_body)
 
-    def evaluate_resumed(self, state: NodeState, assoc: Associations, derivs: bool, prefix: tuple[int, float] | None):
+    def evaluate_resumed(self, state: NodeState, assoc: Associations, derivs: bool, prefix: tuple[int, float] | None,
+                         unmoved: int):
         """evaluate for a caller that holds the labels and associations fixed: with `prefix` =
         (P, their running cost), the P leading unmoved nodes are not visited again (their cost
         cannot change); without it they are, and the pair to pass next time is returned.
+        unmoved: unmoved_prefix(state.node_body), which the caller computes once for its model.
         Returns (f, g, H, prefix) (g and H None without `derivs`)."""
         if prefix is None:
-            p = self.unmoved_prefix(state.node_body)
-            f, g, H, _, _, partial = self._accumulate(state, assoc, derivs, split=p)
-            prefix = (p, partial)
+            f, g, H, _, _, partial = self._accumulate(state, assoc, derivs, split=unmoved)
+            prefix = (unmoved, partial)
         else:
             f, g, H, _, _, _ = self._accumulate(state, assoc, derivs, resume=prefix, split=prefix[0])
         return (f, g, H, prefix) if derivs else (f, None, None, prefix)

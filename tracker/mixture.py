@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.linalg
 
@@ -99,18 +100,77 @@ def bhattacharyya_distance(mu_a: np.ndarray, cov_a: np.ndarray, mu_b: np.ndarray
     without it (mean_factor = 1), which weights separation of the means more. Covariances must be
     positive definite (regularise singular ones before calling).
     """
-    return _bhattacharyya(mu_a, cov_a, np.linalg.slogdet(cov_a)[1], mu_b, cov_b, np.linalg.slogdet(cov_b)[1],
-                          mean_factor)
+    mu_a, mu_b = np.atleast_1d(np.asarray(mu_a, float)), np.atleast_1d(np.asarray(mu_b, float))
+    return float(bhattacharyya_table(mu_a[None], np.asarray(cov_a, float)[None], mu_b[None],
+                                     np.asarray(cov_b, float)[None], mean_factor=mean_factor)[0, 0])
 
 
-def _bhattacharyya(mu_a, cov_a, logdet_a, mu_b, cov_b, logdet_b, mean_factor: float) -> float:
-    """bhattacharyya_distance given log|cov_a| and log|cov_b|, which a pairwise table computes once per mode."""
-    s = 0.5 * (cov_a + cov_b)
-    d = np.asarray(mu_a, float) - np.asarray(mu_b, float)
-    chol = np.linalg.cholesky(s)
-    y = np.linalg.solve(chol, d)
-    logdet_s = 2.0 * np.sum(np.log(np.diag(chol)))
-    return float(mean_factor * (y @ y) + 0.5 * (logdet_s - 0.5 * (logdet_a + logdet_b)))
+def bhattacharyya_table(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarray, covs_b: np.ndarray,
+                        *, mean_factor: float) -> np.ndarray:
+    """(Ka, Kb) Bhattacharyya distances between the modes (Ka, D), (Ka, D, D) and (Kb, D), (Kb, D, D)
+    (as bhattacharyya_distance). Raises ValueError unless every covariance involved is positive definite."""
+    table = _bhattacharyya_kernel(np.ascontiguousarray(means_a, float), np.ascontiguousarray(covs_a, float),
+                                  np.ascontiguousarray(means_b, float), np.ascontiguousarray(covs_b, float),
+                                  float(mean_factor))
+    if not np.isfinite(table).all():
+        raise ValueError("Bhattacharyya distance: a covariance is not positive definite")
+    return table
+
+
+@numba.njit(cache=True, inline="always")
+def _cholesky_logdet(a, d) -> float:
+    """Lower Cholesky factor of the symmetric (d, d) `a` in place (its lower triangle read); returns
+    log|a|, NaN unless `a` is positive definite."""
+    logdet = 0.0
+    for j in range(d):
+        s = a[j, j]
+        for k in range(j):
+            s -= a[j, k] * a[j, k]
+        if not s > 0.0:
+            return np.nan
+        ljj = np.sqrt(s)
+        a[j, j] = ljj
+        logdet += 2.0 * np.log(ljj)
+        for i in range(j + 1, d):
+            s = a[i, j]
+            for k in range(j):
+                s -= a[i, k] * a[j, k]
+            a[i, j] = s / ljj
+    return logdet
+
+
+@numba.njit(cache=True)
+def _bhattacharyya_kernel(means_a, covs_a, means_b, covs_b, mean_factor):
+    # Small dense factorizations by hand: a LAPACK call per pair costs more in dispatch than in
+    # arithmetic at these sizes (D = 8 to 34, a few dozen pairs per frame).
+    ka, d = means_a.shape
+    kb = means_b.shape[0]
+    work = np.empty((d, d))
+    logdet_a, logdet_b = np.empty(ka), np.empty(kb)
+    for j in range(ka):
+        work[:] = covs_a[j]
+        logdet_a[j] = _cholesky_logdet(work, d)
+    for i in range(kb):
+        work[:] = covs_b[i]
+        logdet_b[i] = _cholesky_logdet(work, d)
+    y = np.empty(d)
+    out = np.empty((ka, kb))
+    for j in range(ka):
+        for i in range(kb):
+            for r in range(d):
+                for c in range(r + 1):
+                    work[r, c] = 0.5 * (covs_a[j, r, c] + covs_b[i, r, c])
+            logdet_s = _cholesky_logdet(work, d)
+            # Mahalanobis term dmu^T S^-1 dmu = |L^-1 dmu|^2 by forward substitution.
+            maha = 0.0
+            for r in range(d):
+                s = means_a[j, r] - means_b[i, r]
+                for c in range(r):
+                    s -= work[r, c] * y[c]
+                y[r] = s / work[r, r]
+                maha += y[r] * y[r]
+            out[j, i] = mean_factor * maha + 0.5 * (logdet_s - 0.5 * (logdet_a[j] + logdet_b[i]))
+    return out
 
 
 def match_to_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_factor: float) -> np.ndarray:
@@ -121,11 +181,7 @@ def match_to_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_factor:
     of prior modes is refilled so that every new mode inherits the weight of its closest ancestor.
     Returns (K_new,) int indices into `prior`.
     """
-    logdet_new = [np.linalg.slogdet(c)[1] for c in new.covs]
-    logdet_prior = [np.linalg.slogdet(c)[1] for c in prior.covs]
-    dist = np.array([[_bhattacharyya(new.means[j], new.covs[j], logdet_new[j], prior.means[i], prior.covs[i],
-                                     logdet_prior[i], mean_factor)
-                      for i in range(prior.size)] for j in range(new.size)])
+    dist = bhattacharyya_table(new.means, new.covs, prior.means, prior.covs, mean_factor=mean_factor)
     match = np.empty(new.size, dtype=int)
     available = np.ones(prior.size, dtype=bool)
     for j in new.order():

@@ -100,12 +100,13 @@ class ObjectiveConfig:
 
 @numba.njit(cache=True, nogil=True)
 def _place_nodes(rot, org, axes_w, anchors_w, R, t, body, local, normal, part_offset, part_rotation,
-                 pos_c, nrm_c, occ_centre, occ_rot, axes_c, anchors_c):
+                 pos_c, nrm_c, occ_centre, occ_rot, axes_c, anchors_c, first_node):
     """Camera-frame nodes, part frames and DOF axes of one pose, in one pass.
 
     rot, org: (B, 3, 3), (B, 3) world body frames; axes_w, anchors_w: (D, 3) world DOF axes and
-    anchors; R, t: world->camera. Writes pos_c, nrm_c (N, 3), occ_centre (B, 3) and occ_rot
-    (B, 3, 3) camera-from-part (each part's centre and rotation), axes_c and anchors_c (D, 3).
+    anchors; R, t: world->camera. Writes pos_c, nrm_c (N, 3) from node `first_node` on, occ_centre
+    (B, 3) and occ_rot (B, 3, 3) camera-from-part (each part's centre and rotation), axes_c and
+    anchors_c (D, 3).
     """
     nb = rot.shape[0]
     Rb = np.empty((nb, 3, 3))
@@ -125,7 +126,7 @@ def _place_nodes(rot, org, axes_w, anchors_w, R, t, body, local, normal, part_of
         for i in range(3):
             axes_c[d, i] = R[i, 0] * axes_w[d, 0] + R[i, 1] * axes_w[d, 1] + R[i, 2] * axes_w[d, 2]
             anchors_c[d, i] = R[i, 0] * anchors_w[d, 0] + R[i, 1] * anchors_w[d, 1] + R[i, 2] * anchors_w[d, 2] + t[i]
-    for n in range(body.shape[0]):
+    for n in range(first_node, body.shape[0]):
         b = body[n]
         x, y, z = local[n, 0], local[n, 1], local[n, 2]
         nx, ny, nz = normal[n, 0], normal[n, 1], normal[n, 2]
@@ -229,6 +230,8 @@ class FrameObjective:
             flow = flow_targets(camera, features, prev.positions, prev.labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,
                                                 config.observation_params(features.image_size[0]), flow)
+        # The leading nodes on bodies no DOF moves (arm8's torso and head): the same at every pose.
+        self.unmoved_nodes = self.likelihood.unmoved_prefix(model.node_body)
         self.n_evals = 0
 
     def _state(self, x: np.ndarray) -> tuple[NodeState, _PartFrames]:
@@ -250,14 +253,14 @@ class FrameObjective:
                           np.empty((self.dim, 3)), m.tree.is_hinge),
                 _PartFrames(np.empty((nb, 3)), np.empty((nb, 3, 3))))
 
-    def _place(self, x: np.ndarray, state: NodeState, parts: _PartFrames) -> None:
-        """Forward kinematics at x, the camera-frame nodes, DOFs and part frames written into the
-        arrays of `state` and `parts` (its labels untouched)."""
+    def _place(self, x: np.ndarray, state: NodeState, parts: _PartFrames, first_node: int = 0) -> None:
+        """Forward kinematics at x, the camera-frame nodes (from node `first_node` on), DOFs and part
+        frames written into the arrays of `state` and `parts` (its labels untouched)."""
         m, w = self.model, self._world
         forward_kinematics_into(m.tree, x, w.rot, w.org, w.axes, w.anchors)
         _place_nodes(w.rot, w.org, w.axes, w.anchors, self._R, self._t, m.node_body, m.node_local,
                      m.node_local_normal, self._part_offset, self._part_rotation, state.positions, state.normals,
-                     parts.centres, parts.rotations, state.axes, state.anchors)
+                     parts.centres, parts.rotations, state.axes, state.anchors, first_node)
 
     def _check(self, x) -> np.ndarray:
         x = np.ascontiguousarray(x, dtype=float)
@@ -327,6 +330,8 @@ class FrozenFrameObjective:
         # Every other evaluation places the model into one scratch state: nothing of it outlives
         # the evaluation, and allocating it would cost a sixth of an arm8 evaluation.
         self._scratch = parent._state_buffers(labels)
+        # The scratch state's unmoved nodes are placed by its first use only: they never move.
+        self._scratch_from = 0
         self._prefix: tuple[int, float] | None = None  # the unmoved nodes' cost, after the first evaluation
 
     def _run(self, x: np.ndarray, derivs: bool, at_anchor: bool = False):
@@ -337,8 +342,9 @@ class FrozenFrameObjective:
             state, parts = self._anchor_state
         else:
             state, parts = self._scratch
-            p._place(x, state, parts)
-        f, g, H, self._prefix = p.likelihood.evaluate_resumed(state, self.assoc, derivs, self._prefix)
+            p._place(x, state, parts, self._scratch_from)
+            self._scratch_from = p.unmoved_nodes
+        f, g, H, self._prefix = p.likelihood.evaluate_resumed(state, self.assoc, derivs, self._prefix, p.unmoved_nodes)
         if not derivs:
             return float(f) + p._priors_cost(x, state, parts)
         return p._add_priors(x, state, parts, f, g, H)
