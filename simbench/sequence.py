@@ -29,12 +29,16 @@ from tracker.skeleton import SEGMENT_GROUPS, Proportions
 
 GT_SCHEMA_VERSION = 1
 MASKS_DIR, DEPTH_DIR, PARTS_DIR = "masks", "depth", "parts"
-# Lossless and fast both ways: zlib level 1 with Huffman-only coding encodes a noisy 640x480 frame
-# ~30 % faster than level 1's default strategy here, and the files come out smaller; the 'up'
-# filter alone (by default libpng picks one of all five per row) decodes a frame in 5.6 ms
-# instead of 8.3 (the tracker reads every frame) for 3 % larger files.
-_PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
-             cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+# Frames are stored (zlib level 0, no filter): the tracker decodes every frame on its critical path,
+# and inflating a noisy cluttered 640x480 frame written at level 1 (Huffman-only, 'up' filter) took
+# ~5.6 ms against ~1.4 ms stored, for files 1.9x larger (0.92 against 0.49 MB). Still lossless PNG,
+# which every reader opens.
+_PNG_FRAME = (cv2.IMWRITE_PNG_COMPRESSION, 0, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE)
+# Masks, depth and part maps (read by the evaluator only) compress well: zlib level 1 with
+# Huffman-only coding, the fastest to encode here, and the 'up' filter alone (libpng would try all
+# five per row).
+_PNG_MAP = (cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+            cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP)
 
 
 @dataclass(frozen=True)
@@ -149,15 +153,15 @@ def init_json(*, body_model: str, joint_names, joints_2d: np.ndarray, click_nois
     }
 
 
-def _imwrite(path: Path, img: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), img, _PNG_FAST):
+def _imwrite(path: Path, img: np.ndarray, params: tuple[int, ...]) -> None:
+    if not cv2.imwrite(str(path), img, params):
         raise OSError(f"could not write {path}")
 
 
 def _write_rgb(path: Path, rgb: np.ndarray, postprocess: Callable[[np.ndarray], np.ndarray] | None) -> None:
     if postprocess is not None:
         rgb = postprocess(rgb)
-    _imwrite(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    _imwrite(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), _PNG_FRAME)
 
 
 class SequenceWriter:
@@ -214,7 +218,7 @@ class SequenceWriter:
         if self.want[DEPTH_DIR]:
             mm = np.clip(np.rint(np.asarray(depth, float) * 1000.0), 0, 65535).astype(np.uint16)
             jobs.append((self.root / DEPTH_DIR / name, mm))
-        self.pending.extend(self.pool.submit(_imwrite, p, img) for p, img in jobs)
+        self.pending.extend(self.pool.submit(_imwrite, p, img, _PNG_MAP) for p, img in jobs)
 
     def write_meta(self, meta: dict) -> None:
         write_json(self.root / META_FILE, meta)
