@@ -47,3 +47,23 @@ def test_a_bad_frame_fails_when_asked_for_not_when_prefetched():
         stream.get(3)  # its flow needs frame 2
     # The stream stays usable after an error.
     _assert_same(stream.get(1), FeatureExtractor(image_size=(320, 240)).extract(frames[0], frames[1]))
+
+
+def test_features_do_not_depend_on_opencvs_thread_count():
+    # A prefetching stream sets OpenCV to one thread; tracks must not change with that.
+    import cv2
+
+    rng = np.random.default_rng(1)
+    base = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 1.5)
+    frames = [np.ascontiguousarray(np.roll(base, (t, 2 * t), axis=(0, 1))) for t in range(3)]
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        many = [FeatureExtractor().extract(frames[t - 1] if t else None, frames[t]) for t in range(3)]
+        FeatureStream(frames.__getitem__, len(frames), FeatureExtractor(), prefetch=True)
+        assert cv2.getNumThreads() == 1
+        one = [FeatureExtractor().extract(frames[t - 1] if t else None, frames[t]) for t in range(3)]
+    finally:
+        cv2.setNumThreads(before)
+    for a, b in zip(many, one):
+        _assert_same(a, b)

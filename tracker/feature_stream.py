@@ -6,6 +6,11 @@ meanwhile in a background thread, on the other core: that work is mostly OpenCV,
 GIL, and nogil kernels. Features are a pure function of the two frames, so prefetching changes no
 result, only when it is computed. One worker thread owns the FeatureExtractor (its DIS instances are
 not thread-safe) and runs every extraction, prefetched or not, one at a time.
+
+With prefetch on, OpenCV's own thread pool is set to one thread, process-wide (cv2.setNumThreads):
+the search already keeps one core busy, and the pool's workers only took time from it (css on
+arm-clutter 3-4 ms a frame slower with the default pool, measured against one thread in the same
+spell). Results do not depend on OpenCV's thread count.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Callable
 
+import cv2
 import numpy as np
 
 from tracker.features import FeatureExtractor, FrameFeatures
@@ -27,6 +33,8 @@ class FeatureStream:
     def __init__(self, read_frame: Callable[[int], np.ndarray], num_frames: int, extractor: FeatureExtractor,
                  *, prefetch: bool = True):
         self._read, self._n, self._extractor, self._prefetch = read_frame, int(num_frames), extractor, prefetch
+        if prefetch:
+            cv2.setNumThreads(1)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="features")
         self._jobs: dict[int, Future] = {}
         self._last: tuple[int, np.ndarray, FrameFeatures] | None = None
