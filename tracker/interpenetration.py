@@ -156,9 +156,10 @@ def potential(h, power):
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_order, nodes, part_R, part_c, prm,
-            depth_scale, radius, reach, box, ellipsoid, axes, anchors, is_hinge, ancestor, power, want, g, H,
-            depths):
-    """Sum of P over all checked (part, node) couples; accumulates g (D,) and H (D, D) if `want`.
+            depth_scale, radius, reach, box, ellipsoid, axes, anchors, is_hinge, ancestor, power, want, g_out, H_out,
+            offset, scale, depths):
+    """Sum of P over all checked (part, node) couples. If `want`, its gradient and Hessian (D DOFs)
+    times `scale` are added into g_out[offset:offset + D] and the matching block of H_out.
 
     Part b's nodes are node_order[chunk_nodes[c]:chunk_nodes[c + 1]] for its chunks c in
     body_chunks[b]:body_chunks[b + 1]; chunk c lies within chunk_radius[c] of chunk_centre[c]
@@ -167,6 +168,8 @@ def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_or
     """
     D = axes.shape[0]
     total = 0.0
+    g = np.zeros(D if want else 0)
+    H = np.zeros((D, D) if want else (0, 0))
     jac = np.empty(D)
     nz = np.empty(D, np.int64)
     z, zg, M = np.empty(6), np.empty(6), np.empty((6, 6))
@@ -248,6 +251,12 @@ def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_or
                 _project_twists(M, zg, xi, ancestor, A, B, jac, nz, g, H)
     if depths.shape[0] > 0:
         depths[nrec, 0] = -1.0
+    if want:
+        # Scaled first, then added: the rounding of scaling the sums and adding them in numpy.
+        for i in range(D):
+            g_out[offset + i] += g[i] * scale
+            for j in range(D):
+                H_out[offset + i, offset + j] += H[i, j] * scale
     return total
 
 
@@ -359,36 +368,34 @@ class InterpenetrationTerm:
         self._shape = (self._prm, self._depth_scale, self._radius, self._reach, self._box, self._ellipsoid)
         self._joints_args = (model.tree.is_hinge, model.tree.ancestor, self.power)
         self._no_records = np.empty((0, 3))
-        self._slice = slice(self.offset, self.offset + model.ndof)
+        self._no_grad = (np.empty(0), np.empty((0, 0)))
 
     def _frames(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         R = np.ascontiguousarray(pose.rotations @ self.model.part_rotation)
         c = np.einsum("bij,bj->bi", pose.rotations, self.model.part_offset) + pose.origins
         return R, c
 
-    def _run(self, nodes, part_R, part_c, axes, anchors, want: bool, depths: np.ndarray):
-        D = self.model.ndof
-        g = np.zeros(D if want else 0)
-        H = np.zeros((D, D) if want else (0, 0))
+    def _run(self, nodes, part_R, part_c, axes, anchors, depths: np.ndarray, g=None, H=None) -> float:
+        """The sum of P; with g and H (dim,), (dim, dim), its scaled derivatives are added into them."""
+        want = g is not None
+        if not want:
+            g, H = self._no_grad
         total = _kernel(*self._geometry, nodes, part_R, part_c, *self._shape, axes, anchors, *self._joints_args,
-                        want, g, H, depths)
-        return total, g, H
+                        want, g, H, self.offset, self._norm, depths)
+        return total
 
     # The term is invariant under a rigid motion of everything, so the *_frames methods take the
     # model in any one frame: nodes (N, 3), part_R (B, 3, 3) and part_c (B, 3) (each part's
     # rotation and centre, tracker.body_model's part frames), DOF axes and anchors (D, 3). A frame
     # objective passes the camera-frame ones it has already computed for visibility.
     def cost_frames(self, nodes, part_R, part_c, axes, anchors) -> float:
-        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, False, self._no_records)[0]
+        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, self._no_records)
 
     def add_frames_to(self, nodes, part_R, part_c, axes, anchors, g: np.ndarray, H: np.ndarray) -> float:
         """E, its gradient and Gauss-Newton Hessian added into g (dim,) and H (dim, dim) in place."""
-        total, gq, Hq = self._run(nodes, part_R, part_c, axes, anchors, True, self._no_records)
-        gq *= self._norm
-        Hq *= self._norm
-        g[self._slice] += gq
-        H[self._slice, self._slice] += Hq
-        return self._norm * total
+        if g.shape != (self.dim,) or H.shape != (self.dim, self.dim):
+            raise ValueError(f"g and H must have shapes ({self.dim},) and ({self.dim}, {self.dim})")
+        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, self._no_records, g, H)
 
     def _joints(self, x: np.ndarray) -> np.ndarray:
         return np.asarray(x, dtype=float)[self.offset:self.offset + self.model.ndof]
@@ -411,6 +418,6 @@ class InterpenetrationTerm:
         """(K, 3) rows (inside part index, node index, depth h) of every couple within the cutoff;
         h < 0 means the node is inside the part (in units of delta)."""
         rec = np.full((max_records + 1, 3), -1.0)
-        self._run(*self._world(x), False, rec)
+        self._run(*self._world(x), rec)
         end = int(np.argmax(rec[:, 0] < 0))
         return rec[:end]
