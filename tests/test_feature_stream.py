@@ -49,8 +49,9 @@ def test_a_bad_frame_fails_when_asked_for_not_when_prefetched():
     _assert_same(stream.get(1), FeatureExtractor(image_size=(320, 240)).extract(frames[0], frames[1]))
 
 
-def test_features_do_not_depend_on_opencvs_thread_count():
-    # A prefetching stream sets OpenCV to one thread; tracks must not change with that.
+def test_features_do_not_depend_on_threads():
+    # A prefetching stream sets OpenCV to one thread and extracts without a worker thread of its
+    # own; tracks must not change with either.
     import cv2
 
     rng = np.random.default_rng(1)
@@ -62,7 +63,8 @@ def test_features_do_not_depend_on_opencvs_thread_count():
         many = [FeatureExtractor().extract(frames[t - 1] if t else None, frames[t]) for t in range(3)]
         FeatureStream(frames.__getitem__, len(frames), FeatureExtractor(), prefetch=True)
         assert cv2.getNumThreads() == 1
-        one = [FeatureExtractor().extract(frames[t - 1] if t else None, frames[t]) for t in range(3)]
+        serial = FeatureExtractor(concurrent=False)
+        one = [serial.extract(frames[t - 1] if t else None, frames[t]) for t in range(3)]
     finally:
         cv2.setNumThreads(before)
     for a, b in zip(many, one):
