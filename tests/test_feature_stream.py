@@ -50,8 +50,8 @@ def test_a_bad_frame_fails_when_asked_for_not_when_prefetched():
 
 
 def test_features_do_not_depend_on_threads():
-    # A prefetching stream sets OpenCV to one thread and extracts without a worker thread of its
-    # own; tracks must not change with either.
+    # A prefetching stream sets OpenCV to one thread and may extract without the extractor's
+    # worker thread; tracks must not change with either.
     import cv2
 
     rng = np.random.default_rng(1)
@@ -63,8 +63,8 @@ def test_features_do_not_depend_on_threads():
         many = [FeatureExtractor().extract(frames[t - 1] if t else None, frames[t]) for t in range(3)]
         FeatureStream(frames.__getitem__, len(frames), FeatureExtractor(), prefetch=True)
         assert cv2.getNumThreads() == 1
-        serial = FeatureExtractor(concurrent=False)
-        one = [serial.extract(frames[t - 1] if t else None, frames[t]) for t in range(3)]
+        serial = FeatureExtractor()
+        one = [serial.extract(frames[t - 1] if t else None, frames[t], concurrent=False) for t in range(3)]
     finally:
         cv2.setNumThreads(before)
     for a, b in zip(many, one):

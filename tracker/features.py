@@ -162,15 +162,10 @@ def check_rgb(img, source: str, image_size: tuple[int, int] | None) -> np.ndarra
 class FeatureExtractor:
     """Computes FrameFeatures for consecutive frames; holds one DIS instance (not thread-safe).
 
-    `image_size` (W, H), when given, is enforced on every frame. `concurrent`: run the forward flow
-    (and one of the two outlier checks) in a worker thread beside the rest of an extraction, for a
-    shorter wait on features extracted in line; an extractor working in the background beside a
-    search (tracker.feature_stream) runs in one thread, leaving the other core to the search. The
-    features are the same either way.
+    `image_size` (W, H), when given, is enforced on every frame.
     """
 
-    def __init__(self, config: FeatureConfig | None = None, image_size: tuple[int, int] | None = None, *,
-                 concurrent: bool = True):
+    def __init__(self, config: FeatureConfig | None = None, image_size: tuple[int, int] | None = None):
         self.config = config or FeatureConfig()
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.flow_preset])
@@ -186,10 +181,16 @@ class FeatureExtractor:
         self._dis.setVariationalRefinementIterations(self.config.flow_refinement_iterations)
         self._dis.setPatchStride(self.config.flow_patch_stride)
         self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward-flow") if concurrent else None
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward-flow")
 
-    def extract(self, prev_rgb: np.ndarray | None, rgb: np.ndarray, source: str = "frame") -> FrameFeatures:
-        """Features of `rgb` (H, W, 3) uint8; flow from `prev_rgb` (same size) when it is given."""
+    def extract(self, prev_rgb: np.ndarray | None, rgb: np.ndarray, source: str = "frame", *,
+                concurrent: bool = True) -> FrameFeatures:
+        """Features of `rgb` (H, W, 3) uint8; flow from `prev_rgb` (same size) when it is given.
+
+        concurrent: run the forward flow (and one of the two outlier checks) in a worker thread
+        beside the rest, for a shorter wait; without, the extraction keeps to the calling thread.
+        The features are the same either way.
+        """
         rgb = check_rgb(rgb, source, self.image_size)
         grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         if prev_rgb is None:
@@ -201,19 +202,12 @@ class FeatureExtractor:
         prev_h, cur_h = _half(prev_grey), _half(grey)
         # The forward flow is most of the work and parts of DIS run on one core: it runs beside
         # the edges and the backward flow (OpenCV and the kernels here release the GIL).
-        forward = self._spawn(self._forward_flow, prev_grey, grey, prev_h, cur_h)
+        spawn = self._pool.submit if concurrent else _now
+        forward = spawn(self._forward_flow, prev_grey, grey, prev_h, cur_h)
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
-        flow, outlier_prev, outlier_cur = self._flow(prev_h, cur_h, smooth, forward)
+        flow, outlier_prev, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)))
-
-    def _spawn(self, fn, *args) -> Future:
-        """fn(*args) in the worker thread, or here and now without one."""
-        if self._pool is not None:
-            return self._pool.submit(fn, *args)
-        done: Future = Future()
-        done.set_result(fn(*args))
-        return done
 
     def _forward_flow(self, prev_grey, grey, prev_h, cur_h) -> np.ndarray:
         """(H, W, 2) float32 forward flow at full resolution."""
@@ -241,7 +235,7 @@ class FeatureExtractor:
                           np.float32(c.edge_scale**2))
         return edge, cv2.phase(gx, gy)
 
-    def _flow(self, prev_h, cur_h, smooth, forward: Future) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _flow(self, prev_h, cur_h, smooth, forward: Future, spawn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward flow (full resolution, `forward`'s result), its outliers on the previous grid (full
         resolution, from a half-resolution check), and this frame's outliers at half resolution."""
         c = self.config
@@ -255,7 +249,7 @@ class FeatureExtractor:
         thr2 = 0.25 * c.fb_threshold_px**2
         outlier_prev_h = np.empty(prev_h.shape, np.bool_)
         # The two checks are independent: one runs in the worker thread (nogil kernel).
-        other = self._spawn(_flow_outliers, fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative,
+        other = spawn(_flow_outliers, fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative,
                                   c.brightness_threshold, outlier_prev_h)
         outlier_cur = np.empty(prev_h.shape, np.bool_)
         _flow_outliers(bwd_h, fwd_h, cur_sm, prev_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_cur)
@@ -269,6 +263,13 @@ class FeatureExtractor:
         # S_p = 1 - min(density / saturation, 1) at half resolution, then upsampled (linear maps commute).
         potential = 1.0 - np.minimum(density, np.float32(c.boundary_saturation)) * np.float32(1.0 / c.boundary_saturation)
         return cv2.resize(potential, size, interpolation=cv2.INTER_LINEAR)
+
+
+def _now(fn, *args) -> Future:
+    """fn(*args) run here, as a finished Future (an extraction without its worker thread)."""
+    done: Future = Future()
+    done.set_result(fn(*args))
+    return done
 
 
 def _half(a: np.ndarray) -> np.ndarray:

@@ -131,8 +131,8 @@ class ImageTrackingProblem:
         self.fit = fit if fit is not None else FitSettings()
         self.camera = sequence.camera
         spec = skeleton(sequence.body_model)
-        extractor = FeatureExtractor(image_size=self.camera.image_size, concurrent=not prefetch)
-        self._features = FeatureStream(sequence.frame, sequence.num_frames, extractor, prefetch=prefetch)
+        self._features = FeatureStream(sequence.frame, sequence.num_frames,
+                                       FeatureExtractor(image_size=self.camera.image_size), prefetch=prefetch)
         self._interpenetration = None  # built on first use, shared by every frame's objective
         self.init_result = initialize(BodyModel(spec), self.camera, sequence.init, self.features(0), rng=rng)
         self.model = self.init_result.model
