@@ -2,11 +2,12 @@
 and of CSS on body34 with N = 100 samples and K = 7 modes (body-complex-dark).
 
 Each scene is generated once (seed 0, its first FRAMES frames) into a temporary folder; each
-configuration then tracks it `repeats` times (fresh tracker, same seed). Reported: the median step
-time over the frames after the first (frame 0 also pays for the initialization) and repeats, which
-includes waiting for the frame's features (decoded and extracted in the background while the
-previous frame was searched, tracker.feature_stream); the median objective evaluations and tried
-seeds per frame; and the ratio to css. The initialization, common to all variants, is timed
+configuration then tracks it `repeats` times (fresh tracker, same seed), the repeats taken in turns
+over all configurations. Reported: the median step time over the frames after the first (frame 0
+also pays for the initialization) and repeats, which includes waiting for the frame's features
+(decoded and extracted in the background while the previous frame was searched,
+tracker.feature_stream); the median objective evaluations and tried seeds per frame; and the ratio
+to css. The initialization, common to all variants, is timed
 separately. The CSS rows are also run with the features extracted in line (no prefetch), to show
 what the overlap buys; the tracks are the same either way.
 """
@@ -41,7 +42,9 @@ class Timing:
     init_s: float
 
 
-def _measure(seq_dir: Path, name: str, repeats: int, overrides=None, prefetch: bool = True) -> Timing:
+def _measure_once(seq_dir: Path, name: str, overrides, prefetch: bool) -> tuple[list, list, list, float]:
+    """One fresh tracker over the scene's frames: (step seconds, evaluations, tried seeds) of frames
+    1.. and the initialization's seconds."""
     from simbench.seeding import rng
     from tracker.problem import ImageTrackingProblem
     from tracker.sequence_input import load_sequence_input
@@ -49,19 +52,27 @@ def _measure(seq_dir: Path, name: str, repeats: int, overrides=None, prefetch: b
 
     config = load_variant(name, overrides)
     seq = load_sequence_input(seq_dir)
-    times, evals, samples, inits = [], [], [], []
+    start = time.perf_counter()
+    problem = ImageTrackingProblem(seq, config.objective, rng=rng(0, "tracker", "initialization"), prefetch=prefetch)
+    init_s = time.perf_counter() - start
+    tracker = build_tracker(config, problem, rng(0, "tracker"))
+    for t in range(min(FRAMES, problem.num_frames)):
+        tracker.step(t)
+    stats = tracker.stats[1:]
+    return [s.time_s for s in stats], [s.cost_evals for s in stats], [s.samples for s in stats], init_s
+
+
+def _measure_all(configs: dict, repeats: int) -> dict:
+    """Timing per configuration key, for configs {key: (seq_dir, variant, overrides, prefetch)}.
+    Repeats go round the configurations, so that a slow spell of a shared machine is spread over
+    every row instead of landing on the few measured during it."""
+    samples = {key: ([], [], [], []) for key in configs}
     for _ in range(repeats):
-        start = time.perf_counter()
-        problem = ImageTrackingProblem(seq, config.objective, rng=rng(0, "tracker", "initialization"),
-                                       prefetch=prefetch)
-        inits.append(time.perf_counter() - start)
-        tracker = build_tracker(config, problem, rng(0, "tracker"))
-        for t in range(min(FRAMES, problem.num_frames)):
-            tracker.step(t)
-        times += [s.time_s for s in tracker.stats[1:]]
-        evals += [s.cost_evals for s in tracker.stats[1:]]
-        samples += [s.samples for s in tracker.stats[1:]]
-    return Timing(*(float(np.median(v)) for v in (times, evals, samples, inits)))
+        for key, (seq_dir, name, overrides, prefetch) in configs.items():
+            times, evals, tried, init_s = _measure_once(seq_dir, name, overrides, prefetch)
+            for store, values in zip(samples[key], (times, evals, tried, [init_s])):
+                store.extend(values)
+    return {key: Timing(*(float(np.median(v)) for v in acc)) for key, acc in samples.items()}
 
 
 def run(repeats: int = 3) -> str:
@@ -72,23 +83,24 @@ def run(repeats: int = 3) -> str:
     from tracker.variants import load_variant, variant_names
 
     names = variant_names()
-    rows: dict[str, dict[str, Timing]] = {n: {} for n in names}
-    inline: dict[str, Timing] = {}
     with tempfile.TemporaryDirectory(prefix="bench-track-") as tmp:
         dirs = {s: Path(generate_first_frames(s, Path(tmp) / s, FRAMES, 0)) for s in (*SCENES, BODY34_SCENE)}
-        for scene in SCENES:
-            for name in names:
-                rows[name][scene] = _measure(dirs[scene], name, repeats)
-            inline[scene] = _measure(dirs[scene], "css", repeats, prefetch=False)
-        body34 = _measure(dirs[BODY34_SCENE], "css", repeats, BODY34_OVERRIDES)
-        body34_inline = _measure(dirs[BODY34_SCENE], "css", repeats, BODY34_OVERRIDES, prefetch=False)
+        configs = {(scene, name): (dirs[scene], name, None, True) for scene in SCENES for name in names}
+        configs.update({(scene, "inline"): (dirs[scene], "css", None, False) for scene in SCENES})
+        configs[("body34", "prefetched")] = (dirs[BODY34_SCENE], "css", BODY34_OVERRIDES, True)
+        configs[("body34", "inline")] = (dirs[BODY34_SCENE], "css", BODY34_OVERRIDES, False)
+        timings = _measure_all(configs, repeats)
+    rows = {name: {scene: timings[(scene, name)] for scene in SCENES} for name in names}
+    inline = {scene: timings[(scene, "inline")] for scene in SCENES}
+    body34, body34_inline = timings[("body34", "prefetched")], timings[("body34", "inline")]
     init = {s: rows["css"][s].init_s for s in SCENES}
     lines = [
         "# Tracker variants: seconds per frame",
         "",
         f"Command: `simbench bench track --repeats {repeats}`. Median step time over frames 1-{FRAMES - 1} "
-        f"of each scene (seed 0) and {repeats} repeat(s), the wait for the frame's features included (they are "
-        "decoded and extracted in a background thread while the previous frame is searched); evals = objective "
+        f"of each scene (seed 0) and {repeats} repeat(s) taken in turns over all rows, the wait for the frame's "
+        "features included (they are decoded and extracted in a background thread while the previous frame is "
+        "searched); evals = objective "
         "evaluations per frame; ratio = time / css time on the same scene. Initialization (shared by all "
         "variants): " + ", ".join(f"{s} {init[s]:.2f} s" for s in SCENES) + ".",
         "",
