@@ -115,7 +115,7 @@ def run(repeats: int = 3) -> str:
         lines.append(f"| {name} | {load_variant(name).algorithm} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        f"css with the features extracted in line instead (same tracks): "
+        "css with the features extracted in line instead (same tracks): "
         + ", ".join(f"{s} {inline[s].step_s:.3f} s/frame (prefetched / in line: "
                     f"{rows['css'][s].step_s / inline[s].step_s:.2f})" for s in SCENES) + ".",
         "",
