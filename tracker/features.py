@@ -200,8 +200,8 @@ class FeatureExtractor:
         prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
         h, w = grey.shape
         prev_h, cur_h = _half(prev_grey), _half(grey)
-        # The forward flow is most of the work and parts of DIS run on one core: it runs beside
-        # the edges and the backward flow (OpenCV and the kernels here release the GIL).
+        # The forward flow is most of the work and parts of DIS run on one core: when concurrent, it
+        # runs beside the edges and the backward flow (OpenCV and the kernels here release the GIL).
         spawn = self._pool.submit if concurrent else _now
         forward = spawn(self._forward_flow, prev_grey, grey, prev_h, cur_h)
         smooth = self._smooth(grey)
@@ -248,9 +248,9 @@ class FeatureExtractor:
         fwd_h = _half(fwd) * np.float32(0.5)
         thr2 = 0.25 * c.fb_threshold_px**2
         outlier_prev_h = np.empty(prev_h.shape, np.bool_)
-        # The two checks are independent: one runs in the worker thread (nogil kernel).
+        # The two checks are independent: when concurrent, one runs in the worker thread (nogil kernel).
         other = spawn(_flow_outliers, fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative,
-                                  c.brightness_threshold, outlier_prev_h)
+                      c.brightness_threshold, outlier_prev_h)
         outlier_cur = np.empty(prev_h.shape, np.bool_)
         _flow_outliers(bwd_h, fwd_h, cur_sm, prev_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_cur)
         other.result()
