@@ -15,6 +15,8 @@ import numba
 import numpy as np
 import scipy.linalg
 
+from tracker.optimizer import cholesky_in_place
+
 
 @dataclass(frozen=True)
 class GaussianMixture:
@@ -118,24 +120,14 @@ def bhattacharyya_table(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.nda
 
 
 @numba.njit(cache=True, inline="always")
-def _cholesky_logdet(a, d) -> float:
-    """Lower Cholesky factor of the symmetric (d, d) `a` in place (its lower triangle read); returns
-    log|a|, NaN unless `a` is positive definite."""
+def _cholesky_logdet(a) -> float:
+    """Lower Cholesky factor of the symmetric `a` in place (tracker.optimizer's); returns log|a|,
+    NaN unless `a` is positive definite."""
+    if not cholesky_in_place(a, 0.0):
+        return np.nan
     logdet = 0.0
-    for j in range(d):
-        s = a[j, j]
-        for k in range(j):
-            s -= a[j, k] * a[j, k]
-        if not s > 0.0:
-            return np.nan
-        ljj = np.sqrt(s)
-        a[j, j] = ljj
-        logdet += 2.0 * np.log(ljj)
-        for i in range(j + 1, d):
-            s = a[i, j]
-            for k in range(j):
-                s -= a[i, k] * a[j, k]
-            a[i, j] = s / ljj
+    for j in range(a.shape[0]):
+        logdet += 2.0 * np.log(a[j, j])
     return logdet
 
 
@@ -149,10 +141,10 @@ def _bhattacharyya_kernel(means_a, covs_a, means_b, covs_b, mean_factor):
     logdet_a, logdet_b = np.empty(ka), np.empty(kb)
     for j in range(ka):
         work[:] = covs_a[j]
-        logdet_a[j] = _cholesky_logdet(work, d)
+        logdet_a[j] = _cholesky_logdet(work)
     for i in range(kb):
         work[:] = covs_b[i]
-        logdet_b[i] = _cholesky_logdet(work, d)
+        logdet_b[i] = _cholesky_logdet(work)
     y = np.empty(d)
     out = np.empty((ka, kb))
     for j in range(ka):
@@ -160,7 +152,7 @@ def _bhattacharyya_kernel(means_a, covs_a, means_b, covs_b, mean_factor):
             for r in range(d):
                 for c in range(r + 1):
                     work[r, c] = 0.5 * (covs_a[j, r, c] + covs_b[i, r, c])
-            logdet_s = _cholesky_logdet(work, d)
+            logdet_s = _cholesky_logdet(work)
             # Mahalanobis term dmu^T S^-1 dmu = |L^-1 dmu|^2 by forward substitution.
             maha = 0.0
             for r in range(d):

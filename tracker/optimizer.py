@@ -106,8 +106,9 @@ def _active_mask(x, g, lo, hi):
 
 
 @numba.njit(cache=True)
-def _cholesky(A, tol):
-    """Lower Cholesky factor of symmetric A, in place; False when a pivot is not above `tol`."""
+def cholesky_in_place(A, tol):
+    """Lower Cholesky factor of symmetric A (its lower triangle read), in place; False when a pivot is
+    not above `tol`."""
     m = A.shape[0]
     for j in range(m):
         s = A[j, j]
@@ -127,7 +128,7 @@ def _cholesky(A, tol):
 
 @numba.njit(cache=True)
 def _cholesky_solve(L, b):
-    """Solve L L^T y = b for the factor L of `_cholesky` (lower triangle used)."""
+    """Solve L L^T y = b for the factor L of `cholesky_in_place` (lower triangle used)."""
     m = b.size
     y = b.copy()
     for i in range(m):
@@ -171,7 +172,7 @@ def _damped_step(x, g, H, lo, hi, lam):
             A[a, c] = H[i, free[c]]
         A[a, a] += lam * max(H[i, i], floor)
     x_new = x.copy()
-    if not _cholesky(A, 0.0):
+    if not cholesky_in_place(A, 0.0):
         return x_new, 0.0, False, pg, 0.0, xmax
     dx = _cholesky_solve(A, b)
     for a in range(m):
@@ -197,7 +198,7 @@ def _free_inverse(H, active):
     dmax = 0.0
     for a in range(m):
         dmax = max(dmax, A[a, a])
-    if not _cholesky(A, _SINGULAR * dmax):
+    if not cholesky_in_place(A, _SINGULAR * dmax):
         return cov, False
     # H^-1 = L^-T L^-1: invert the triangular factor, then multiply using the triangles only.
     Li = np.zeros((m, m))
