@@ -8,10 +8,19 @@
     max = 80.0                # and/or min = ...
     aggregate = "mean"        # over seeds: "mean" (default) or "worst"
 
-Each rule is checked on every (scene, variant) group it matches. A group fails when its value is
-past a threshold, when one of its jobs failed, and a rule fails when it matches no results at all
-(an empty results folder never passes). A metric that is undefined for every seed (None, e.g.
-flip_recovered_frac with no flip to recover from) passes and is shown as n/a.
+Each rule is checked on every (scene, variant) group it matches, among the job folders and the
+groups the suite declares (suite.json, written by `simbench run` at the results root). The gate
+refuses to pass what it cannot see; a group fails, with one line saying which, when:
+
+- it has fewer seeds than the suite declares (or the results folder has no suite.json, so the
+  declared seeds are unknown): MISSING SEEDS;
+- one of its jobs failed: JOB FAILED;
+- the gated metric is null or not a finite number for some seed (undefined, e.g.
+  flip_recovered_frac with no flip to recover from, or a NaN track): NO VALUE;
+- its aggregate is past a threshold (strictly: a value equal to min or max passes): PAST THRESHOLD.
+
+A rule fails when it matches no group at all (an empty results folder never passes). Only the
+declared seeds are aggregated; a job folder of a seed the suite no longer declares is ignored.
 """
 
 from __future__ import annotations
@@ -23,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from simbench.evaluation import METRICS
-from simbench.runner import JobStatus, ResultRow
+from simbench.runner import SUITE_FILE, JobStatus, ResultRow, SuiteRecord
 from tracker.errors import InputError
 from tracker.tomlfile import read_toml
 
@@ -48,6 +57,8 @@ class GateStatus(str, enum.Enum):
     PASS = "pass"
     THRESHOLD = "past threshold"
     JOB_FAILED = "job failed"
+    MISSING_SEEDS = "missing seeds"
+    NO_VALUE = "no value"
     NO_RESULTS = "no results"
 
 
@@ -104,42 +115,76 @@ def load_gates(path: str | Path) -> tuple[GateRule, ...]:
     return tuple(out)
 
 
-def _aggregate(values: list[float], rule: GateRule) -> float | None:
-    if not values:
-        return None
+def _aggregate(values: list[float], rule: GateRule) -> tuple[float, bool]:
+    """(the value shown, whether it is past a threshold). values: one finite number per seed."""
     if rule.aggregate == "mean":
-        return sum(values) / len(values)
-    # worst: the seed nearest to failing the rule (max for upper bounds, min for lower ones)
-    return max(values) if rule.max is not None else min(values)
+        value = sum(values) / len(values)
+        return value, _past(value, value, rule)
+    # worst: the seed nearest to failing the rule, each bound checked on its own extreme
+    lo, hi = min(values), max(values)
+    if rule.min is not None and lo < rule.min:
+        return lo, True
+    return (hi if rule.max is not None else lo), _past(lo, hi, rule)
 
 
-def _check_group(rule: GateRule, scene: str, variant: str, rows: list[ResultRow]) -> GateCheck:
+def _past(lo: float, hi: float, rule: GateRule) -> bool:
+    """Strictly past a bound: a value equal to min or max passes."""
+    return (rule.min is not None and lo < rule.min) or (rule.max is not None and hi > rule.max)
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _seeds(seeds) -> str:
+    return ", ".join(str(s) for s in seeds)
+
+
+def _check_group(rule: GateRule, scene: str, variant: str, rows: list[ResultRow],
+                 suite: SuiteRecord | None) -> GateCheck:
+    def check(status: GateStatus, detail: str = "", value: float | None = None) -> GateCheck:
+        return GateCheck(rule, scene, variant, value, len(rows), status, detail)
+
+    if suite is None:
+        return check(GateStatus.MISSING_SEEDS, f"the suite's declared seeds are unknown: no {SUITE_FILE} "
+                                               "in the results folder (write it with `simbench run`)")
+    rows = [r for r in rows if r.seed in suite.seeds]
+    missing = [s for s in suite.seeds if s not in {r.seed for r in rows}]
+    if missing:
+        return check(GateStatus.MISSING_SEEDS, f"seed {_seeds(missing)} of the declared {_seeds(suite.seeds)} "
+                                               "has no job folder")
     failed = [r for r in rows if r.status is not JobStatus.OK]
     if failed:
-        seeds = ", ".join(str(r.seed) for r in failed)
-        return GateCheck(rule, scene, variant, None, len(rows), GateStatus.JOB_FAILED,
-                         f"seed {seeds}: {failed[0].error}")
-    values = [float(r.metrics[rule.metric]) for r in rows if r.metrics.get(rule.metric) is not None]
-    value = _aggregate(values, rule)
-    too_low = value is not None and rule.min is not None and value < rule.min
-    too_high = value is not None and rule.max is not None and value > rule.max
-    if too_low or too_high:
-        return GateCheck(rule, scene, variant, value, len(rows), GateStatus.THRESHOLD)
-    return GateCheck(rule, scene, variant, value, len(rows), GateStatus.PASS)
+        return check(GateStatus.JOB_FAILED, f"seed {_seeds(r.seed for r in failed)}: {failed[0].error}")
+    undefined = [r for r in rows if not _finite(r.metrics.get(rule.metric))]
+    if undefined:
+        shown = undefined[0].metrics.get(rule.metric)
+        return check(GateStatus.NO_VALUE, f"seed {_seeds(r.seed for r in undefined)}: {rule.metric} is "
+                                          f"{'null' if shown is None else repr(shown)}, not a finite number")
+    value, past = _aggregate([float(r.metrics[rule.metric]) for r in rows], rule)
+    return check(GateStatus.THRESHOLD if past else GateStatus.PASS, value=value)
 
 
-def check_gates(rules: tuple[GateRule, ...], rows: tuple[ResultRow, ...]) -> tuple[GateCheck, ...]:
-    """Every rule on every (scene, variant) group it matches, in rule then group order."""
+def check_gates(rules: tuple[GateRule, ...], rows: tuple[ResultRow, ...],
+                suite: SuiteRecord | None) -> tuple[GateCheck, ...]:
+    """Every rule on every (scene, variant) group it matches, in rule then group order.
+
+    suite: what the results folder's suite.json declares (runner.read_suite_record); None (not
+    recorded) fails every matched group, since missing seeds could not be seen.
+    """
     groups: dict[tuple[str, str], list[ResultRow]] = {}
+    if suite is not None:  # the declared groups only: folders of an older, larger suite are not gated
+        groups = {(sc, v): [] for sc in suite.scenes for v in suite.variants}
     for r in rows:
-        groups.setdefault((r.scene, r.variant), []).append(r)
+        if suite is None or (r.scene, r.variant) in groups:
+            groups.setdefault((r.scene, r.variant), []).append(r)
     checks = []
     for rule in rules:
         matched = [k for k in sorted(groups)
                    if fnmatch.fnmatchcase(k[0], rule.scene) and fnmatch.fnmatchcase(k[1], rule.variant)]
         if not matched:
             checks.append(GateCheck(rule, rule.scene, rule.variant, None, 0, GateStatus.NO_RESULTS))
-        checks.extend(_check_group(rule, s, v, groups[(s, v)]) for s, v in matched)
+        checks.extend(_check_group(rule, s, v, groups[(s, v)], suite) for s, v in matched)
     return tuple(checks)
 
 

@@ -34,7 +34,7 @@ from simbench.suite import Job, SuiteSpec
 from tracker.errors import InputError
 
 SCHEMA_VERSION = 1
-JOB_FILE, TRACK_FILE = "job.json", "track.npz"
+JOB_FILE, TRACK_FILE, SUITE_FILE = "job.json", "track.npz", "suite.json"
 EXECUTORS = ("local", "ray")
 
 
@@ -111,6 +111,48 @@ class _Task:
     eval: EvalConfig
     fns: JobFns
     generate_s: float | None = None
+
+
+@dataclass(frozen=True)
+class SuiteRecord:
+    """What suite.json at a results root says the suite declares (written by every `simbench run`)."""
+
+    name: str
+    scenes: tuple[str, ...]
+    seeds: tuple[int, ...]
+    variants: tuple[str, ...]
+
+
+def write_suite_record(suite: SuiteSpec, root: Path) -> None:
+    """results/<suite>/suite.json: the scenes, seeds and variants this run's suite declares."""
+    write_json(Path(root) / SUITE_FILE, {
+        "schema_version": SCHEMA_VERSION, "suite": suite.name, "suite_file": str(suite.path),
+        "scenes": list(suite.scenes), "seeds": list(suite.seeds), "variants": list(suite.variants),
+    })
+
+
+def read_suite_record(root: str | Path) -> SuiteRecord | None:
+    """The suite.json of results folder `root`; None if absent, InputError if it is not that document."""
+    path = Path(root) / SUITE_FILE
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        raise InputError(path, "file", "a suite.json written by `simbench run` (it is unreadable)") from None
+
+    def names(key: str) -> tuple[str, ...]:
+        v = doc.get(key)
+        if not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
+            raise InputError(path, key, "a list of names, as `simbench run` writes it")
+        return tuple(v)
+
+    if not isinstance(doc, dict) or doc.get("schema_version") != SCHEMA_VERSION:
+        raise InputError(path, "schema_version", f"{SCHEMA_VERSION} (a suite.json written by `simbench run`)")
+    seeds = doc.get("seeds")
+    if not (isinstance(seeds, list) and all(isinstance(x, int) and not isinstance(x, bool) for x in seeds)):
+        raise InputError(path, "seeds", "a list of integers, as `simbench run` writes it")
+    return SuiteRecord(str(doc.get("suite")), names("scenes"), tuple(seeds), names("variants"))
 
 
 def sequence_dir(sequences: Path, scene: str, seed: int) -> Path:
@@ -283,6 +325,7 @@ def run_suite(suite: SuiteSpec, results: str | Path, *, sequences: str | Path = 
     sequences = Path(sequences)
     jobs = suite.jobs()
     out: dict[Job, JobResult] = {}
+    write_suite_record(suite, root)
 
     def report(res: JobResult) -> None:
         out[res.job] = res
@@ -346,12 +389,17 @@ class ResultRow:
 
 
 def load_results(root: str | Path) -> tuple[ResultRow, ...]:
-    """Every job of the results folder `root` (results/<suite>/), sorted by (scene, variant, seed)."""
+    """Every job of the results folder `root` (results/<suite>/), sorted by (scene, variant, seed).
+
+    Hidden folders (a job's `.NAME.*.partial` staging folder, copies of one) are skipped.
+    """
     root = Path(root)
     if not root.is_dir():
         raise InputError(root, "results folder", "an existing folder written by `simbench run`")
     rows = []
     for path in root.glob(f"*/seed-*/*/{JOB_FILE}"):
+        if any(part.startswith(".") for part in path.relative_to(root).parts):
+            continue  # staging (.partial) and other hidden folders are never results
         rec = read_job(path.parent)
         if rec is None:
             raise InputError(path, "file", "a job.json written by `simbench run` (it is unreadable)")

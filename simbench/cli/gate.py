@@ -1,4 +1,5 @@
-"""`simbench gate RESULTS_DIR --gates gates.toml`: fail (exit 1) when a metric is past its threshold."""
+"""`simbench gate RESULTS_DIR --gates gates.toml`: exit 1 when a gated metric is past its threshold,
+undefined (null / NaN), from a failed job, or from fewer seeds than the suite (suite.json) declares."""
 
 from __future__ import annotations
 
@@ -17,10 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simbench.gate import check_gates, format_check, load_gates
-    from simbench.runner import load_results
+    from simbench.runner import load_results, read_suite_record
 
     rules = load_gates(args.gates)
-    checks = check_gates(rules, load_results(args.results_dir))
+    rows = load_results(args.results_dir)
+    checks = check_gates(rules, rows, read_suite_record(args.results_dir))
     failing = [c for c in checks if not c.passed]
     for c in checks:
         if args.all or not c.passed:
