@@ -2,8 +2,13 @@
 
 The evaluator reads predictions from disk only (it never imports the tracker). Before scoring it
 checks that track.npz belongs to the sequence: same frame count and joints as meta.json, the array
-shapes of the track.npz contract, a complete (not truncated) archive. Any mismatch is an
-InputError naming the file and field; nothing is written then.
+shapes and float dtypes of the track.npz contract, a complete (not truncated) archive; and that
+gt.npz holds finite numbers. Any mismatch is an InputError naming the file and field; nothing is
+written then.
+
+A frame whose best-mode joints (joints_cam) are not all finite is a frame with no prediction; how
+it is scored is the missing-prediction rule of simbench.metrics, and their count is the metric
+`missing_frames`.
 """
 
 from __future__ import annotations
@@ -44,7 +49,11 @@ METRICS: Mapping[str, str] = {
     "frame_time_median_s": "median tracker time per frame (s)",
     "cost_evals_mean": "mean cost-function evaluations per frame",
     "modes_mean": "mean number of live modes per frame",
+    "missing_frames": "frames with no prediction (joints_cam not all finite): counted as lost, "
+                      "left out of the error means (simbench.metrics)",
 }
+# track.npz arrays that must hold floats (NaN marks what is missing or padded); cost_evals may be integer.
+_FLOAT_ARRAYS = ("joints_cam", "modes_x", "modes_cov", "modes_w", "modes_joints_cam", "cost", "frame_time_s")
 
 
 @dataclass(frozen=True)
@@ -170,10 +179,16 @@ def _load_npz(path: Path, what: str) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise InputError(path, "file", f"must exist ({what})")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise InputError(path, "file", f"an NPZ archive of named arrays ({what}), got a single .npy array")
+        with z:
             return {k: z[k] for k in z.files}
     except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError) as exc:
-        raise InputError(path, "file", f"a complete NPZ archive ({what}); it is truncated or corrupt: {exc}") from None
+        if isinstance(exc, InputError):
+            raise
+        msg = " ".join(str(exc).split())
+        raise InputError(path, "file", f"a complete NPZ archive ({what}); it is truncated or corrupt: {msg}") from None
 
 
 def _check_shape(path: Path, arrays: dict, key: str, shape: tuple) -> np.ndarray:
@@ -210,6 +225,12 @@ def _validate_track(path: Path, tr: dict, meta: _Meta) -> dict[str, np.ndarray]:
     T, J = meta.num_frames, len(meta.joint_names)
     if "joint_names" in tr and tuple(str(n) for n in tr["joint_names"]) != meta.joint_names:
         raise InputError(path, "joint_names", f"the {J} joints of meta.json ({meta.body_model}) in their order")
+    for key in _FLOAT_ARRAYS:
+        if key in tr and tr[key].dtype.kind != "f":
+            raise InputError(path, key, f"a float array (metres / weights / seconds; NaN where missing), "
+                                        f"got dtype {tr[key].dtype}")
+    if "cost_evals" in tr and tr["cost_evals"].dtype.kind not in "iuf":
+        raise InputError(path, "cost_evals", f"an integer or float array, got dtype {tr['cost_evals'].dtype}")
     jc = _check_shape(path, tr, "joints_cam", (None, None, 3))
     if jc.shape[1] != J:
         raise InputError(path, "joints_cam", f"{J} joints as in meta.json ({meta.body_model}), got {jc.shape[1]}")
@@ -241,6 +262,8 @@ def evaluate(seq_dir: str | Path, track_path: str | Path, config: EvalConfig = E
     tr = _validate_track(track_path, _load_npz(track_path, "written by `simbench track`"), meta)
     gt = _ground_truth(seq_dir, meta)
     pred, gcam = tr["joints_cam"].astype(float), gt.joints_cam
+    missing = M.missing_frames(pred)
+    pred[missing] = np.nan  # a frame with any non-finite joint has no prediction at all
     root = M.root_joint_index(meta.joint_names)
 
     errors = {
@@ -253,7 +276,7 @@ def evaluate(seq_dir: str | Path, track_path: str | Path, config: EvalConfig = E
     covered = M.hypothesis_coverage(tr["modes_joints_cam"], tr["modes_w"], gcam, meta.limbs,
                                     config.min_dz_frac, config.w_min)
     surv = M.survival(errors["mpjpe_root_mm"].per_frame, config.lost_threshold_mm)
-    root_err = errors["mpjpe_root_mm"].per_joint_frame
+    root_err = M.lost_as_inf(errors["mpjpe_root_mm"].per_joint_frame, missing)
     scored = flips.state >= 0
     recover = [e.frames_to_recover for e in flips.episodes if e.frames_to_recover is not None]
     live = np.isfinite(tr["modes_w"]).sum(axis=1)
@@ -272,6 +295,7 @@ def evaluate(seq_dir: str | Path, track_path: str | Path, config: EvalConfig = E
         "frame_time_median_s": _scalar(np.nanmedian(tr["frame_time_s"])),
         "cost_evals_mean": _scalar(np.nanmean(tr["cost_evals"])),
         "modes_mean": _scalar(live.mean()),
+        "missing_frames": int(missing.sum()),
     }
     metrics = {k: values[k] for k in METRICS}
     return EvalResult(meta.scene, meta.seed, str(tr["variant"]), meta.body_model, meta.joint_names,

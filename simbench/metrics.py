@@ -2,8 +2,15 @@
 
 Inputs are camera-frame joints in metres, shape (T, J, 3) (OpenCV frame: z forward, the depth),
 and boolean masks (T, J) of the joints that count. Outputs are in millimetres or pixels, with the
-unit in the name. A joint whose prediction is not finite is missing: it is masked out of the
-error means and counted as lost where a metric needs a verdict.
+unit in the name.
+
+The missing-prediction rule (the one rule; simbench.evaluation applies it and reports the count as
+`missing_frames`): a joint whose prediction is not finite is missing, and the evaluator treats a
+frame with any missing joint as a frame with no prediction at all (`missing_frames`). Missing
+joints are left out of the error means (MPJPE, PA-MPJPE, reprojection: no error can be computed,
+so those means are over the predicted frames, and `missing_frames` says how many were not) and
+count as lost wherever a metric gives a verdict: not tracked (`survival`), outside every PCK
+threshold (`pck`, through `lost_as_inf`), and no depth sign scored.
 
 Depth flips follow the paper's forwards/backwards ambiguity: for a limb (parent, child) the sign of
 z_child - z_parent says whether the child is nearer or farther than the parent. That sign only
@@ -147,10 +154,21 @@ def pa_mpjpe_mm(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None
     return mpjpe_mm(aligned, gt, mask)
 
 
+def missing_frames(pred: np.ndarray) -> np.ndarray:
+    """(T,) bool: frames of pred (T, J, 3) with some joint not finite (no prediction)."""
+    return ~np.all(np.isfinite(np.asarray(pred, float)), axis=(1, 2))
+
+
+def lost_as_inf(errors_mm: np.ndarray, missing: np.ndarray) -> np.ndarray:
+    """errors_mm (T, J) with the joints of the `missing` (T,) frames set to +inf: lost for `pck`."""
+    return np.where(np.asarray(missing, bool)[:, None], np.inf, errors_mm)
+
+
 def pck(errors_mm: np.ndarray, threshold_mm: float = PCK_THRESHOLD_MM) -> float:
-    """Fraction of counted joints with error <= threshold. errors_mm: any shape, NaN = not counted."""
+    """Fraction of counted joints with error <= threshold. errors_mm: any shape, NaN = not counted,
+    +inf = counted and beyond every threshold (a lost joint)."""
     e = np.asarray(errors_mm, float)
-    e = e[np.isfinite(e)]
+    e = e[~np.isnan(e)]
     return float(np.mean(e <= threshold_mm)) if e.size else float("nan")
 
 

@@ -95,13 +95,20 @@ def subject_ground_truth(props: Proportions, body_names: tuple[str, ...]) -> dic
 def load_ground_truth(seq_dir: str | Path) -> GroundTruth:
     """Read and check gt.npz of the sequence folder `seq_dir` (InputError on any problem)."""
     path = Path(seq_dir) / GT_FILE
+    if not path.is_file():
+        raise InputError(path, "file", "must exist (written by `simbench generate`)")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise InputError(path, "file", "an NPZ archive of named arrays (written by `simbench generate`), "
+                                           "got a single .npy array")
+        with z:
             data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise InputError(path, "file", "must exist (written by `simbench generate`)") from None
-    except (ValueError, OSError, zipfile.BadZipFile) as exc:
-        raise InputError(path, "file", f"a readable NPZ without pickled objects ({exc})") from None
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        if isinstance(exc, InputError):
+            raise
+        msg = " ".join(str(exc).split())
+        raise InputError(path, "file", f"a readable NPZ without pickled objects ({msg})") from None
     version = data.get("schema_version")
     if version is None or version.shape != () or int(version) != GT_SCHEMA_VERSION:
         raise InputError(path, "schema_version", f"{GT_SCHEMA_VERSION}, got {version!r}")
@@ -121,6 +128,14 @@ def load_ground_truth(seq_dir: str | Path) -> GroundTruth:
             raise InputError(path, k, f"shape {shape}, got {data[k].shape}")
     if data["visible"].dtype != bool:
         raise InputError(path, "visible", f"a bool array, got {data['visible'].dtype}")
+    for k in ("qpos", "joints_world", "joints_cam", "joints_2d", "stature", "length_scales", "flesh_scales"):
+        a = data[k]
+        if a.dtype.kind not in ("f" if k.startswith("joints") else "fiu"):
+            raise InputError(path, k, f"a float array (metres, radians, pixels), got dtype {a.dtype}")
+        bad = ~np.isfinite(a)
+        if bad.any():
+            where = f" at frame {int(np.argwhere(bad)[0][0])}" if a.ndim >= 2 else ""
+            raise InputError(path, k, f"finite numbers; it holds NaN or infinity{where}")
     return GroundTruth(
         qpos=data["qpos"].astype(float), joints_world=data["joints_world"].astype(float),
         joints_cam=data["joints_cam"].astype(float), joints_2d=data["joints_2d"].astype(float),

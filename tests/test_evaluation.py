@@ -180,3 +180,103 @@ def test_flip_trial_limb_recovery():
     assert limb_recovery(np.array([-1, -1]), limb, inj).outcome is FlipOutcome.NOT_SCORED
     for start in (FlipStart.IMPOSSIBLE, FlipStart.IN_IMAGE_PLANE):
         assert limb_recovery(np.array([1, 0]), limb, start).outcome is FlipOutcome.NO_TRIAL
+
+
+def test_frames_without_prediction_are_counted_lost_and_reported(tmp_path):
+    seq = make_sequence(tmp_path / "seq", T=12)
+    gt = np.load(seq / "gt.npz")["joints_cam"]
+    pred = gt.copy()
+    pred[3] = np.nan          # no prediction at all
+    pred[7, 2] = np.inf       # one joint missing: the frame has no (complete) prediction
+    pred[9, 0, 1] = np.nan
+    r = evaluate(seq, make_track(tmp_path / "track.npz", pred))
+    m = r.metrics
+    assert m["missing_frames"] == 3
+    assert m["tracked_frac"] == pytest.approx(9 / 12) and m["first_lost_frame"] == 3
+    assert m["pck3d_150"] == pytest.approx(9 / 12)        # lost joints are outside every threshold
+    assert 9 / 12 - 1 / 31 <= m["pck3d_auc"] <= 9 / 12    # (exact frames pass every threshold but 0 mm)
+    assert m["mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)  # the mean is over the predicted frames
+    doc = r.to_json()
+    assert [doc["per_frame"]["mpjpe_mm"][t] for t in (3, 7, 9)] == [None] * 3
+    assert not any(doc["per_frame"]["tracked"][t] for t in (3, 7, 9))
+    # A complete track reports none missing.
+    assert evaluate(seq, make_track(tmp_path / "full.npz", gt)).metrics["missing_frames"] == 0
+
+
+def _rewrite(path: Path, **changes) -> None:
+    arrays = dict(np.load(path))
+    arrays.update(changes)
+    write_npz(path, **arrays)
+
+
+@pytest.mark.parametrize("case, field", [
+    ("int_joints", "joints_cam"), ("str_joints", "joints_cam"), ("int_modes", "modes_joints_cam"),
+    ("str_weights", "modes_w"), ("joints_2d_shape", "joints_cam"), ("npy", "file"),
+])
+def test_non_float_or_misshaped_tracks_exit_2_naming_the_field(tmp_path, capsys, case, field):
+    import simbench.cli as cli
+    seq = make_sequence(tmp_path / "seq", T=6)
+    gt = np.load(seq / "gt.npz")["joints_cam"]
+    path = make_track(tmp_path / "track.npz", gt)
+    if case == "int_joints":
+        _rewrite(path, joints_cam=np.rint(gt * 1000).astype(np.int64))
+    elif case == "str_joints":
+        _rewrite(path, joints_cam=gt.astype(str))
+    elif case == "int_modes":
+        _rewrite(path, modes_joints_cam=np.rint(gt[:, None]).astype(np.int32))
+    elif case == "str_weights":
+        _rewrite(path, modes_w=np.full((6, 1), "1.0"))
+    elif case == "joints_2d_shape":
+        _rewrite(path, joints_cam=gt[..., :2].copy())
+    elif case == "npy":
+        path = tmp_path / "track.npy"
+        np.save(path, gt)
+    assert cli.main(["eval", str(seq), str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(path) in err[0] and f": {field}: " in err[0]
+    assert not (tmp_path / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("case, field", [
+    ("nan_frame", "joints_cam"), ("inf_2d", "joints_2d"), ("str_joints", "joints_cam"), ("npy", "file"),
+])
+def test_bad_ground_truth_exits_2_naming_the_field(tmp_path, capsys, case, field):
+    import simbench.cli as cli
+    seq = make_sequence(tmp_path / "seq", T=6)
+    gt_path = seq / "gt.npz"
+    gt = dict(np.load(gt_path))
+    track = make_track(tmp_path / "track.npz", gt["joints_cam"])
+    if case == "nan_frame":
+        gt["joints_cam"][4] = np.nan
+    elif case == "inf_2d":
+        gt["joints_2d"][2, 1, 0] = np.inf
+    elif case == "str_joints":
+        gt["joints_cam"] = gt["joints_cam"].astype(str)
+    if case == "npy":
+        with open(gt_path, "wb") as f:
+            np.save(f, gt["joints_cam"])
+    else:
+        write_npz(gt_path, **gt)
+    assert cli.main(["eval", str(seq), str(track)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(gt_path) in err[0] and f": {field}: " in err[0]
+    if case == "nan_frame":
+        assert "frame 4" in err[0]
+    assert not (tmp_path / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("case", ["folder", "parent_file"])
+def test_eval_output_path_is_checked_before_scoring(tmp_path, capsys, case):
+    import simbench.cli as cli
+    seq = make_sequence(tmp_path / "seq", T=6)
+    track = make_track(tmp_path / "track.npz", np.load(seq / "gt.npz")["joints_cam"])
+    if case == "folder":
+        out = tmp_path / "out"
+        out.mkdir()
+    else:
+        (tmp_path / "afile").write_text("x")
+        out = tmp_path / "afile" / "metrics.json"
+    assert cli.main(["eval", str(seq), str(track), "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--json" in err[0] and str(out) in err[0]
+    assert (tmp_path / "afile").read_text() == "x" if case == "parent_file" else not any(out.iterdir())

@@ -10,11 +10,26 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from pathlib import Path
 
 from tracker.errors import InputError
 
 # Subcommand modules, in the order `simbench --help` lists them.
 COMMANDS = ("list_scenes", "generate", "preview", "eval", "run", "report", "gate", "minima", "track", "variants", "bench", "claims")
+
+
+def check_output_file(path: str | Path, flag: str) -> Path:
+    """An output file path a command may write: not an existing folder, and every existing
+    ancestor a folder (missing ones are created). InputError naming `flag` otherwise."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(flag, str(path), "a file path, not an existing folder")
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(flag, str(path), f"a path whose parent is a folder; {parent} is a file")
+            break
+    return path
 
 
 def build_parser() -> argparse.ArgumentParser:

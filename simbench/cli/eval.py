@@ -1,4 +1,9 @@
-"""`simbench eval SEQ_DIR TRACK`: score one track.npz against its sequence, write metrics.json."""
+"""`simbench eval SEQ_DIR TRACK`: score one track.npz against its sequence, write metrics.json.
+
+Bad input (a track that is not a float NPZ of the contract's shapes, a gt.npz with non-finite
+values, an --json path that cannot be a file) is one line on stderr and exit 2, nothing written.
+Frames with no prediction are counted (missing_frames) and scored as lost (simbench.metrics).
+"""
 
 from __future__ import annotations
 
@@ -18,10 +23,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from simbench.cli import check_output_file
     from simbench.evaluation import METRICS_FILE, evaluate, write_metrics
 
+    out = check_output_file(args.out or Path(args.track).with_name(METRICS_FILE), "--json")
     result = evaluate(args.seq_dir, args.track)
-    out = write_metrics(result, args.out or Path(args.track).with_name(METRICS_FILE))
+    out = write_metrics(result, out)
     for name, value in result.metrics.items():
         shown = "-" if value is None else (f"{value:.4g}" if isinstance(value, float) else str(value))
         print(f"{name:28s} {shown}")
