@@ -7,20 +7,41 @@ through a staging folder, so a job folder is either complete or absent. job.json
 rest. Sequences are generated once per (scene, seed) into a cache folder shared by every variant
 (and every suite), and a sequence's track jobs start as soon as it is ready.
 
-A job that raises is recorded as failed with its error and the other jobs complete. With Ray the
-results folder and the sequence cache must be on a filesystem every node sees.
+A job that raises is recorded as failed with its error and the other jobs complete. A worker
+process that dies (killed, out of memory) fails only the job it was running: that job is retried
+once in a fresh worker, then recorded failed. A complete job folder is never overwritten. Workers
+exit when the run's process dies (Linux: PR_SET_PDEATHSIG, elsewhere a parent-pid watch).
+
+A run holds an exclusive lock on results/<suite>/ (the `.lock` file, flock: released by the kernel
+when the holder dies, so a stale lock of a dead pid is simply taken over); a second run on it is an
+InputError naming the holder's pid. Holding the lock, a run removes the hidden staging leftovers
+(`.*.partial`, `.*.old`, `.*.tmp`) a killed run left in its job folders; every reader of results
+ignores hidden folders.
+
+A cached sequence carries cache.json: the scene, the seed, the sha256 of the resolved scene spec and
+the generator (simbench) version. A sequence whose cache.json or meta.json does not match what the
+job asks for is moved aside and regenerated, never reused.
+
+With Ray the results folder and the sequence cache must be on a filesystem every node sees.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
+import collections
+import contextlib
+import dataclasses
 import datetime as dt
 import enum
+import hashlib
 import json
 import multiprocessing
+import multiprocessing.connection
 import os
+import shutil
+import signal
 import socket
 import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -35,6 +56,10 @@ from tracker.errors import InputError
 
 SCHEMA_VERSION = 1
 JOB_FILE, TRACK_FILE, SUITE_FILE = "job.json", "track.npz", "suite.json"
+LOCK_FILE, CACHE_FILE = ".lock", "cache.json"
+CACHE_SCHEMA_VERSION = 1
+# A worker death is retried this many times in a fresh worker before the job is recorded failed.
+WORKER_RETRIES = 1
 EXECUTORS = ("local", "ray")
 
 
@@ -66,16 +91,25 @@ def real_track(seq_dir: Path, variant: str, out_path: Path, seed: int, overrides
     track_to_file(seq_dir, variant, out_path, seed=seed, overrides=dict(overrides) or None, progress=False)
 
 
+def real_scene_hash(scene: str) -> str:
+    """sha256 of built-in `scene`'s resolved spec (its TOML with every default filled in)."""
+    from simbench.scenes import load_scene
+    spec = dataclasses.asdict(load_scene(scene))
+    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=repr).encode()).hexdigest()
+
+
 @dataclass(frozen=True)
 class JobFns:
-    """The two steps a job runs; module-level functions so that they pickle to workers.
+    """The steps a job runs; module-level functions so that they pickle to workers.
 
     generate(scene, out_dir, seed) writes a complete sequence folder at out_dir or nothing;
-    track(seq_dir, variant, out_path, seed, overrides) writes track.npz at out_path.
+    track(seq_dir, variant, out_path, seed, overrides) writes track.npz at out_path;
+    scene_hash(scene) names the scene spec's content (the sequence cache's key, with the seed).
     """
 
     generate: Callable[[str, Path, int], None] = real_generate
     track: Callable[[Path, str, Path, int, Mapping], None] = real_track
+    scene_hash: Callable[[str], str] = real_scene_hash
 
 
 @dataclass(frozen=True)
@@ -111,6 +145,7 @@ class _Task:
     eval: EvalConfig
     fns: JobFns
     generate_s: float | None = None
+    attempt: int = 1
 
 
 @dataclass(frozen=True)
@@ -202,12 +237,18 @@ def _record(task: _Task, status: JobStatus, started: str, timings: dict, error: 
         "pid": os.getpid(),
         "sequence_dir": str(task.seq_dir.resolve()),
         "overrides": task.overrides,
+        "attempt": task.attempt,
         "simbench_version": package_version("simbench"),
     }
 
 
 def write_failure(task: _Task, error: BaseException, started: str | None = None, tb: str | None = None) -> dict:
-    """Replace the job folder with one holding only a failed job.json; returns the record."""
+    """Replace the job folder with one holding only a failed job.json; returns the record.
+
+    A complete (finished) job folder is never replaced: its own record is returned instead.
+    """
+    if is_finished(task.job_dir):
+        return read_job(task.job_dir)
     rec = _record(task, JobStatus.FAILED, started or _now(), {}, error, tb)
     with staging_dir(task.job_dir, force=True) as tmp:
         write_json(tmp / JOB_FILE, rec)
@@ -217,6 +258,8 @@ def write_failure(task: _Task, error: BaseException, started: str | None = None,
 def run_job(task: _Task) -> dict:
     """Worker body: track, score, write the job folder atomically. Never raises on a job error."""
     started, t0 = _now(), time.perf_counter()
+    if is_finished(task.job_dir):  # finished meanwhile: a complete job folder is never overwritten
+        return read_job(task.job_dir)
     try:
         with staging_dir(task.job_dir, force=True) as tmp:
             task.fns.track(task.seq_dir, task.job.variant, tmp / TRACK_FILE, task.job.seed, task.overrides)
@@ -232,39 +275,189 @@ def run_job(task: _Task) -> dict:
         return write_failure(task, exc, started, traceback.format_exc())
 
 
-def run_generate(fns: JobFns, scene: str, seq_dir: Path, seed: int) -> float:
-    """Worker body: generate one sequence; returns the seconds it took."""
+def cache_record(fns: JobFns, scene: str, seed: int) -> dict:
+    """What a cached sequence of (scene, seed) must carry in cache.json to be reused."""
+    return {"schema_version": CACHE_SCHEMA_VERSION, "scene": scene, "seed": seed,
+            "scene_spec_sha256": fns.scene_hash(scene), "generator_version": package_version("simbench")}
+
+
+def cache_matches(seq_dir: Path, record: Mapping) -> bool:
+    """The sequence at `seq_dir` is complete, its cache.json is `record` and its meta.json names
+    the same scene and seed (a folder copied under another seed's name does not match)."""
+    if not _sequence_ready(seq_dir):
+        return False
+    try:
+        cached = json.loads((seq_dir / CACHE_FILE).read_text(encoding="utf-8"))
+        meta = json.loads((seq_dir / "meta.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (cached == dict(record) and isinstance(meta, dict)
+            and meta.get("scene") == record["scene"] and meta.get("seed") == record["seed"])
+
+
+def _discard(path: Path) -> None:
+    """Remove a folder: first renamed to a hidden name (readers skip it), then deleted."""
+    if not path.exists():
+        return
+    aside = path.with_name(f".{path.name}.{os.getpid()}.stale")
+    os.replace(path, aside)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def run_generate(fns: JobFns, scene: str, seq_dir: Path, seed: int, record: Mapping | None = None) -> float:
+    """Worker body: generate one sequence (and its cache.json record); returns the seconds it took."""
     t0 = time.perf_counter()
     fns.generate(scene, seq_dir, seed)
     if not _sequence_ready(seq_dir):
         raise RuntimeError(f"generation of {scene} seed {seed} left no complete sequence at {seq_dir}")
+    if record is not None:
+        write_json(seq_dir / CACHE_FILE, dict(record))
     return round(time.perf_counter() - t0, 3)
 
 
+class WorkerDied(RuntimeError):
+    """The worker process running a task died before returning (killed, crashed)."""
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this worker exit when the process that started it dies."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(70)
+            time.sleep(0.5)
+
+    if os.getppid() != parent_pid:  # the parent died before the death signal was armed
+        os._exit(70)
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
+def _worker_main(conn, parent_pid: int) -> None:
+    """A local pool worker: run (task id, fn, args) messages until None or the pipe closes."""
+    _die_with_parent(parent_pid)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        tid, fn, args = msg
+        try:
+            reply = (tid, True, fn(*args))
+        except BaseException as exc:  # noqa: BLE001 - reported to the parent, which decides
+            reply = (tid, False, exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # an unpicklable result or exception
+            conn.send((tid, False, RuntimeError(f"{type(exc).__name__}: {exc} (sending {type(reply[2]).__name__})")))
+
+
+@dataclass
+class _Worker:
+    proc: Any
+    conn: Any
+    task: int | None = None
+
+
 class _LocalPool:
-    """concurrent.futures process pool (spawned workers: no inherited GL or thread state)."""
+    """Spawned worker processes (no inherited GL or thread state), one task at a time each.
+
+    Unlike a concurrent.futures pool, a worker's death fails only the task it was running
+    (reported as WorkerDied); the next task starts in a fresh worker.
+    """
 
     def __init__(self, workers: int | None):
-        self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
-        self._pending: set[cf.Future] = set()
+        self._n = workers or os.cpu_count() or 1
+        self._ctx = multiprocessing.get_context("spawn")
+        self._workers: list[_Worker] = []
+        self._queue: collections.deque = collections.deque()
+        self._ids = 0
 
-    def submit(self, fn, *args) -> cf.Future:
-        fut = self._pool.submit(fn, *args)
-        self._pending.add(fut)
-        return fut
+    def _start(self) -> _Worker:
+        parent, child = self._ctx.Pipe()
+        proc = self._ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
+                                 name=f"simbench-worker-{len(self._workers)}")
+        proc.start()
+        child.close()
+        w = _Worker(proc, parent)
+        self._workers.append(w)
+        return w
 
-    def next_done(self) -> tuple[cf.Future, Any, BaseException | None]:
-        done, _ = cf.wait(self._pending, return_when=cf.FIRST_COMPLETED)
-        fut = next(iter(done))
-        self._pending.discard(fut)
-        exc = fut.exception()
-        return fut, None if exc else fut.result(), exc
+    def _dispatch(self) -> None:
+        while self._queue:
+            idle = next((w for w in self._workers if w.task is None), None)
+            if idle is None:
+                if len(self._workers) >= self._n:
+                    return
+                idle = self._start()
+            tid, fn, args = self._queue.popleft()
+            idle.task = tid
+            try:
+                idle.conn.send((tid, fn, args))
+            except (OSError, EOFError):  # it died while idle: next_done reports it against this task
+                pass
+
+    def submit(self, fn, *args) -> int:
+        self._ids += 1
+        self._queue.append((self._ids, fn, args))
+        self._dispatch()
+        return self._ids
+
+    def _retire(self, w: _Worker) -> None:
+        self._workers.remove(w)
+        with contextlib.suppress(Exception):
+            w.conn.close()
+        w.proc.join(timeout=5)
+
+    def next_done(self) -> tuple[int, Any, BaseException | None]:
+        while True:
+            busy = [w for w in self._workers if w.task is not None]
+            ready = multiprocessing.connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy])
+            for w in busy:
+                if w.conn not in ready and w.proc.sentinel not in ready:
+                    continue
+                tid, closed = w.task, False
+                try:
+                    if w.conn.poll():
+                        got, ok, value = w.conn.recv()
+                        w.task = None
+                        self._dispatch()
+                        return got, (value if ok else None), (None if ok else value)
+                except (EOFError, OSError):
+                    closed = True
+                if not closed and w.proc.sentinel not in ready:
+                    continue
+                # The worker is gone without an answer: only its own task fails.
+                self._retire(w)
+                code = w.proc.exitcode
+                how = f"signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+                self._dispatch()
+                return tid, None, WorkerDied(f"worker process {w.proc.pid} died ({how}) while running the job")
 
     def pending(self) -> bool:
-        return bool(self._pending)
+        return bool(self._queue) or any(w.task is not None for w in self._workers)
 
     def close(self, cancel: bool) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=cancel)
+        self._queue.clear()
+        for w in self._workers:
+            if w.task is None:
+                with contextlib.suppress(Exception):
+                    w.conn.send(None)
+            elif cancel:
+                w.proc.kill()
+        for w in list(self._workers):
+            w.proc.join(timeout=None if not cancel else 10)
+            if w.proc.is_alive():
+                w.proc.kill()
+                w.proc.join()
+            self._retire(w)
 
 
 class _RayPool:
@@ -309,6 +502,55 @@ class _RayPool:
             self._ray.shutdown()
 
 
+def _holder(path: Path) -> str:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        return f"pid {doc['pid']} on {doc['host']} (since {doc['started_at']})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "a process whose pid it does not record"
+
+
+@contextlib.contextmanager
+def results_lock(root: Path):
+    """Hold the exclusive lock of results folder `root` for the block (InputError if another holds it).
+
+    flock on root/.lock: the kernel drops it when the holder dies, so a lock file naming a dead pid
+    is taken over. The file is never deleted (deleting it would let two runs hold two inodes).
+    """
+    import fcntl
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(root, "lock", f"held by `simbench run` {_holder(path)}: one run at a time "
+                                           "on a results folder; wait for it to finish") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                 "started_at": _now()}).encode())
+        yield path
+    finally:
+        os.close(fd)
+
+
+def sweep_staging(root: Path) -> list[Path]:
+    """Remove the hidden staging leftovers of killed runs in results folder `root` (call it holding
+    the lock): .*.partial / .*.old / .*.stale folders and .*.tmp files; returns what was removed."""
+    removed = []
+    for level in ("", "*/", "*/seed-*/"):
+        for pattern in (".*.partial", ".*.old", ".*.stale", ".*.tmp"):
+            for path in root.glob(level + pattern):
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    with contextlib.suppress(FileNotFoundError):
+                        path.unlink()
+                removed.append(path)
+    return removed
+
+
 def run_suite(suite: SuiteSpec, results: str | Path, *, sequences: str | Path = "runs/sequences",
               executor: str = "local", workers: int | None = None, address: str | None = None,
               fns: JobFns = JobFns(), on_result: Callable[[JobResult, int, int], None] | None = None
@@ -317,12 +559,19 @@ def run_suite(suite: SuiteSpec, results: str | Path, *, sequences: str | Path = 
 
     executor: 'local' (process pool of `workers`, default one per CPU) or 'ray' (`address` of a
     cluster to join, else a local instance with `workers` CPUs). on_result(result, n_finished,
-    n_jobs) is called as each job finishes (skipped jobs first).
+    n_jobs) is called as each job finishes (skipped jobs first). InputError (nothing run) if
+    another run holds the results folder's lock.
     """
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     root = Path(results) / suite.name
-    sequences = Path(sequences)
+    with results_lock(root):
+        sweep_staging(root)
+        return _run_locked(suite, root, Path(sequences), executor, workers, address, fns, on_result)
+
+
+def _run_locked(suite: SuiteSpec, root: Path, sequences: Path, executor: str, workers: int | None,
+                address: str | None, fns: JobFns, on_result) -> RunSummary:
     jobs = suite.jobs()
     out: dict[Job, JobResult] = {}
     write_suite_record(suite, root)
@@ -335,6 +584,11 @@ def run_suite(suite: SuiteSpec, results: str | Path, *, sequences: str | Path = 
     def task(job: Job, generate_s: float | None = None) -> _Task:
         return _Task(suite.name, job, root / job.key, sequence_dir(sequences, job.scene, job.seed),
                      dict(suite.overrides.get(job.variant, {})), suite.eval, fns, generate_s)
+
+    def failed(t: _Task, exc: BaseException) -> None:
+        rec = write_failure(t, exc)
+        ok = rec.get("status") == JobStatus.OK.value  # finished meanwhile: never overwritten
+        report(JobResult(t.job, Outcome.DONE if ok else Outcome.FAILED, rec))
 
     todo: dict[tuple[str, int], list[Job]] = {}
     for job in jobs:
@@ -349,25 +603,37 @@ def run_suite(suite: SuiteSpec, results: str | Path, *, sequences: str | Path = 
     try:
         for (scene, seed), pair_jobs in todo.items():
             seq = sequence_dir(sequences, scene, seed)
-            if _sequence_ready(seq):
+            record = cache_record(fns, scene, seed)
+            if cache_matches(seq, record):
                 for job in pair_jobs:
-                    handles[pool.submit(run_job, task(job))] = ("track", job)
+                    handles[pool.submit(run_job, task(job))] = ("track", task(job))
             else:
-                handles[pool.submit(run_generate, fns, scene, seq, seed)] = ("generate", (scene, seed))
+                _discard(seq)  # absent, incomplete or made from another spec / seed / version
+                args = (fns, scene, seq, seed, record)
+                handles[pool.submit(run_generate, *args)] = ("generate", (args, 1))
         while pool.pending():
             handle, value, exc = pool.next_done()
             kind, what = handles.pop(handle)
             if kind == "generate":
-                for job in todo[what]:
+                args, attempt = what
+                if isinstance(exc, WorkerDied) and attempt <= WORKER_RETRIES:
+                    _discard(args[2])
+                    handles[pool.submit(run_generate, *args)] = ("generate", (args, attempt + 1))
+                    continue
+                for job in todo[(args[1], args[3])]:
                     if exc is None:
-                        handles[pool.submit(run_job, task(job, value))] = ("track", job)
+                        t = task(job, value)
+                        handles[pool.submit(run_job, t)] = ("track", t)
                     else:
-                        report(JobResult(job, Outcome.FAILED, write_failure(task(job), exc)))
+                        failed(task(job), exc)
             elif exc is None:
                 ok = value["status"] == JobStatus.OK.value
-                report(JobResult(what, Outcome.DONE if ok else Outcome.FAILED, value))
-            else:  # the worker itself died (or Ray lost it): record that against the job
-                report(JobResult(what, Outcome.FAILED, write_failure(task(what), exc)))
+                report(JobResult(what.job, Outcome.DONE if ok else Outcome.FAILED, value))
+            elif what.attempt <= WORKER_RETRIES:  # the worker died (or Ray lost it): once more, afresh
+                again = dataclasses.replace(what, attempt=what.attempt + 1)
+                handles[pool.submit(run_job, again)] = ("track", again)
+            else:
+                failed(what, exc)
         interrupted = False
     finally:
         pool.close(cancel=interrupted)

@@ -24,20 +24,41 @@ from simbench.suite import load_suite
 from test_evaluation import make_sequence, make_track
 from tracker.errors import InputError
 
-SCENES, VARIANTS = ("toy-arm", "toy-other"), ("good", "noisy", "boom")
+SCENES, VARIANTS = ("toy-arm", "toy-other"), ("good", "noisy", "boom", "die", "victim")
 CALLS_ENV, BARRIER_ENV = "SIMBENCH_TEST_CALLS", "SIMBENCH_TEST_BARRIER"
+PIDS_ENV = "SIMBENCH_TEST_PIDS"
+
+
+def _count(name: str) -> None:
+    calls = os.environ.get(CALLS_ENV)
+    if calls:
+        with open(Path(calls) / name, "a") as f:
+            f.write("x")
 
 
 def fake_generate(scene: str, out_dir: Path, seed: int) -> None:
+    _count(f"generate-{scene}-seed-{seed}")
     with staging_dir(out_dir) as tmp:
         make_sequence(tmp, T=8, seed=seed, scene=scene)
 
 
+def fake_scene_hash(scene: str) -> str:
+    return f"fake-spec-of-{scene}"
+
+
+def fake_scene_hash_v2(scene: str) -> str:
+    return f"fake-spec-of-{scene}-edited"
+
+
 def fake_track(seq_dir: Path, variant: str, out_path: Path, seed: int, overrides) -> None:
-    calls = os.environ.get(CALLS_ENV)
-    if calls:
-        with open(Path(calls) / f"{seq_dir.parent.name}-{seq_dir.name}-{variant}", "a") as f:
-            f.write("x")
+    _count(f"{seq_dir.parent.name}-{seq_dir.name}-{variant}")
+    pids = os.environ.get(PIDS_ENV)
+    if pids:  # tell the test which worker runs this job
+        (Path(pids) / f"{variant}-{seed}.{os.getpid()}").touch()
+    if variant == "die":  # the worker process dies, every time
+        os.kill(os.getpid(), signal.SIGKILL)
+    if variant == "victim" and pids and len(list(Path(pids).glob(f"victim-{seed}.*"))) == 1:
+        time.sleep(60)  # the first attempt waits to be killed by the test
     barrier = os.environ.get(BARRIER_ENV)
     if barrier and (variant, seed) != ("good", 0):
         while not Path(barrier).exists():  # holds every job but the first until the test releases it
@@ -49,7 +70,7 @@ def fake_track(seq_dir: Path, variant: str, out_path: Path, seed: int, overrides
     make_track(out_path, gt + (noise if variant == "noisy" else 0.0), variant=variant)
 
 
-FAKES = JobFns(generate=fake_generate, track=fake_track)
+FAKES = JobFns(generate=fake_generate, track=fake_track, scene_hash=fake_scene_hash)
 
 
 def write_suite(tmp_path: Path, variants=("good", "noisy"), seeds=(0, 1), scenes=("toy-arm",), extra="") -> Path:
@@ -107,6 +128,7 @@ def test_killed_suite_resumes_without_redoing_finished_jobs(tmp_path, monkeypatc
     # Every tracker ran once in all, but the one that may have been in flight when killed.
     n_calls = calls(tmp_path / "calls")
     assert n_calls.pop("toy-arm-seed-0-noisy") in (1, 2)
+    assert n_calls.pop("generate-toy-arm-seed-0") == 1 and n_calls.pop("generate-toy-arm-seed-1") == 1
     assert n_calls == {"toy-arm-seed-0-good": 1, "toy-arm-seed-1-good": 1, "toy-arm-seed-1-noisy": 1}
 
 
@@ -194,9 +216,9 @@ FAST_CSS = '[overrides.css]\nbudget = { evals_per_frame = 300 }\n'
 @pytest.fixture(scope="module")
 def ci_arm_sequences(tmp_path_factory):
     """The sequence cache holding the real ci-arm scene, seed 0 (generated once for this module)."""
-    from simbench.runner import real_generate, sequence_dir
+    from simbench.runner import cache_record, run_generate, sequence_dir
     seqs = tmp_path_factory.mktemp("ci-arm") / "seqs"
-    real_generate("ci-arm", sequence_dir(seqs, "ci-arm", 0), 0)
+    run_generate(JobFns(), "ci-arm", sequence_dir(seqs, "ci-arm", 0), 0, cache_record(JobFns(), "ci-arm", 0))
     return seqs
 
 
@@ -250,3 +272,183 @@ def test_flip_injection_trial_on_ci_arm(ci_arm_sequences, tmp_path):
     with pytest.raises(InputError):
         run_flip_trial(seq, "css", [("r_elbow", "neck")], tmp_path / "bad", seed=0)
     assert not (tmp_path / "bad").exists()
+
+
+# --- faults: dead workers, a second runner, stale staging, a wrong cached sequence ---------------
+
+def _job(root: Path, key: str) -> dict:
+    return json.loads((root / key / "job.json").read_text())
+
+
+def _tree_bytes(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != ".lock"}
+
+
+def test_a_worker_that_dies_fails_only_its_job_after_one_retry(tmp_path, monkeypatch):
+    (tmp_path / "calls").mkdir()
+    monkeypatch.setenv(CALLS_ENV, str(tmp_path / "calls"))
+    suite = load(write_suite(tmp_path, variants=("good", "die", "noisy"), seeds=(0, 1)))
+    t0 = time.monotonic()
+    summary = run_suite(suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=2, fns=FAKES)
+    assert time.monotonic() - t0 < 120
+    by_key = {r.job.key: r.outcome for r in summary.results}
+    assert by_key == {j.key: Outcome.FAILED if j.variant == "die" else Outcome.DONE for j in suite.jobs()}
+    root = tmp_path / "results" / "toy"
+    for seed in (0, 1):
+        rec = _job(root, f"toy-arm/seed-{seed}/die")
+        assert rec["status"] == "failed" and rec["attempt"] == 2
+        assert rec["error"].startswith("WorkerDied:") and "signal 9" in rec["error"]
+        assert _job(root, f"toy-arm/seed-{seed}/good")["attempt"] == 1
+    n = calls(tmp_path / "calls")
+    assert n["toy-arm-seed-0-die"] == n["toy-arm-seed-1-die"] == 2       # retried once, in a fresh worker
+    assert n["toy-arm-seed-0-good"] == n["toy-arm-seed-1-noisy"] == 1
+
+
+def test_a_worker_killed_from_outside_is_retried_and_finished_jobs_survive(tmp_path, monkeypatch):
+    """SIGKILL the worker running one job while the others run: only that job is redone."""
+    import threading
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    monkeypatch.setenv(PIDS_ENV, str(pids))
+    suite = load(write_suite(tmp_path, variants=("good", "victim", "noisy"), seeds=(0,)))
+    root = tmp_path / "results" / "toy"
+    box = {}
+    runner = threading.Thread(target=lambda: box.setdefault("summary", run_suite(
+        suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=2, fns=FAKES)))
+    runner.start()
+    deadline = time.monotonic() + 60
+    while not list(pids.glob("victim-0.*")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    (victim,) = pids.glob("victim-0.*")
+    while not (root / "toy-arm/seed-0/good/job.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    done_before = _tree_bytes(root / "toy-arm/seed-0/good")
+    os.kill(int(victim.suffix[1:]), signal.SIGKILL)
+    runner.join(timeout=60)
+    assert not runner.is_alive()
+    summary = box["summary"]
+    assert [r.outcome for r in summary.results] == [Outcome.DONE] * 3
+    assert _job(root, "toy-arm/seed-0/victim")["attempt"] == 2
+    assert len(list(pids.glob("victim-0.*"))) == 2           # two different worker processes
+    assert _tree_bytes(root / "toy-arm/seed-0/good") == done_before
+
+
+def test_a_failure_never_overwrites_a_finished_job(tmp_path):
+    from simbench.runner import _Task, sequence_dir, write_failure
+    suite = load(write_suite(tmp_path, variants=("good",), seeds=(0,)))
+    run_suite(suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=1, fns=FAKES)
+    job = suite.jobs()[0]
+    job_dir = tmp_path / "results" / "toy" / job.key
+    before = _tree_bytes(job_dir)
+    task = _Task("toy", job, job_dir, sequence_dir(tmp_path / "seqs", job.scene, job.seed), {}, EvalConfig(), FAKES)
+    rec = write_failure(task, RuntimeError("late news of a dead worker"))
+    assert rec["status"] == "ok" and _tree_bytes(job_dir) == before
+
+
+HOLD_LOCK = """
+import fcntl, json, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT, 0o666)
+fcntl.flock(fd, fcntl.LOCK_EX)
+os.write(fd, json.dumps({"pid": os.getpid(), "host": "here", "started_at": "now"}).encode())
+print("locked", flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_second_run_on_a_locked_results_folder_exits_2_naming_the_holder(tmp_path, capsys, monkeypatch):
+    suite_file = write_suite(tmp_path, variants=("good",), seeds=(0,))
+    root = tmp_path / "results" / "toy"
+    root.mkdir(parents=True)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(root / ".lock")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        monkeypatch.setattr("simbench.suite.load_suite", lambda p: load(Path(p)))  # the toy registry
+        assert cli.main(["run", str(suite_file), "--results", str(tmp_path / "results"),
+                         "--sequences", str(tmp_path / "seqs"), "--workers", "1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"pid {holder.pid}" in err[0] and str(root) in err[0]
+        assert sorted(p.name for p in root.iterdir()) == [".lock"]   # nothing else written
+        assert not (tmp_path / "seqs").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # The holder is dead: its lock (the file still names it) is taken over.
+    assert f'"pid": {holder.pid}' in (root / ".lock").read_text()
+    summary = run_suite(load(suite_file), tmp_path / "results", sequences=tmp_path / "seqs", workers=1, fns=FAKES)
+    assert [r.outcome for r in summary.results] == [Outcome.DONE]
+    assert json.loads((root / ".lock").read_text())["pid"] == os.getpid()
+
+
+def test_stale_staging_is_removed_and_a_killed_parent_takes_its_workers_along(tmp_path):
+    """SIGKILL only the run's process: its worker exits too; the next run sweeps the leftovers."""
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    suite_file = write_suite(tmp_path, variants=("victim",), seeds=(0,))
+    env = {**os.environ, PIDS_ENV: str(pids)}
+    script = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+              "from pathlib import Path\nfrom test_runner import FAKES, load\nfrom simbench.runner import run_suite\n"
+              f"run_suite(load(Path({str(suite_file)!r})), {str(tmp_path / 'results')!r}, "
+              f"sequences={str(tmp_path / 'seqs')!r}, workers=1, fns=FAKES)\n")
+    child = subprocess.Popen([sys.executable, "-c", script], env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(pids.glob("victim-0.*")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        (marker,) = pids.glob("victim-0.*")
+        worker = int(marker.suffix[1:])
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait()
+        deadline = time.monotonic() + 10
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(worker), "the worker outlived its parent"
+    finally:
+        with __import__("contextlib").suppress(ProcessLookupError):
+            os.killpg(child.pid, signal.SIGKILL)
+    seed_dir = tmp_path / "results" / "toy" / "toy-arm" / "seed-0"
+    leftovers = [p for p in seed_dir.iterdir() if p.name.startswith(".")]
+    assert leftovers and all(p.name.endswith(".partial") for p in leftovers)   # the killed job's staging
+    fake = seed_dir / ".good.copied.partial"
+    fake.mkdir()
+    (fake / "job.json").write_text("{}")
+    summary = run_suite(load(suite_file), tmp_path / "results", sequences=tmp_path / "seqs", workers=1, fns=FAKES)
+    assert [r.outcome for r in summary.results] == [Outcome.DONE]
+    assert sorted(p.name for p in seed_dir.iterdir()) == ["victim"]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by its dead parent's reaper) counts as gone
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split(") ")[-1][0] != "Z"
+
+
+@pytest.mark.parametrize("fault", ["wrong_seed", "spec_changed", "no_record"])
+def test_a_cached_sequence_that_does_not_match_is_regenerated(tmp_path, monkeypatch, fault):
+    (tmp_path / "calls").mkdir()
+    monkeypatch.setenv(CALLS_ENV, str(tmp_path / "calls"))
+    suite = load(write_suite(tmp_path, variants=("good",), seeds=(0, 1)))
+    seqs = tmp_path / "seqs"
+    run_suite(suite, tmp_path / "r1", sequences=seqs, workers=1, fns=FAKES)
+    fns = FAKES
+    if fault == "wrong_seed":   # seed 1's folder (with its cache record) copied over seed 0's
+        import shutil
+        shutil.rmtree(seqs / "toy-arm/seed-0")
+        shutil.copytree(seqs / "toy-arm/seed-1", seqs / "toy-arm/seed-0")
+    elif fault == "spec_changed":
+        fns = JobFns(generate=fake_generate, track=fake_track, scene_hash=fake_scene_hash_v2)
+    else:
+        (seqs / "toy-arm/seed-0/cache.json").unlink()
+    run_suite(suite, tmp_path / "r2", sequences=seqs, workers=1, fns=fns)
+    n = calls(tmp_path / "calls")
+    assert n["generate-toy-arm-seed-0"] == 2
+    assert n["generate-toy-arm-seed-1"] == (2 if fault == "spec_changed" else 1)
+    for seed in (0, 1):
+        doc = json.loads((tmp_path / f"r2/toy/toy-arm/seed-{seed}/good/metrics.json").read_text())
+        assert doc["seed"] == seed
+        assert json.loads((seqs / f"toy-arm/seed-{seed}/meta.json").read_text())["seed"] == seed
+    assert not [p for p in (seqs / "toy-arm").iterdir() if p.name.startswith(".")]

@@ -12,7 +12,8 @@ from tracker.errors import InputError
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run a benchmark suite (local process pool or Ray)",
                        description="Run every unfinished job of a suite into RESULTS/<suite>/. "
-                                   "Finished jobs are skipped; failed jobs are retried.")
+                                   "Finished jobs are skipped; failed jobs are retried. One run at a "
+                                   "time per results folder (a second exits 2 naming the holder's pid).")
     p.add_argument("suite", help="suite TOML file (e.g. suites/ci.toml)")
     p.add_argument("--results", default="results", help="results root (default: results)")
     p.add_argument("--sequences", default="runs/sequences",
