@@ -91,11 +91,34 @@ def real_track(seq_dir: Path, variant: str, out_path: Path, seed: int, overrides
     track_to_file(seq_dir, variant, out_path, seed=seed, overrides=dict(overrides) or None, progress=False)
 
 
+def _canonical(x):
+    """A JSON-able, order-stable image of a spec value (dataclasses, mappings, sequences, arrays)."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return {"__type__": type(x).__name__,
+                **{f.name: _canonical(getattr(x, f.name)) for f in dataclasses.fields(x)}}
+    if isinstance(x, Mapping):
+        return {str(k): _canonical(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(x, (set, frozenset)):
+        return sorted((_canonical(v) for v in x), key=repr)
+    if isinstance(x, (list, tuple)):
+        return [_canonical(v) for v in x]
+    if hasattr(x, "tolist"):  # numpy arrays and scalars
+        return _canonical(x.tolist())
+    if isinstance(x, enum.Enum):
+        return _canonical(x.value)
+    if x is None or isinstance(x, (bool, int, float, str)):
+        return x
+    return repr(x) if not isinstance(x, Path) else str(x)
+
+
 def real_scene_hash(scene: str) -> str:
-    """sha256 of built-in `scene`'s resolved spec (its TOML with every default filled in)."""
+    """sha256 of built-in `scene`'s resolved spec (its TOML with every default filled in; not
+    where the file lies, so a moved checkout keeps its cache)."""
     from simbench.scenes import load_scene
-    spec = dataclasses.asdict(load_scene(scene))
-    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=repr).encode()).hexdigest()
+    spec = _canonical(load_scene(scene))
+    spec.pop("source", None)
+    text = json.dumps(spec, sort_keys=True, allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 @dataclass(frozen=True)

@@ -452,3 +452,22 @@ def test_a_cached_sequence_that_does_not_match_is_regenerated(tmp_path, monkeypa
         assert doc["seed"] == seed
         assert json.loads((seqs / f"toy-arm/seed-{seed}/meta.json").read_text())["seed"] == seed
     assert not [p for p in (seqs / "toy-arm").iterdir() if p.name.startswith(".")]
+
+
+def test_real_scene_hash_is_stable_across_processes_and_follows_the_spec(tmp_path):
+    from simbench.runner import real_scene_hash
+    from simbench.scenes import scene_path
+    here = real_scene_hash("ci-arm")
+    there = subprocess.run([sys.executable, "-c", "from simbench.runner import real_scene_hash as h; "
+                            "print(h('ci-arm'))"], capture_output=True, text=True, check=True).stdout.strip()
+    assert here == there and here != real_scene_hash("ci-body")
+    text = scene_path("ci-arm").read_text()
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "c").mkdir()
+    same, spaced, edited = (tmp_path / d / "ci-arm.toml" for d in "abc")
+    same.write_text(text)
+    spaced.write_text(text + "\n")                       # a byte change that means nothing
+    assert "\nfps = 25\n" in text
+    edited.write_text(text.replace("\nfps = 25\n", "\nfps = 24\n", 1))
+    assert real_scene_hash(str(same)) == real_scene_hash(str(spaced)) != real_scene_hash(str(edited))
