@@ -195,3 +195,63 @@ def test_init_from_generated_sequence(tmp_path_factory, scene):
     x, x_std = res.model.param_vector(), model.param_vector()
     a = [i for i, n in enumerate(model.param_names) if n.endswith((".a1", ".a2"))]
     assert np.all(np.abs(x[a] / x_std[a] - 1) <= 0.25 + 1e-9)
+
+
+def _upright_clicks_320(noise_px: float, draws: int):
+    """ci-body's geometry (320x240, 45 deg, ~3 m): the standard body30 standing at rest, noisy clicks."""
+    cam = Camera(intrinsics_from_fovy(np.deg2rad(45), (320, 240)),
+                 look_at(np.array([2.9, -0.5, 1.15]), np.array([0.0, 0.0, 0.9])), (320, 240))
+    spec = SKELETONS["body30"]
+    model = BodyModel(spec)
+    q = np.zeros(spec.ndof)
+    q[spec.dof_names.index("root_tz")] = 0.94
+    kp = model.keypoints(model.forward(q))
+    uv = cam.project(kp)
+    z_true = cam.world_to_cam(kp)[model.joint_names.index("pelvis"), 2]
+    clicks = [InitClicks(spec.name, model.joint_names, uv + np.random.default_rng(s).normal(0.0, noise_px, uv.shape),
+                         noise_px) for s in range(draws)]
+    return model, cam, clicks, z_true
+
+
+def _root_depth_errors(config: InitConfig, draws: int = 3) -> np.ndarray:
+    model, cam, clicks, z_true = _upright_clicks_320(2.0, draws)
+    k = model.joint_names.index("pelvis")
+    out = []
+    for c in clicks:
+        res = initialize(model, cam, c, None, rng=np.random.default_rng(0), config=config)
+        out.append(cam.world_to_cam(res.model.keypoints(res.model.forward(res.q)))[k, 2] - z_true)
+    return np.array(out)
+
+
+def test_click_noise_does_not_pull_the_root_toward_the_camera():
+    # The subject is the standard body (the stature prior is right), so the depth is observable up to
+    # the click noise. The plain MAP over (depth, bone tilts) tilts every bone out of the image plane
+    # to absorb the noise in its length and lands the root 14-26 cm too close (measured: -199 mm mean
+    # over 4 draws); the bone-tilt Occam factor (BoneTiltTerm) removes that bias (-20 mm mean).
+    errs = _root_depth_errors(InitConfig())
+    assert abs(errs.mean()) < 0.06 and np.all(np.abs(errs) < 0.08), errs
+    plain = _root_depth_errors(InitConfig(bone_tilt_weight=0.0), draws=1)
+    assert plain[0] < -0.1, plain   # the mechanism the term corrects
+
+
+def test_bone_tilt_term_gradient_and_hessian():
+    from tracker.initialization import BoneTiltTerm
+    model, cam, clicks, _ = _upright_clicks_320(2.0, 1)
+    term = BoneTiltTerm.for_model(model, cam, clicks[0].joints_2d, 2.0 * np.sqrt(2.0), 1.0)
+    rng = np.random.default_rng(0)
+    q = np.zeros(model.ndof)
+    q[model.dof_names.index("root_tz")] = 0.94
+    q[[i for i, n in enumerate(model.dof_names) if not n.startswith("root_")]] += rng.normal(0.0, 0.3, model.ndof - 6)
+    pose = model.forward(q)
+    f, g, H = term.cost_grad_hess(model.keypoints(pose), model.keypoint_jacobian(pose))
+    assert f > 0 and np.all(np.linalg.eigvalsh(H) > -1e-9)
+
+    def cost(x):
+        return term.cost(model.keypoints(model.forward(x)))
+
+    eps = 1e-6
+    num = np.array([(cost(q + eps * e) - cost(q - eps * e)) / (2 * eps) for e in np.eye(model.ndof)])
+    np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-6)
+    # Far from in-plane, the Lorentzian's IRLS Hessian is the Gauss-Newton part: J^T diag(1/(s^2+e^2)) J.
+    e, *_ = term._extent(model.keypoints(pose))
+    assert np.isfinite(e).all() and e.size == len(model.spec.limbs)

@@ -83,6 +83,8 @@ class InitConfig:
     limbs at rest, the others with limb angles ~ N(0, start_sd_rad)). lam0: the optimizer's initial
     damping; far from the solution a cautious first step lands in a bad joint-limit corner less often.
     stabiliser_sigma_rad, stabiliser_weight: the sticky prior. interpenetration_weight: 0 disables.
+    bone_tilt_weight: weight of the click noise's Occam factor on bone tilts (`BoneTiltTerm`); 0
+    disables (the plain MAP, biased toward the camera).
     max_iter: per optimization. probe_iter: iterations every stage-1 start gets before the
     `keep_starts` lowest are optimized to convergence (early rejection). flip_iter: iterations of the
     refit of a limb-flipped or alternative hypothesis. contour_iter: iterations of stages 2 and 3.
@@ -112,6 +114,7 @@ class InitConfig:
     interpenetration_weight: float = 1.0
     max_iter: int = 200
     lam0: float = 1.0
+    bone_tilt_weight: float = 1.0
 
 
 class StageStatus(enum.Enum):
@@ -170,6 +173,70 @@ class InitHypothesis:
     weight: float = 1.0
 
 
+@dataclass(frozen=True)
+class BoneTiltTerm:
+    """The click noise's Occam factor for each bone's tilt out of the image plane:
+    f = weight sum_b 1/2 log(1 + e_b^2 / s^2), e_b = f_px (c_z - p_z) / z_b the bone's out-of-plane
+    extent in pixels (camera z of child minus parent over their mean depth, times the focal length),
+    s the click noise of a length (sqrt(2) sigma_px).
+
+    Why: a bone of image length l = (f L / z) cos(theta) lying in the image plane (theta = 0) has
+    dl/dtheta = 0, so its clicked length, noise and all, can only be met by the body's scale; tilted,
+    dl/dtheta = e_b and the tilt fits the length noise exactly. The joint MAP over (depth, tilts)
+    therefore prefers every bone tilted and the body foreshortened nearer the camera (ci-body, 2 px
+    clicks: the root 10-25 cm too close; noise-free clicks: within the stature prior's reach). The
+    likelihood of the depth with each tilt integrated out carries the factor
+    integral exp(-(l(theta) - l_obs)^2 / 2 s^2) dtheta ~ s / sqrt(s^2 + e_b^2) (Laplace, with the
+    in-plane case capped at the noise scale): this term, a Cox-Reid adjustment of the profile
+    likelihood per bone. Bones of the skeleton's `limbs` with both clicks present.
+    """
+
+    parent: np.ndarray
+    child: np.ndarray
+    camera: Camera
+    focal_px: float
+    s_px: float
+    weight: float
+
+    @staticmethod
+    def for_model(model: BodyModel, camera: Camera, joints_2d: np.ndarray, s_px: float,
+                  weight: float) -> "BoneTiltTerm | None":
+        names = model.joint_names
+        ok = np.all(np.isfinite(joints_2d), axis=1)
+        pairs = [(names.index(p), names.index(c)) for p, c in model.spec.limbs]
+        pairs = [(i, j) for i, j in pairs if ok[i] and ok[j]]
+        if not pairs:
+            return None
+        i, j = (np.array(v, dtype=np.int64) for v in zip(*pairs))
+        return BoneTiltTerm(i, j, camera, float(np.sqrt(camera.K[0, 0] * camera.K[1, 1])), float(s_px), float(weight))
+
+    def _extent(self, keypoints_world: np.ndarray):
+        pc = self.camera.world_to_cam(keypoints_world)
+        zp, zc = pc[self.parent, 2], pc[self.child, 2]
+        zm = 0.5 * (zp + zc)
+        return self.focal_px * (zc - zp) / zm, zp, zc, zm
+
+    def cost(self, keypoints_world: np.ndarray) -> float:
+        e = self._extent(keypoints_world)[0]
+        return self.weight * 0.5 * float(np.sum(np.log1p((e / self.s_px) ** 2)))
+
+    def cost_grad_hess(self, keypoints_world: np.ndarray, jacobian: np.ndarray):
+        """(f, g, H) over the variables of jacobian (J, 3, n) d(keypoints_world)/dx; H the
+        Lorentzian's positive IRLS form."""
+        e, zp, zc, zm = self._extent(keypoints_world)
+        dz = np.einsum("j,kjn->kn", self.camera.R[2], jacobian)             # (J, n) d(camera z)/dx
+        # e = f (zc - zp) / zm, zm = (zp + zc) / 2
+        de_dzc = self.focal_px * (1.0 / zm - 0.5 * (zc - zp) / zm ** 2)
+        de_dzp = self.focal_px * (-1.0 / zm - 0.5 * (zc - zp) / zm ** 2)
+        de = de_dzc[:, None] * dz[self.child] + de_dzp[:, None] * dz[self.parent]   # (b, n)
+        s2 = self.s_px ** 2
+        u = 1.0 / (s2 + e * e)                                              # d/d(e^2) of 1/2 log(1 + e^2/s2), x2
+        f = self.weight * 0.5 * float(np.sum(np.log1p(e * e / s2)))
+        g = self.weight * de.T @ (u * e)
+        H = self.weight * (de.T * u) @ de
+        return f, g, H
+
+
 class _FitObjective:
     """Objective over z = (q, x) for one stage: clicks, priors, interpenetration and optionally contour."""
 
@@ -191,6 +258,10 @@ class _FitObjective:
         if shape_index.size:
             sd = _shape_sd(base, z_std, shape_index, config)
             self._priors.append(AnthropometricPrior(self.dim, shape_index, z_std[shape_index], np.diag(sd ** -2.0)))
+        self._tilt = None
+        if config.bone_tilt_weight > 0:
+            self._tilt = BoneTiltTerm.for_model(base, camera, joints_2d, np.sqrt(2.0) * (sigma_px or config.sigma_px),
+                                                config.bone_tilt_weight)
         self._collide = None
         if config.interpenetration_weight > 0:
             self._collide = InterpenetrationTerm(base.with_param_vector(z_start[D:]),
@@ -202,15 +273,23 @@ class _FitObjective:
 
     def _terms(self, z: np.ndarray, want: bool):
         D = self._D
+        zq = z[:D + len(PROPORTION_NAMES)]
         if want:
-            f, gj, Hj = self._jrc.cost_grad_hess(z[:D + len(PROPORTION_NAMES)])
+            f, gj, Hj = self._jrc.cost_grad_hess(zq)
             g = np.zeros(self.dim)
             H = np.zeros((self.dim, self.dim))
             n = gj.size
             g[:n] += gj
             H[:n, :n] += Hj
+            if self._tilt is not None:
+                ft, gt, Ht = self._tilt.cost_grad_hess(*self._jrc.keypoints_world_jacobian(zq))
+                f += ft
+                g[:n] += gt
+                H[:n, :n] += Ht
         else:
-            f, g, H = self._jrc.cost(z[:D + len(PROPORTION_NAMES)]), None, None
+            f, g, H = self._jrc.cost(zq), None, None
+            if self._tilt is not None:
+                f += self._tilt.cost(self._jrc.keypoints_world(zq))
         terms = list(self._priors) + ([self._collide] if self._collide is not None else [])
         for term in terms:
             if want:

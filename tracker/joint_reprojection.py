@@ -90,24 +90,33 @@ class JointReprojectionCost:
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """(2J,) weighted, sigma-normalised pixel residuals (u0, v0, u1, v1, ...)."""
-        tree, q = self._tree_and_q(x)
-        p_cam = self.camera.world_to_cam(self._keypoints_world(tree, forward_kinematics(tree, q)))
+        p_cam = self.camera.world_to_cam(self.keypoints_world(x))
         return self._sqrt_w * (project_cam(self.camera.K, p_cam) - self.joints_2d).ravel()
 
-    def residuals_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals (2J,) and their analytic Jacobian (2J, dim)."""
+    def keypoints_world(self, x: np.ndarray) -> np.ndarray:
+        """(J, 3) world keypoints (metres) at x."""
+        tree, q = self._tree_and_q(x)
+        return self._keypoints_world(tree, forward_kinematics(tree, q))
+
+    def keypoints_world_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J, 3) world keypoints (metres) at x and their analytic Jacobian d(p_world)/dx (J, 3, dim)."""
         m = self.model
         tree, q = self._tree_and_q(x)
         pose = forward_kinematics(tree, q)
         p_world = self._keypoints_world(tree, pose)
-        p_cam = self.camera.world_to_cam(p_world)
-        r = self._sqrt_w * (project_cam(self.camera.K, p_cam) - self.joints_2d).ravel()
-        dpix_dw = projection_jacobian(self.camera.K, p_cam) @ self.camera.R          # (J, 2, 3)
         blocks = [point_jacobian(pose, m.keypoint_body, p_world)]
         if self.fit_proportions:
             blocks.append(proportion_jacobian(tree, pose, m.keypoint_body, m.keypoint_unit,
                                               tree.body_group[m.keypoint_body]))
-        jac = dpix_dw @ np.concatenate(blocks, axis=2)                                # (J, 2, dim)
+        return p_world, np.concatenate(blocks, axis=2)
+
+    def residuals_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (2J,) and their analytic Jacobian (2J, dim)."""
+        p_world, jac_w = self.keypoints_world_jacobian(x)
+        p_cam = self.camera.world_to_cam(p_world)
+        r = self._sqrt_w * (project_cam(self.camera.K, p_cam) - self.joints_2d).ravel()
+        dpix_dw = projection_jacobian(self.camera.K, p_cam) @ self.camera.R          # (J, 2, 3)
+        jac = dpix_dw @ jac_w                                                         # (J, 2, dim)
         return r, self._sqrt_w[:, None] * jac.reshape(-1, self.dim)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:

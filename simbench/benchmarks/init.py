@@ -7,7 +7,9 @@ ImageTrackingProblem runs it. Ground truth is read here only to score the result
 
 - MPJPE: mean 3D joint error of the best (first) hypothesis, camera frame, mm; "oracle" is the
   lowest MPJPE among all initial hypotheses (what a multi-modal first mixture can still reach);
-- root depth error: predicted minus true pelvis depth (camera z), mm (negative: too close);
+- root depth error: predicted minus true pelvis depth (camera z), mm (negative: too close), of the
+  first hypothesis; "oracle" depth error: the smallest |root depth error| among the hypotheses (the
+  initial mixture keeps the true depth interpretation when it is small);
 - depth flips: limbs whose depth order (child behind or in front of parent) disagrees with the
   truth, among the limbs simbench.metrics scores (not near the image plane);
 - reprojection: RMS pixel distance of the projected joints from the clicks;
@@ -29,7 +31,7 @@ import numpy as np
 DESCRIPTION = "initialization from first-frame clicks: MPJPE, root depth, depth flips, reprojection, time"
 RESULTS_FILE = "results/init.md"
 SCENES = ("ci-body", "ci-arm", "body-pivot-clutter", "body-complex-dark", "arm-clutter")
-SEEDS = (0, 1, 2)
+SEEDS = (0, 1, 2, 3, 4, 5)
 TRACKER_SEED = 0
 FIRST_FRAMES = 2
 
@@ -38,8 +40,8 @@ FIRST_FRAMES = 2
 class InitScore:
     """One initialization scored against ground truth (see the module docstring for the meanings).
 
-    mpjpe_mm, oracle_mpjpe_mm: mm; root_depth_err_mm: signed, mm (None for bodies without a pelvis
-    root); flips / scored_limbs: counts; reprojection_px: RMS pixels; stature_err_pct: %;
+    mpjpe_mm, oracle_mpjpe_mm: mm; root_depth_err_mm: signed, mm, oracle_depth_err_mm: smallest
+    |root depth error| over the hypotheses, mm (both None for bodies without a pelvis root); flips / scored_limbs: counts; reprojection_px: RMS pixels; stature_err_pct: %;
     hypotheses: initial mixture components; seconds: wall time of `initialize` (median of runs).
     """
 
@@ -48,6 +50,7 @@ class InitScore:
     mpjpe_mm: float
     oracle_mpjpe_mm: float
     root_depth_err_mm: float | None
+    oracle_depth_err_mm: float | None
     flips: int
     scored_limbs: int
     reprojection_px: float
@@ -84,15 +87,16 @@ def score(scene: str, seed: int, seq_dir: Path, runs: int = 1) -> InitScore:
     pred = joints_cam(res.q)
     errors = [float(np.mean(np.linalg.norm(joints_cam(h.q) - truth, axis=-1))) * 1e3 for h in res.hypotheses]
     names = list(seq.joint_names)
-    depth_err = None
+    depth_err = oracle_depth = None
     if "pelvis" in names and seq.body_model != "arm8":
         k = names.index("pelvis")
         depth_err = float(pred[k, 2] - truth[k, 2]) * 1e3
+        oracle_depth = min(abs(float(joints_cam(h.q)[k, 2] - truth[k, 2])) * 1e3 for h in res.hypotheses)
     limbs = np.array([(names.index(p), names.index(c)) for p, c in seq.limbs], dtype=int).reshape(-1, 2)
     scored = scored_limbs(truth[None], limbs)[0]
     right = depth_sign_right(pred[None], truth[None], limbs)[0]
     return InitScore(scene, seed, float(np.mean(np.linalg.norm(pred - truth, axis=-1))) * 1e3, min(errors),
-                     depth_err, int(np.count_nonzero(scored & ~right)), int(np.count_nonzero(scored)),
+                     depth_err, oracle_depth, int(np.count_nonzero(scored & ~right)), int(np.count_nonzero(scored)),
                      float(np.sqrt(np.mean(res.reprojection_px ** 2))),
                      100.0 * (fitted.tree.stature / gt.stature - 1.0), len(res.hypotheses), float(np.median(times)))
 
@@ -111,26 +115,33 @@ def measure_all(root: Path, repeats: int = 1, scenes=SCENES, seeds=SEEDS) -> lis
     return out
 
 
+def _spread(values, fmt: str = ".0f") -> str:
+    v = np.asarray(values, dtype=float)
+    return f"{v.mean():{fmt}} [{v.min():{fmt}}..{v.max():{fmt}}]"
+
+
 def table(scores: list[InitScore]) -> list[str]:
-    """Markdown rows: one per scene (mean over seeds, range in brackets) and the overall mean."""
-    lines = ["| scene | MPJPE mm | oracle MPJPE mm | root depth err mm | flips / scored limbs | "
-             "reproj px | stature err % | hypotheses | init s |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    """Markdown rows: one per scene (mean over seeds, [min..max] over seeds) and the overall mean."""
+    lines = ["| scene | MPJPE mm | oracle MPJPE mm | root depth err mm | mean abs root depth err mm | "
+             "oracle abs root depth err mm | flips / scored limbs | reproj px | stature err % | hypotheses | init s |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for scene in dict.fromkeys(s.scene for s in scores):
         rows = [s for s in scores if s.scene == scene]
-        mp = np.array([r.mpjpe_mm for r in rows])
         depth = [r.root_depth_err_mm for r in rows if r.root_depth_err_mm is not None]
-        depth_txt = (f"{np.mean(depth):+.0f} [{min(depth):+.0f}..{max(depth):+.0f}]" if depth else "n/a")
+        oracle = [r.oracle_depth_err_mm for r in rows if r.oracle_depth_err_mm is not None]
         lines.append(
-            f"| {scene} | {mp.mean():.0f} [{mp.min():.0f}-{mp.max():.0f}] | "
-            f"{np.mean([r.oracle_mpjpe_mm for r in rows]):.0f} | {depth_txt} | "
+            f"| {scene} | {_spread([r.mpjpe_mm for r in rows])} | {_spread([r.oracle_mpjpe_mm for r in rows])} | "
+            f"{_spread(depth, '+.0f') if depth else 'n/a'} | {_spread(np.abs(depth)) if depth else 'n/a'} | "
+            f"{_spread(oracle) if oracle else 'n/a'} | "
             f"{sum(r.flips for r in rows)} / {sum(r.scored_limbs for r in rows)} | "
             f"{np.mean([r.reprojection_px for r in rows]):.2f} | "
-            f"{np.mean([r.stature_err_pct for r in rows]):+.1f} | {np.mean([r.hypotheses for r in rows]):.1f} | "
+            f"{_spread([r.stature_err_pct for r in rows], '+.1f')} | {np.mean([r.hypotheses for r in rows]):.1f} | "
             f"{np.median([r.seconds for r in rows]):.2f} |")
+    depth = [abs(r.root_depth_err_mm) for r in scores if r.root_depth_err_mm is not None]
+    oracle = [r.oracle_depth_err_mm for r in scores if r.oracle_depth_err_mm is not None]
     lines.append(f"| all | {np.mean([r.mpjpe_mm for r in scores]):.0f} | "
-                 f"{np.mean([r.oracle_mpjpe_mm for r in scores]):.0f} | "
-                 f"{np.mean([abs(r.root_depth_err_mm) for r in scores if r.root_depth_err_mm is not None]):.0f} (abs) | "
+                 f"{np.mean([r.oracle_mpjpe_mm for r in scores]):.0f} | | "
+                 f"{np.mean(depth):.0f} | {np.mean(oracle):.0f} | "
                  f"{sum(r.flips for r in scores)} / {sum(r.scored_limbs for r in scores)} | "
                  f"{np.mean([r.reprojection_px for r in scores]):.2f} | | | "
                  f"{np.median([r.seconds for r in scores]):.2f} |")
@@ -145,8 +156,9 @@ def run(repeats: int = 3) -> str:
         "# Initialization accuracy (paper section 5)",
         "",
         f"Command: `simbench bench init --repeats {repeats}`. Scenes x sequence seeds {list(SEEDS)} (first "
-        f"frame and clicks only), tracker seed {TRACKER_SEED}. Mean over seeds [min-max]; root depth error is "
-        "predicted minus true pelvis depth (negative: too close to the camera); flips: limbs with the wrong "
+        f"frame and clicks only), tracker seed {TRACKER_SEED}. Mean over seeds [min..max over seeds]; root depth "
+        "error is predicted minus true pelvis depth (negative: too close to the camera), its mean absolute value "
+        "beside it; oracle: the best of the initial hypotheses (MPJPE; smallest |root depth error|); flips: limbs with the wrong "
         "depth order among the scored ones, summed over seeds; oracle: the best of the initial hypotheses; "
         f"init s: median wall time of `initialize` given the features (seed 0 timed {repeats}x). "
         "See the module docstring of simbench.benchmarks.init.",
