@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import math
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -173,9 +175,11 @@ def test_existing_folder_is_refused_without_force(generated, tmp_path, capsys):
 def test_force_replaces_and_preview_writes_sheet_and_video(tmp_path):
     out = tmp_path / "seq"
     out.mkdir()
+    (out / "meta.json").write_text("{}")      # a (broken) sequence folder: --force may replace it
     (out / "stale.txt").write_text("old")
     assert main(["generate", "ci-arm", "--out", str(out), "--seed", "4", "--force", "--quiet"]) == 0
     assert not (out / "stale.txt").exists() and (out / "gt.npz").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seq"]   # no .seq.old left behind
     assert main(["preview", str(out), "--tiles", "4"]) == 0
     import cv2
 
@@ -219,3 +223,27 @@ def test_ground_truth_reader_rejects_bad_files(tmp_path):
     np.savez(tmp_path / "gt.npz", schema_version=np.array(1), qpos=np.zeros((3, 4)))
     with pytest.raises(InputError, match="gt.npz: joints_world: required array is missing"):
         load_ground_truth(tmp_path)
+
+
+@pytest.mark.parametrize("case", ["user_folder", "file", "parent_file", "one_frame"])
+def test_generate_refuses_what_it_must_not_replace_or_cannot_make(tmp_path, capsys, case):
+    out = tmp_path / "seq"
+    scene = "ci-arm"
+    if case == "user_folder":      # a folder that is not a sequence: --force must leave it alone
+        out.mkdir()
+        (out / "thesis.tex").write_text("years of work")
+    elif case == "file":
+        out.write_text("a user's file")
+    elif case == "parent_file":
+        (tmp_path / "afile").write_text("x")
+        out = tmp_path / "afile" / "seq"
+    else:
+        from simbench.scenes import scene_path
+        scene = str(tmp_path / "short.toml")
+        Path(scene).write_text(scene_path("ci-arm").read_text().replace("duration_s = 1.6", "duration_s = 0.001"))
+    before = {p.name: (p.read_bytes() if p.is_file() else None) for p in tmp_path.rglob("*")}
+    assert main(["generate", scene, "--out", str(out), "--seed", "0", "--force", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert ("duration_s" in err[0]) if case == "one_frame" else (str(out) in err[0] and "--out" in err[0])
+    assert {p.name: (p.read_bytes() if p.is_file() else None) for p in tmp_path.rglob("*")} == before

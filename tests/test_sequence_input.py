@@ -81,12 +81,13 @@ def test_bad_sequence_input_is_one_clear_error(tmp_path, kwargs, message):
 
 
 def test_frames_of_the_wrong_size_or_depth_are_refused(tmp_path):
-    seq = load_sequence_input(_write_sequence(tmp_path / "a", frame=np.zeros((H + 2, W, 3), np.uint8)))
+    # Refused by the header check, before any frame is decoded (let alone tracked).
     with pytest.raises(InputError, match="image_size: 64x48 as in meta.json, got 64x50"):
-        seq.frame(0)
-    seq16 = load_sequence_input(_write_sequence(tmp_path / "b", frame=np.zeros((H, W, 3), np.uint16)))
+        load_sequence_input(_write_sequence(tmp_path / "a", frame=np.zeros((H + 2, W, 3), np.uint8)))
     with pytest.raises(InputError, match="dtype: 8-bit images"):
-        seq16.frame(0)
+        load_sequence_input(_write_sequence(tmp_path / "b", frame=np.zeros((H, W, 3), np.uint16)))
+    with pytest.raises(InputError, match="channels: RGB images"):
+        load_sequence_input(_write_sequence(tmp_path / "c", frame=np.zeros((H, W), np.uint8)))
     with pytest.raises(InputError, match="channels"):
         validate_frame(np.zeros((H, W), np.uint8), (W, H), "x.png")
 
@@ -97,3 +98,81 @@ def test_track_cli_refuses_a_bad_camera_with_exit_2(tmp_path, capsys):
     assert main(["track", str(root), "--variant", "robust-single", "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "T_cam_world must be a rigid transform" in err[0] and not out.exists()
+
+
+def _truncate_frame(root):
+    path = root / "frames" / "000001.png"
+    path.write_bytes(path.read_bytes()[:-40])
+
+
+def _garbage_frame(root):
+    (root / "frames" / "000001.png").write_bytes(b"not a png at all")
+
+
+def _non_utf8_meta(root):
+    path = root / "meta.json"
+    path.write_bytes(path.read_bytes().replace(b'"hand-made"', b'"hand\xff-made"'))
+
+
+def _meta_is_a_folder(root):
+    (root / "meta.json").unlink()
+    (root / "meta.json").mkdir()
+
+
+def _unknown_limb(m):
+    m["limbs"][1] = ["r_elbow", "l_knee"]
+
+
+def _far_click(i):
+    i["joints_2d"][2] = [1e9, 20.0]
+
+
+@pytest.mark.parametrize("kwargs, after, file, field", [
+    ({"meta_edit": lambda m: m.update(fps="25")}, None, "meta.json", "fps"),
+    ({"meta_edit": lambda m: m.update(fps=None)}, None, "meta.json", "fps"),
+    ({"meta_edit": lambda m: m.update(fps=float("inf"))}, None, "meta.json", "fps"),
+    ({"meta_edit": lambda m: m.update(fps=0)}, None, "meta.json", "fps"),
+    ({"meta_edit": lambda m: m.update(joint_names=5)}, None, "meta.json", "joint_names"),
+    ({"meta_edit": lambda m: m.update(limbs="r_elbow")}, None, "meta.json", "limbs"),
+    ({"meta_edit": lambda m: m.update(limbs=[["r_elbow"]])}, None, "meta.json", "limbs"),
+    ({"meta_edit": _unknown_limb}, None, "meta.json", "limbs[1]"),
+    ({"meta_edit": lambda m: m.update(num_frames=1)}, None, "meta.json", "num_frames"),
+    ({}, _non_utf8_meta, "meta.json", "file"),
+    ({}, _meta_is_a_folder, "meta.json", "file"),
+    ({"init_edit": lambda i: i.update(joint_names=3)}, None, "init.json", "joint_names"),
+    ({"init_edit": _far_click}, None, "init.json", "joints_2d"),
+    ({}, _truncate_frame, "frames/000001.png", "frame"),
+    ({}, _garbage_frame, "frames/000001.png", "frame"),
+    ({}, lambda r: (r / "frames" / "000001.png").unlink(), "frames/000001.png", "frame"),
+])
+def test_bad_sequence_folders_exit_2_before_tracking(tmp_path, capsys, kwargs, after, file, field):
+    root = _write_sequence(tmp_path / "s", **kwargs)
+    if after:
+        after(root)
+    out = tmp_path / "t.npz"
+    assert main(["track", str(root), "--variant", "robust-single", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert f"{root / file}: {field}: " in err[0]
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+
+
+@pytest.mark.parametrize("case", ["folder", "parent_file"])
+def test_track_out_path_is_checked_before_tracking(tmp_path, capsys, case):
+    root = _write_sequence(tmp_path / "s")
+    if case == "folder":
+        out = tmp_path / "existing"
+        out.mkdir()
+    else:
+        (tmp_path / "afile").write_text("x")
+        out = tmp_path / "afile" / "t.npz"
+    assert main(["track", str(root), "--variant", "robust-single", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and str(out) in err[0]
+
+
+def test_clicks_somewhat_off_the_image_are_accepted(tmp_path):
+    def off(i):
+        i["joints_2d"][2] = [-0.9 * W, 1.9 * H]   # a joint out of frame, within one image size
+    seq = load_sequence_input(_write_sequence(tmp_path / "s", init_edit=off))
+    assert seq.init.joints_2d[2].tolist() == [-0.9 * W, 1.9 * H]

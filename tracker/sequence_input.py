@@ -2,7 +2,10 @@
 
 This module is the reading half of the sequence-folder contract (DESIGN.md); simbench's writer
 produces exactly these keys. It never opens gt.npz: the tracker sees what a user with their own
-footage would have. Every problem is reported as an InputError naming the file and the field.
+footage would have. Every problem is reported as an InputError naming the file and the field,
+and `load_sequence_input` finds them all before the first frame is tracked: besides the JSON files,
+every frame's PNG header (signature, 8-bit RGB, meta.json's image size) and its end (IEND: not
+truncated) are checked up front.
 
 meta.json: schema_version, scene, seed, fps, num_frames, image_size [W, H], K (3x3),
 T_cam_world (4x4), body_model, joint_names (J), dof_names, limbs ([[parent, child], ...]),
@@ -14,6 +17,8 @@ click_noise_px.
 from __future__ import annotations
 
 import json
+import math
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +31,13 @@ from tracker.skeleton import SKELETONS
 
 SCHEMA_VERSION = 1
 META_FILE, INIT_FILE, FRAMES_DIR, GT_FILE = "meta.json", "init.json", "frames", "gt.npz"
+MIN_FRAMES = 2          # a track needs a frame to start from and one to follow
+MAX_FPS = 10_000.0
+# Clicks may lie off the image (a joint out of frame), but not more than this many image sizes out.
+CLICK_MARGIN = 1.0
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+_PNG_COLOUR = {0: "grey", 2: "RGB", 3: "palette", 4: "grey + alpha", 6: "RGBA"}
 
 
 def frame_name(t: int) -> str:
@@ -79,12 +91,46 @@ def validate_frame(img: np.ndarray, image_size: tuple[int, int], source: str | P
     return np.ascontiguousarray(img)
 
 
+def check_png_header(path: Path, image_size: tuple[int, int]) -> None:
+    """InputError unless `path` is a complete-looking 8-bit RGB PNG of `image_size` (W, H): reads
+    only its first 33 and last 12 bytes (signature, IHDR, IEND)."""
+    w, h = image_size
+    try:
+        with open(path, "rb") as f:
+            head = f.read(33)
+            f.seek(0, 2)
+            size = f.tell()
+            f.seek(max(0, size - 12))
+            tail = f.read(12)
+    except FileNotFoundError:
+        raise InputError(path, "frame", "must exist (frames 000000.png ... as many as meta.json's num_frames)") from None
+    except OSError as exc:
+        raise InputError(path, "frame", f"a readable PNG file ({exc.strerror or exc})") from None
+    if len(head) < 33 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
+        raise InputError(path, "frame", "a PNG image (it does not start with a PNG signature and header)")
+    width, height, depth, colour = struct.unpack(">IIBB", head[16:26])
+    if depth != 8:
+        raise InputError(path, "dtype", f"8-bit images (uint8 PNG), got {depth}-bit")
+    if colour != 2:
+        raise InputError(path, "channels", f"RGB images (3 channels), got {_PNG_COLOUR.get(colour, colour)}")
+    if (width, height) != (w, h):
+        raise InputError(path, "image_size", f"{w}x{h} as in meta.json, got {width}x{height}")
+    if tail != _PNG_IEND:
+        raise InputError(path, "frame", "a complete PNG image (it is truncated: no IEND chunk at its end)")
+
+
 def _read_json(path: Path) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
             data = json.load(f)
     except FileNotFoundError:
         raise InputError(path, "file", "must exist") from None
+    except IsADirectoryError:
+        raise InputError(path, "file", "a JSON file, got a folder") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(path, "file", f"UTF-8 encoded JSON (byte {exc.start} is not UTF-8)") from None
+    except OSError as exc:
+        raise InputError(path, "file", f"a readable JSON file ({exc.strerror or exc})") from None
     except json.JSONDecodeError as exc:
         raise InputError(path, f"line {exc.lineno}", f"valid JSON ({exc.msg})") from None
     if not isinstance(data, dict):
@@ -124,17 +170,51 @@ def read_camera(meta: dict, path: Path) -> Camera:
     return Camera(K, T, (size[0], size[1]))
 
 
-def read_init(root: Path, body_model: str, joint_names: tuple[str, ...]) -> InitClicks:
+def _names(data: dict, path: Path, key: str) -> tuple[str, ...]:
+    names = _get(data, path, key)
+    if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+        raise InputError(path, key, f"a list of joint names (strings), got {type(names).__name__}")
+    if len(set(names)) != len(names):
+        raise InputError(path, key, "joint names without repeats")
+    return tuple(names)
+
+
+def _limbs(data: dict, path: Path, joint_names: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
+    limbs = _get(data, path, "limbs")
+    if not (isinstance(limbs, list) and all(isinstance(l, list) and len(l) == 2
+                                            and all(isinstance(n, str) for n in l) for l in limbs)):
+        raise InputError(path, "limbs", "a list of [parent, child] pairs of joint names")
+    for i, (a, b) in enumerate(limbs):
+        for n in (a, b):
+            if n not in joint_names:
+                raise InputError(path, f"limbs[{i}]", f"names in joint_names; {n!r} is not a joint")
+    return tuple((a, b) for a, b in limbs)
+
+
+def _check_clicks(j2d: np.ndarray, names: tuple[str, ...], image_size: tuple[int, int], path: Path) -> None:
+    w, h = image_size
+    lo, hi = -CLICK_MARGIN * np.array([w, h]), (1 + CLICK_MARGIN) * np.array([w, h])
+    out = np.flatnonzero(np.any((j2d < lo) | (j2d > hi), axis=1))
+    if out.size:
+        i = int(out[0])
+        raise InputError(path, "joints_2d", f"pixel positions within {CLICK_MARGIN:g} image size of the {w}x{h} "
+                                            f"image, got {names[i]} at ({j2d[i, 0]:.4g}, {j2d[i, 1]:.4g})")
+
+
+def read_init(root: Path, body_model: str, joint_names: tuple[str, ...],
+              image_size: tuple[int, int] | None = None) -> InitClicks:
     path = root / INIT_FILE
     data = _read_json(path)
     model = _get(data, path, "body_model")
     if model != body_model:
         raise InputError(path, "body_model", f"{body_model!r} as in meta.json, got {model!r}")
-    names = tuple(_get(data, path, "joint_names"))
+    names = _names(data, path, "joint_names")
     missing = [n for n in joint_names if n not in names]
     if missing:
         raise InputError(path, "joint_names", f"all joints of {body_model}; missing {', '.join(missing)}")
     j2d = _array(data, path, "joints_2d", (len(names), 2))
+    if image_size is not None:
+        _check_clicks(j2d, names, image_size, path)
     order = [names.index(n) for n in joint_names]
     noise = data.get("click_noise_px")
     if noise is not None and (isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < 1e3):
@@ -158,17 +238,21 @@ def load_sequence_input(root: str | Path) -> SequenceInput:
     body_model = _get(meta, path, "body_model")
     if body_model not in SKELETONS:
         raise InputError(path, "body_model", f"one of {', '.join(SKELETONS)}, got {body_model!r}")
-    joint_names = tuple(_get(meta, path, "joint_names"))
+    joint_names = _names(meta, path, "joint_names")
     if joint_names != SKELETONS[body_model].joint_names:
         raise InputError(path, "joint_names", f"the joints of {body_model} in their order")
-    fps = float(_get(meta, path, "fps"))
-    if not fps > 0:
-        raise InputError(path, "fps", "a positive number")
+    fps = _get(meta, path, "fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise InputError(path, "fps", f"a finite positive number of frames per second (at most {MAX_FPS:g}), "
+                                      f"got {fps!r}")
     n = _get(meta, path, "num_frames")
-    if not (isinstance(n, int) and n > 0):
-        raise InputError(path, "num_frames", "a positive integer")
-    if not (root / FRAMES_DIR / frame_name(n - 1)).exists():
-        raise InputError(root / FRAMES_DIR, "frames", f"{n} PNG files 000000.png ... {frame_name(n - 1)}")
-    limbs = tuple(tuple(l) for l in _get(meta, path, "limbs"))
-    init = read_init(root, body_model, joint_names)
-    return SequenceInput(root, camera, fps, n, body_model, joint_names, limbs, init)
+    if isinstance(n, bool) or not (isinstance(n, int) and n >= MIN_FRAMES):
+        raise InputError(path, "num_frames", f"an integer >= {MIN_FRAMES} (a track needs two frames), got {n!r}")
+    limbs = _limbs(meta, path, joint_names)
+    init = read_init(root, body_model, joint_names, camera.image_size)
+    frames = root / FRAMES_DIR
+    if not frames.is_dir():
+        raise InputError(frames, "frames", f"a folder of {n} PNG files 000000.png ... {frame_name(n - 1)}")
+    for t in range(n):  # every frame's header before the first is tracked
+        check_png_header(frames / frame_name(t), camera.image_size)
+    return SequenceInput(root, camera, float(fps), n, body_model, joint_names, limbs, init)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -12,18 +13,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scene", help="built-in scene name or path to a scene .toml")
     p.add_argument("--out", required=True, help="sequence folder to create")
     p.add_argument("--seed", type=int, required=True, help="seed (non-negative integer): same seed, same sequence")
-    p.add_argument("--force", action="store_true", help="replace DIR if it exists (only once the new one is complete)")
+    p.add_argument("--force", action="store_true",
+                   help="replace DIR if it is a sequence folder (has meta.json), only once the new one is complete")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from simbench.cli import check_output_file
     from simbench.generate import generate
     from simbench.scenes import load_scene
     from tracker.errors import InputError
+    from tracker.sequence_input import META_FILE, MIN_FRAMES
 
     if args.seed < 0:
         raise InputError("--seed", "--seed", f"a non-negative integer, got {args.seed}")
-    out = generate(load_scene(args.scene), args.out, args.seed, force=args.force, progress=not args.quiet)
+    out = Path(args.out)
+    if out.is_dir():
+        if not args.force:
+            raise InputError(out, "--out", "a folder that does not exist yet (pass --force to replace it)")
+        if not (out / META_FILE).is_file():
+            raise InputError(out, "--out", f"with --force, a sequence folder (one with {META_FILE}); "
+                                                "this folder is not one, so it is left alone")
+    elif out.exists() or out.is_symlink():
+        raise InputError(out, "--out", "a sequence folder path; it is a file, left alone")
+    else:
+        check_output_file(out, "--out")  # its parent must be a folder (or not exist yet)
+    scene = load_scene(args.scene)
+    if scene.sequence.num_frames < MIN_FRAMES:
+        raise InputError(scene.source or args.scene, "sequence.duration_s",
+                         f"at least {MIN_FRAMES} frames (duration_s * fps >= {MIN_FRAMES - 0.5:g}), "
+                         f"got {scene.sequence.num_frames}")
+    out = generate(scene, out, args.seed, force=args.force, progress=not args.quiet)
     print(f"wrote {out}")
     return 0

@@ -20,12 +20,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from simbench.cli import check_output_file
     from simbench.track_output import track_to_file
     from tracker.errors import InputError
     from tracker.variants import read_toml
 
     if args.seed < 0:
         raise InputError("--seed", "seed", f"a non-negative integer, got {args.seed}")
+    check_output_file(args.out, "--out")  # before tracking, not after the whole sequence
     overrides = read_toml(args.config) if args.config else None
     out = track_to_file(args.seq_dir, args.variant, args.out, seed=args.seed, overrides=overrides,
                         progress=not args.no_progress,
