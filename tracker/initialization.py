@@ -7,8 +7,10 @@ estimate are held by equal lower and upper bounds. Hard joint limits apply throu
 
 1. Joint angles q and proportions x_i under the joint reprojection cost (tracker.joint_reprojection)
    with the clicks' stated noise as sigma (the clicks are data: the term is their negative log
-   likelihood, so it weighs properly against the anthropometric prior), the +-10% box around the
-   standard humanoid, the stabiliser prior and the interpenetration term. Several starts: the root
+   likelihood, so it weighs properly against the anthropometric prior), the bone-tilt Occam factor
+   of that noise (`BoneTiltTerm`: without it the fit tilts bones out of the image plane to absorb
+   the noise and lands the body too close to the camera; every stage carries it), the +-10% box
+   around the standard humanoid, the stabiliser prior and the interpenetration term. Several starts: the root
    is placed on the pelvis click's viewing ray at the depth guess (`_depth_guess`: the standard
    body's bones against their clicked lengths, noise-aware), upright, facing toward the camera, away
    from it, and in both profiles, each with the limbs at rest and with perturbations of the limb

@@ -159,7 +159,7 @@ def run(repeats: int = 3) -> str:
         f"frame and clicks only), tracker seed {TRACKER_SEED}. Mean over seeds [min..max over seeds]; root depth "
         "error is predicted minus true pelvis depth (negative: too close to the camera), its mean absolute value "
         "beside it; oracle: the best of the initial hypotheses (MPJPE; smallest |root depth error|); flips: limbs with the wrong "
-        "depth order among the scored ones, summed over seeds; oracle: the best of the initial hypotheses; "
+        "depth order among the scored ones, summed over seeds; "
         f"init s: median wall time of `initialize` given the features (seed 0 timed {repeats}x). "
         "See the module docstring of simbench.benchmarks.init.",
         "",
