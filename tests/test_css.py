@@ -80,7 +80,8 @@ BUDGET = BudgetConfig(evals_per_frame=600, evals_per_optimization=40)
 
 def test_css_finds_both_modes_of_a_two_mode_cost_and_keeps_them():
     problem = double_well()
-    tracker = CSSTracker(problem, CSSConfig(samples=20, max_modes=4), STILL, BUDGET, np.random.default_rng(0))
+    cfg = CSSConfig(samples=20, max_modes=4, mode_weights="likelihood")
+    tracker = CSSTracker(problem, cfg, STILL, BUDGET, np.random.default_rng(0))
     result = tracker.run()
     for frame in result.frames[1:]:
         x0 = np.sort(frame.modes.means[:, 0])
@@ -220,16 +221,111 @@ def test_probe_finds_the_same_modes_with_fewer_evaluations():
     assert probed_evals < 0.8 * full_evals
 
 
-def test_prior_density_weights_prefer_the_mode_the_track_came_from():
-    # Two equal-cost minima: with eq. 4 weighting the one under the temporal prior (x0 = +1) wins.
-    def last(prior_density):
-        cfg = CSSConfig(samples=20, max_modes=4, scale=14.0, prior_density_weights=prior_density)
+def test_posterior_weights_prefer_the_mode_the_track_came_from():
+    # Two equal-cost minima: with eq. 3 weighting the one under the temporal prior (x0 = +1) wins.
+    def last(weights):
+        cfg = CSSConfig(samples=20, max_modes=4, scale=14.0, mode_weights=weights)
         return CSSTracker(double_well(3), cfg, STILL, BUDGET, np.random.default_rng(0)).run().frames[-1]
-    weighted = last(True)
+    weighted = last("posterior")
     assert weighted.modes.size == 2
     right = int(np.argmax(weighted.modes.means[:, 0]))
     assert weighted.modes.weights[right] > 0.99
     assert weighted.estimate_x[0] > 0.99
+
+
+class ShiftingWells(ToyProblem):
+    """The double well with a per-frame cost lift on each well: `lifts(t)` -> (left, right), added
+    near x0 = -1 and x0 = +1. The track starts in the right well (weight 0.9) with the left one as
+    the alternative (0.1)."""
+
+    def __init__(self, lifts, num_frames=8):
+        res = lambda x: np.array([x[0] ** 2 - 1.0, 0.5 * x[1]])
+        joints = lambda x: np.array([[x[0], x[1], 3.0]])
+        super().__init__(res, joints, [1.0, 0.0], np.diag([1 / 8, 2.0]), [-3, -3], [3, 3], num_frames)
+        self._init = InitialState(np.array([1.0, 0.0]), np.diag([1 / 8, 2.0]),
+                                  ((np.array([-1.0, 0.0]), np.diag([1 / 8, 2.0]), 0.1),), 0.9)
+        lo, hi = self._objective.lower, self._objective.upper
+
+        def frame(left, right):
+            bump = lambda x, c, h: np.sqrt(h) * np.exp(-4 * (x[0] - c) ** 2)
+            return ResidualObjective(lambda x: np.append(res(x), [bump(x, -1, left), bump(x, 1, right)]), lo, hi)
+        self._frames = [frame(*lifts(t)) for t in range(num_frames)]
+
+    def objective(self, t, reference=None):
+        return self._frames[t]
+
+
+def _track_wells(lifts, weights):
+    # Each prior mean is re-optimized (as the image variants do), so an unlikely well is kept.
+    cfg = CSSConfig(samples=20, max_modes=4, scale=0.05, temperature=0.01, mode_weights=weights,
+                    optimize_prior_means=True)
+    return CSSTracker(ShiftingWells(lifts), cfg, STILL, BUDGET, np.random.default_rng(0)).run().frames
+
+
+def test_likelihood_weights_ignore_the_prior_and_figure6_carries_the_ancestors_weights():
+    """Equal costs in every frame: the likelihood weights split evenly; Figure 6's step 5 keeps the
+    initialization's 9:1 split frame after frame (each mode times its matched ancestor's weight)."""
+    for weights, expected in (("likelihood", [0.5, 0.5]), ("fig6", [0.9, 0.1])):
+        for f in _track_wells(lambda t: (0.0, 0.0), weights)[1:]:
+            right_first = np.argsort(-f.modes.means[:, 0])
+            np.testing.assert_allclose(f.modes.weights[right_first], expected, atol=0.02)
+
+
+def test_figure6_locks_in_the_incumbent_mode_and_likelihood_weights_do_not():
+    """Frames 1-3 favour the right well by e^10 each (lift 0.1 at T = 0.01), frames 4-7 the left by
+    e^15 each. Weighted by the likelihood the estimate moves to the left well at frame 4; Figure 6's
+    product compounds the first three frames' e^-30 into the left mode's weight, so the incumbent
+    keeps the estimate past frame 4. The posterior (eq. 3) compounds too, through the prior's
+    weights, so it switches no earlier than the likelihood weights."""
+    lifts = lambda t: (0.1, 0.0) if 1 <= t <= 3 else ((0.0, 0.15) if t >= 4 else (0.0, 0.0))
+    first_left = {}
+    for weights in ("likelihood", "fig6", "posterior"):
+        frames = _track_wells(lifts, weights)
+        assert all(f.modes.size == 2 for f in frames), "both wells stay in the mixture"
+        left = [t for t, f in enumerate(frames) if f.estimate_x[0] < 0]
+        assert left and left == list(range(left[0], len(frames))), f"{weights}: once left, stays left"
+        first_left[weights] = left[0]
+    assert first_left["likelihood"] == 4
+    assert first_left["fig6"] > 4
+    assert first_left["posterior"] >= 4
+
+
+class MovingWells(ToyProblem):
+    """Two wells that both move by +0.1 per frame (at -1 + 0.1 t and 1 + 0.1 t), plus a motion term
+    that says "x moved by +0.1 from where the frame's reference was": 0.5 (x - reference - 0.1)^2.
+    Judged from its own previous mean, each well's mode is explained equally well; judged from the
+    other well's, a mode pays for a jump of two units."""
+
+    def __init__(self, num_frames=4):
+        self._wells = lambda x, t: np.array([(x[0] - 0.1 * t) ** 2 - 1.0, 0.5 * x[1]])
+        joints = lambda x: np.array([[x[0], x[1], 3.0]])
+        super().__init__(lambda x: self._wells(x, 0), joints, [1.0, 0.0], np.diag([1 / 8, 2.0]), [-3, -3], [3, 3],
+                         num_frames)
+        self._init = InitialState(np.array([1.0, 0.0]), np.diag([1 / 8, 2.0]),
+                                  ((np.array([-1.0, 0.0]), np.diag([1 / 8, 2.0]), 0.4),), 0.6)
+
+    def objective(self, t, reference=None):
+        lo, hi = self.bounds
+        if reference is None:
+            return ResidualObjective(lambda x: self._wells(x, t), lo, hi)
+        ref = np.array(reference, float)
+        return ResidualObjective(lambda x: np.append(self._wells(x, t), np.sqrt(0.5) * (x[0] - ref[0] - 0.1)), lo, hi)
+
+
+@pytest.mark.parametrize("anchor", ["mode", "estimate"])
+def test_each_mode_is_judged_by_the_motion_from_its_own_previous_mean(anchor):
+    cfg = CSSConfig(samples=20, max_modes=4, scale=0.05, optimize_prior_means=True, mode_weights="likelihood",
+                    motion_anchor=anchor)
+    frames = CSSTracker(MovingWells(), cfg, STILL, BUDGET, np.random.default_rng(0)).run().frames
+    for t, f in enumerate(frames[1:], start=1):
+        assert f.modes.size == 2
+        order = np.argsort(f.modes.means[:, 0])
+        np.testing.assert_allclose(f.modes.means[order[1], 0], 1 + 0.1 * t, atol=1e-3)
+        if anchor == "mode":
+            np.testing.assert_allclose(f.modes.means[order[0], 0], -1 + 0.1 * t, atol=1e-3)
+            np.testing.assert_allclose(f.costs[order], 0.0, atol=1e-6)  # both explained by their own motion
+        else:
+            assert f.costs[order][0] > 0.5, "the left mode is charged the motion from the right mode's pose"
 
 
 def test_css_starts_from_every_initial_hypothesis_with_its_weight():

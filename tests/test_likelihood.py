@@ -13,7 +13,8 @@ from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.features import FeatureExtractor
 from tracker.likelihood import (
-    NodeState, ObservationLikelihood, ObservationParams, _AssociationMemo, dof_structure, flow_targets, node_state,
+    NodeState, ObservationLikelihood, ObservationParams, PhotometricTemplates, _AssociationMemo, dof_structure,
+    flow_targets, node_state, photometric_templates,
 )
 from tracker.robust import make_potential
 from tracker.skeleton import skeleton
@@ -47,13 +48,16 @@ def state_at(model, cam, q, labels=None):
     return st if labels is None else replace(st, labels=labels)
 
 
-def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", **kw):
+def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", motion="flow", **kw):
     params = ObservationParams(make_potential(name, 4.0, 1.0), **kw)
-    flow = None
+    flow = photometric = None
     if q_prev is not None:
         prev = state_at(model, cam, q_prev)
-        flow = flow_targets(cam, feats, prev.positions, prev.labels)
-    return ObservationLikelihood(cam, feats, model.tree.ancestor, params, flow)
+        if "flow" in motion:
+            flow = flow_targets(cam, feats, prev.positions, prev.labels)
+        if "photometric" in motion:
+            photometric = photometric_templates(cam, feats, prev.positions, prev.labels)
+    return ObservationLikelihood(cam, feats, model.tree.ancestor, params, flow, photometric)
 
 
 def fd_gradient(f, x, h=1e-6):
@@ -75,14 +79,15 @@ def test_dof_structure_of_a_chain_and_a_fork():
         dof_structure(np.array([[1, 0], [1, 1], [0, 1]], dtype=bool))
 
 
+@pytest.mark.parametrize("motion", ["flow", "photometric", "flow+photometric"])
 @pytest.mark.parametrize("name", ["lorentzian", "leclerc", "gaussian"])
-def test_gradient_matches_finite_differences_with_fixed_matches(scene, name):
+def test_gradient_matches_finite_differences_with_fixed_matches(scene, name, motion):
     model, cam, q, feats = scene
-    lik = make_likelihood(model, cam, feats, q_prev=q - 0.01, name=name)
+    lik = make_likelihood(model, cam, feats, q_prev=q - 0.01, name=name, motion=motion)
     st0 = state_at(model, cam, q)
     assoc = lik.associate(st0)
     assert assoc.n_match.sum() > 50, "the photograph should give many edge matches"
-    assert lik.flow.valid.sum() > 100
+    assert (lik.flow or lik.photometric).valid.sum() > 100
     f0, g, H = lik.evaluate(st0, assoc)
 
     def fixed(x):
@@ -131,8 +136,10 @@ def test_second_order_hessian_is_weaker_for_outliers(scene):
 
 def test_kernel_agrees_with_numpy_reference(scene):
     model, cam, q, feats = scene
-    for q_prev, name in ((q - 0.01, "lorentzian"), (None, "leclerc")):
-        lik = make_likelihood(model, cam, feats, q_prev=q_prev, name=name)
+    for q_prev, name, motion in ((q - 0.01, "lorentzian", "flow"), (None, "leclerc", "flow"),
+                                 (q - 0.01, "lorentzian", "photometric"), (q - 0.02, "leclerc", "flow+photometric")):
+        lik = make_likelihood(model, cam, feats, q_prev=q_prev, name=name, motion=motion,
+                              second_order_hessian=name == "leclerc")
         st = state_at(model, cam, q)
         f, g, H = lik.cost_grad_hess(st)
         fr, gr, Hr = reference_observation(lik, st, model.tree.ancestor)
@@ -241,6 +248,54 @@ def test_flow_targets_follow_a_known_translation(scene):
     assert not ft.valid[prev.labels == NodeLabel.BACK_FACING].any()
     shift = ft.target[ft.valid] - uv[ft.valid]
     assert np.median(np.abs(shift - [2.0, 1.0])) < 0.1
+
+
+def test_photometric_templates_are_the_previous_brightness_at_the_previous_projections(scene):
+    """The scene's frame is the photograph shifted by (2, 1) px: a node that showed grey level I at
+    u_prev in the previous frame shows it at u_prev + (2, 1) now (the residual vanishes there)."""
+    model, cam, q, feats = scene
+    prev = state_at(model, cam, q)
+    pt = photometric_templates(cam, feats, prev.positions, prev.labels)
+    uv = prev.positions @ cam.K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    assert pt.valid.sum() > 0.3 * len(uv)
+    assert not pt.valid[prev.labels == NodeLabel.BACK_FACING].any()
+    inner = pt.valid & np.all((uv > 10) & (uv < np.array(SIZE) - 10), axis=1)
+    prev_img, cur_img = feats.prev_intensity.astype(float), feats.intensity.astype(float)
+    at = np.rint(uv[inner]).astype(int)
+    exact = inner & np.all(np.abs(uv - np.rint(uv)) < 1e-9, axis=1)   # none, in general: check sampled values
+    np.testing.assert_allclose(pt.template[exact], prev_img[at[exact[inner], 1], at[exact[inner], 0]])
+    shifted = np.array([cur_img[y + 1, x + 2] for x, y in at])
+    here = np.array([prev_img[y, x] for x, y in at])
+    # At the nearest pixel the template is within a pixel's change of brightness of prev_img, and the
+    # shifted current image repeats prev_img there (up to the border reflection and smoothing).
+    assert np.median(np.abs(shifted - here)) < 0.5
+    assert np.median(np.abs(pt.template[inner] - here)) < np.median(np.abs(np.diff(prev_img, axis=1)))
+
+
+def test_photometric_term_pulls_the_pose_along_the_image_motion(scene):
+    """The frame is the previous one shifted by (2, 1) px: from the previous pose the motion term's
+    gradient points towards the pose translated with the image, whose cost is lower; with identical
+    frames the previous pose is a stationary point of the motion term."""
+    model, cam, q, feats = scene
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    still = FeatureExtractor(image_size=SIZE).extract(photo, photo)
+    slide = np.array([j.kind == "slide" for j in model.spec.joints])
+    assert slide.sum() == 3, "body34's root has three slide DOFs (world x, y, z)"
+    st = state_at(model, cam, q)
+    z = float(np.median(st.positions[:, 2]))
+    step = np.zeros(model.ndof)
+    step[slide] = cam.R.T @ np.array([2.0 * z / cam.K[0, 0], 1.0 * z / cam.K[1, 1], 0.0])  # camera -> world
+    for f, moved in ((feats, True), (still, False)):
+        lik = make_likelihood(model, cam, f, q_prev=q, motion="photometric")
+        assert isinstance(lik.photometric, PhotometricTemplates) and lik.photometric.valid.sum() > 100
+        no_edges = replace(lik.associate(st), n_match=np.zeros(len(st.labels), np.int64))
+        f0, g, _ = lik.evaluate(st, no_edges)
+        if not moved:
+            np.testing.assert_allclose(g, 0.0, atol=1e-12)
+            continue
+        assert g @ step < 0, "the motion term's descent direction moves the body with the image"
+        assert lik.evaluate(state_at(model, cam, q + step, st.labels), no_edges, derivs=False) < f0
 
 
 def _assert_same_associations(a, b):

@@ -105,7 +105,7 @@ def test_flow_term_anchors_to_the_previous_pose(arm):
     with_flow = FrameObjective(model, cam, feats, q, cfg)
     assert with_flow.likelihood.flow is not None and with_flow.likelihood.flow.valid.sum() > 50
     no_flow = FrameObjective(model, cam, feats, q, replace(cfg, use_flow=False))
-    assert no_flow.likelihood.flow is None
+    assert no_flow.likelihood.flow is None and no_flow.likelihood.photometric is None
     st = with_flow._state(q)[0]
     assoc = with_flow.likelihood.associate(st)
     _, g_with, _ = with_flow.likelihood.evaluate(st, assoc)

@@ -41,6 +41,8 @@ class FeatureConfig:
     """Feature-extraction settings (pixels and grey levels of the 8-bit image).
 
     smooth_sigma_px: Gaussian smoothing before the Sobel operator.
+    intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
+        (its reach: a brightness residual linearises over about this many pixels).
     contrast_window_px: side of the box window of the local RMS gradient (odd).
     contrast_floor: grey levels per pixel added to the local RMS gradient, so flat noisy regions
         are not amplified into edges.
@@ -72,6 +74,7 @@ class FeatureConfig:
     """
 
     smooth_sigma_px: float = 1.0
+    intensity_sigma_px: float = 1.0
     contrast_window_px: int = 15
     contrast_floor: float = 2.0
     edge_scale: float = 1.0
@@ -89,7 +92,7 @@ class FeatureConfig:
 
     def __post_init__(self):
         src = "feature config"
-        positive = ("smooth_sigma_px", "contrast_floor", "edge_scale", "fb_threshold_px", "brightness_threshold",
+        positive = ("smooth_sigma_px", "intensity_sigma_px", "contrast_floor", "edge_scale", "fb_threshold_px", "brightness_threshold",
                     "boundary_sigma_px", "boundary_saturation")
         for name in positive:
             v = getattr(self, name)
@@ -126,6 +129,9 @@ class FrameFeatures:
         forward-backward or the brightness-constancy check or leaves the image (checked at half
         resolution, each value covering a 2x2 block). None for a first frame.
     motion_potential: (H, W) S_p in [0, 1]: 0 on motion boundaries, 1 far from them.
+    intensity: (H, W) grey levels of this frame, Gaussian-smoothed (FeatureConfig.intensity_sigma_px);
+        prev_intensity: (H, W) the previous frame smoothed alike (None for a first frame). The
+        photometric motion term (tracker.likelihood) compares them at the model's nodes.
     """
 
     edge: np.ndarray
@@ -133,6 +139,8 @@ class FrameFeatures:
     flow: np.ndarray | None
     flow_outlier: np.ndarray | None
     motion_potential: np.ndarray
+    intensity: np.ndarray | None = None
+    prev_intensity: np.ndarray | None = None
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -195,7 +203,7 @@ class FeatureExtractor:
         grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         if prev_rgb is None:
             edge, edge_dir = self._edges(self._smooth(grey))
-            return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge))
+            return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge), self._intensity(grey))
         prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
         prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
         h, w = grey.shape
@@ -207,7 +215,8 @@ class FeatureExtractor:
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
         flow, outlier_prev, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
-        return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)))
+        return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
+                             self._intensity(grey), self._intensity(prev_grey))
 
     def _forward_flow(self, prev_grey, grey, prev_h, cur_h) -> np.ndarray:
         """(H, W, 2) float32 forward flow at full resolution."""
@@ -218,6 +227,10 @@ class FeatureExtractor:
 
     def _smooth(self, grey: np.ndarray) -> np.ndarray:
         return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.smooth_sigma_px)
+
+    def _intensity(self, grey: np.ndarray) -> np.ndarray:
+        """The grey image the photometric term compares, smoothed by intensity_sigma_px."""
+        return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.intensity_sigma_px)
 
     def _edges(self, smooth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         c = self.config

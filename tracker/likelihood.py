@@ -8,16 +8,24 @@ fused by probabilistic assignment (Fig. 3e): match m gets probability p_m ~ W_m 
 from its offset t_m, and the node's single residual is its displacement along the normal from the
 p-weighted mean match, weighted by the p-weighted mean W. (Summing one robust term per match
 instead makes clutter add cost and pulls the contour towards the middle of all edges in reach.) Visible interior
-nodes are matched through the optical flow: the node's image position at the previous pose,
-transported by the flow, is where it should project now (eq. 9). Back-facing nodes cost nu,
+nodes carry the motion term, measured from the previous pose in one of two ways. As in the paper,
+through the optical flow: the node's image position at the previous pose, transported by the flow,
+is where it should project now (eq. 9, FlowTargets). Or directly, by brightness constancy of the
+model's own surface (PhotometricTemplates): the node shows now the grey level it showed in the
+previous frame at its previous projection. A dense flow smooths the subject's motion into the static
+background at every limb boundary and shortens it (bench flow measures by how much); the direct term
+compares only pixels the model covers, and its rigid parts pool the nodes' one-dimensional brightness
+constraints into the part's motion. Back-facing nodes cost nu,
 occluded ones k nu; the total is normalised by 1 / (N nu) (eq. 5), so every node contributes.
 The case the paper leaves open, a visible node without a usable measurement (a contour node with no
-edge in its window; an interior node without flow: first frame, flow outlier, not visible before),
+edge in its window; an interior node without a motion measurement: first frame, flow outlier, not
+visible before),
 costs k_unmeasured nu, by default nu like a back-facing node: an unmeasured node says as little
 about the pose as a hidden one, so neither hiding nodes nor exposing unmeasured ones changes the
 cost. (Charging such nodes nothing, or more than a hidden node, makes the fit prefer poses that
 expose more, or less, surface; bench drift measures it.) Flow residuals have their own scale
-flow_sigma (eq. 9's rho_jf), since flow errors are not edge localisation errors.
+flow_sigma (eq. 9's rho_jf), since flow errors are not edge localisation errors; brightness
+residuals theirs, photometric_sigma in grey levels.
 
 Cost, gradient and Gauss-Newton Hessian come from the fused kernel in tracker.likelihood_kernel.
 `evaluate(state, assoc)` is the cost for fixed labels (those in `state`) and fixed associations:
@@ -52,7 +60,8 @@ class ObservationParams:
     potential: the robust potential (sigma in pixels, also the width of the assignment
     probabilities that fuse a search line's matches). k_occ: occluded-node penalty factor (> 1).
     k_unmeasured: cost of a visible node without a measurement, in units of nu. flow_sigma: scale
-    of the flow residuals, pixels (None: the potential's sigma).
+    of the flow residuals, pixels (None: the potential's sigma). photometric_sigma: scale of the
+    brightness residuals of the photometric motion term, grey levels.
     window_px: half-length of the edge search line. k_motion: W = 1 - k_motion S_p.
     edge_threshold: minimum edge energy (in [0, 1)) of a match. orientation_tol_deg: largest angle
     between a match's intensity gradient and the search line. second_order_hessian: use the
@@ -68,6 +77,7 @@ class ObservationParams:
     second_order_hessian: bool = False
     k_unmeasured: float = 1.0
     flow_sigma: float | None = None
+    photometric_sigma: float = 8.0
 
 
 @dataclass(frozen=True)
@@ -156,6 +166,32 @@ class FlowTargets:
     valid: np.ndarray
 
 
+@dataclass(frozen=True)
+class PhotometricTemplates:
+    """The brightness each node showed in the previous frame: template (N,) grey levels of the
+    smoothed previous frame at the node's projection under the previous pose; valid (N,) bool (the
+    node was visible there and inside the image). Brightness constancy says the node shows the same
+    grey level where it projects now."""
+
+    template: np.ndarray
+    valid: np.ndarray
+
+
+def _seen_projections(camera: Camera, image_size: tuple[int, int], prev_positions_cam: np.ndarray,
+                      prev_labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) pixels of the nodes at the previous pose (NaN behind the camera) and (N,) bool: the
+    node was visible or on the contour there, and projected inside the image."""
+    p = np.asarray(prev_positions_cam, dtype=float)
+    w, h = image_size
+    z = p[:, 2]
+    front = z > 1e-6
+    uv = np.full((len(p), 2), np.nan)
+    uv[front] = (p[front] @ camera.K.T)[:, :2] / z[front, None]
+    seen = (prev_labels == NodeLabel.VISIBLE) | (prev_labels == NodeLabel.CONTOUR)
+    inside = front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    return uv, seen & inside
+
+
 def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
                  prev_labels: np.ndarray) -> FlowTargets:
     """Flow-transported previous projections u_prev + flow(u_prev) of nodes seen at the previous pose.
@@ -165,16 +201,9 @@ def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np
     """
     if not features.has_flow:
         raise ValueError("flow_targets needs features computed with a previous frame")
-    p = np.asarray(prev_positions_cam, dtype=float)
+    uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     w, h = features.image_size
-    z = p[:, 2]
-    front = z > 1e-6
-    uv = np.full((len(p), 2), np.nan)
-    uv[front] = (p[front] @ camera.K.T)[:, :2] / z[front, None]
-    seen = (prev_labels == NodeLabel.VISIBLE) | (prev_labels == NodeLabel.CONTOUR)
-    inside = front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
-    valid = seen & inside
-    target = np.zeros((len(p), 2))
+    target = np.zeros((len(uv), 2))
     if valid.any():
         x, y = uv[valid, 0], uv[valid, 1]
         x0 = np.minimum(x.astype(np.int64), w - 2)
@@ -187,6 +216,20 @@ def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np
         ok = ~features.flow_outlier[np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
         valid[np.nonzero(valid)[0][~ok]] = False
     return FlowTargets(target, valid)
+
+
+def photometric_templates(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
+                          prev_labels: np.ndarray) -> PhotometricTemplates:
+    """The previous frame's smoothed brightness at the projections of the nodes seen at the previous
+    pose (prev_positions_cam (N, 3) camera frame, prev_labels (N,)). Requires features with a
+    previous frame."""
+    if features.prev_intensity is None:
+        raise ValueError("photometric_templates needs features computed with a previous frame")
+    uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
+    template = np.zeros(len(uv))
+    # Sampled as the kernel samples the current frame, so equal images give zero residuals to the bit.
+    kern.sample_bilinear(features.prev_intensity, uv, valid, template)
+    return PhotometricTemplates(template, valid)
 
 
 @dataclass(frozen=True)
@@ -248,16 +291,21 @@ class ObservationLikelihood:
     """The observation term f_o for one frame: `cost(state)` and `cost_grad_hess(state)` over the DOFs.
 
     camera: the frame's camera (only K is used; states are in the camera frame). features: this
-    frame's FrameFeatures. ancestor: (B, D) bool of the body model. flow: FlowTargets from the
-    previous pose, or None (no flow term: interior visible nodes count as unmeasured).
+    frame's FrameFeatures. ancestor: (B, D) bool of the body model. The motion evidence from the
+    previous pose, either, both or neither: flow, FlowTargets (eq. 9's flow residuals); photometric,
+    PhotometricTemplates (brightness constancy at the nodes). Without any, interior visible nodes
+    count as unmeasured.
     """
 
     def __init__(self, camera: Camera, features: FrameFeatures, ancestor: np.ndarray,
-                 params: ObservationParams, flow: FlowTargets | None = None):
+                 params: ObservationParams, flow: FlowTargets | None = None,
+                 photometric: PhotometricTemplates | None = None):
         self.camera, self.features, self.params = camera, features, params
         self.structure = dof_structure(ancestor)
-        self.flow = flow
-        self._no_flow: tuple[np.ndarray, np.ndarray] | None = None
+        if photometric is not None and features.intensity is None:
+            raise ValueError("a photometric motion term needs features with the frame's intensity")
+        self.flow, self.photometric = flow, photometric
+        self._motion_args: tuple | None = None
         self._K = np.ascontiguousarray(camera.K, dtype=np.float64)
         self._cos_tol = float(np.cos(np.deg2rad(params.orientation_tol_deg)))
         self.unmeasured_cost = float(params.k_unmeasured * params.potential.nu)
@@ -269,7 +317,8 @@ class ObservationLikelihood:
         pot, st = params.potential, self.structure
         # The accumulation kernel's arguments that are fixed for the frame, gathered once.
         self._structure_args = (st.dof_set, st.set_mask, st.pair_set, st.moved)
-        self._scalar_args = (pot.code, pot.sigma**2, self._flow_sigma2, pot.nu, float(params.k_occ),
+        self._scalar_args = (pot.code, pot.sigma**2, self._flow_sigma2, float(params.photometric_sigma) ** 2, pot.nu,
+                             float(params.k_occ),
                              self.unmeasured_cost, *features.image_size, bool(params.second_order_hessian))
 
     def associate(self, state: NodeState) -> Associations:
@@ -305,12 +354,17 @@ class ObservationLikelihood:
         self._memo = _AssociationMemo(static, state.positions.copy(), state.normals.copy(), assoc)
         return self._memo
 
-    def _flow_arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        if self.flow is not None:
-            return self.flow.target, self.flow.valid
-        if self._no_flow is None or len(self._no_flow[1]) != n:
-            self._no_flow = (np.zeros((n, 2)), np.zeros(n, dtype=bool))
-        return self._no_flow
+    def _motion_for(self, n: int) -> tuple:
+        """The kernel's motion arguments (flow target, flow valid, template, photometric valid,
+        intensity) for N = n nodes; a term that is absent is all invalid."""
+        if self._motion_args is None or len(self._motion_args[1]) != n:
+            flow, photo = self.flow, self.photometric
+            self._motion_args = (flow.target if flow else np.zeros((n, 2)),
+                                 flow.valid if flow else np.zeros(n, dtype=bool),
+                                 photo.template if photo else np.zeros(n),
+                                 photo.valid if photo else np.zeros(n, dtype=bool),
+                                 self.features.intensity if photo else np.zeros((2, 2), np.float32))
+        return self._motion_args
 
     def _accumulate(self, state: NodeState, assoc: Associations, derivs: bool, per_node: bool = False,
                     resume: tuple[int, float] = (0, 0.0), split: int = 0):
@@ -318,7 +372,7 @@ class ObservationLikelihood:
         the per-node arrays are fresh with `per_node`, else scratch that the next call overwrites.
         resume: (start node, running sum there), see likelihood_kernel.accumulate."""
         n, nd = len(state.positions), len(state.axes)
-        target, valid = self._flow_arrays(n)
+        motion = self._motion_for(n)
         g, H = np.zeros(nd), np.zeros((nd, nd))
         if per_node:
             term, node_cost = np.empty(n, np.int8), np.empty(n)
@@ -327,7 +381,7 @@ class ObservationLikelihood:
                 self._node_scratch = (np.empty(n, np.int8), np.empty(n))
             term, node_cost = self._node_scratch
         f, split_cost = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K,
-                                        target, valid, assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
+                                        *motion, assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
                                         state.axes, state.anchors, state.is_hinge, *self._structure_args,
                                         *self._scalar_args, derivs, g, H, term, node_cost, resume[0], resume[1], split)
         return f, g, H, term, node_cost, split_cost

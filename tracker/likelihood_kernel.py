@@ -35,6 +35,7 @@ _MIN_DEPTH = 1e-6
 # What each node contributed (accumulate's node_term output), see tracker.likelihood.CostBreakdown.
 TERM_EDGE, TERM_FLOW, TERM_BACK, TERM_OCC, TERM_OFF, TERM_MISS, TERM_NOFLOW = 0, 1, 2, 3, 4, 5, 6
 TERM_NAMES = ("edge", "flow", "back_facing", "occluded", "off_image", "contour_no_match", "interior_no_flow")
+"""("flow" and "interior_no_flow" are the motion term, whichever measures it: flow and/or brightness.)"""
 
 
 @numba.njit(cache=True, inline="always")
@@ -62,6 +63,15 @@ def _bilinear_inside(img, x, y):
     top = img[y0, x0] + ax * (img[y0, x0 + 1] - img[y0, x0])
     bot = img[y0 + 1, x0] + ax * (img[y0 + 1, x0 + 1] - img[y0 + 1, x0])
     return top + ay * (bot - top)
+
+
+@numba.njit(cache=True, nogil=True)
+def sample_bilinear(img, uv, valid, out):
+    """out[i] <- img (H, W) at pixel uv[i] (N, 2) for every i with valid[i] (points inside the image),
+    interpolated exactly as accumulate's photometric term interpolates."""
+    for i in range(uv.shape[0]):
+        if valid[i]:
+            out[i] = _bilinear_inside(img, uv[i, 0], uv[i, 1])
 
 
 @numba.njit(cache=True, inline="always")
@@ -196,20 +206,23 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
 
 
 @numba.njit(cache=True, nogil=True)
-def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
+def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, template, photo_valid, intensity,
                n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set, moved,
-               potential, sigma2, flow_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order, want_derivs, grad, hess,
-               node_term, node_cost, start, start_cost, split):
+               potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order,
+               want_derivs, grad, hess, node_term, node_cost, start, start_cost, split):
     """Observation cost (eqs. 5-9, normalised by 1 / (N nu)) for fixed labels and associations.
 
-    codes: (4,) label values (visible, contour, back-facing, occluded). flow_target (N, 2) pixels and
-    flow_valid (N,): each node's flow-transported previous position. Contour nodes with n_match > 0
+    codes: (4,) label values (visible, contour, back-facing, occluded). The motion term of a visible
+    interior node is the sum of what it has: with flow_valid (N,), the flow residual u - flow_target
+    (N, 2 pixels: the node's flow-transported previous position; scale flow_sigma2); with
+    photo_valid (N,), the brightness residual intensity(u) - template (N,) (grey levels; intensity
+    (H, W) sampled bilinearly, with the exact derivative of that interpolant; scale photo_sigma2).
+    Contour nodes with n_match > 0
     use their fused edge target (fused_uv, fused_w, along the search normal match_nrm; potential
-    scale sigma2), visible interior nodes with valid flow the flow residual u - target (scale
-    flow_sigma2); back-facing nodes add nu, occluded ones k_occ nu, visible nodes off the
+    scale sigma2); back-facing nodes add nu, occluded ones k_occ nu, visible nodes off the
     (width x height) image nu, and visible nodes without a measurement (a contour node with no
-    edge in its window, an interior node without valid flow) `unmeasured_cost`. With
+    edge in its window, an interior node without a valid motion measurement) `unmeasured_cost`. With
     `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the Gauss-Newton Hessian:
     IRLS weights rho'(s), or with `second_order` the clamped curvature rho'(s) + 2 s rho''(s)
     along each residual. node_term (N,) int8 and node_cost (N,) float64 receive each node's TERM_*
@@ -253,21 +266,42 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid,
             weight = w * (max(d1 + 2.0 * s * d2, 0.0) if second_order else d1)
             if want_derivs and moved[b]:
                 _add_rank1(M, wb, b, pos[i], nx * a0, nx * a1 + ny * b1, nx * a2 + ny * b2, weight, force)
-        elif lab == visible_code and flow_valid[i] and np.isfinite(u):
-            du = u - flow_target[i, 0]
-            dv = v - flow_target[i, 1]
-            s = du * du + dv * dv
-            rho, d1, d2 = rho_terms(potential, s, flow_sigma2, nu)
-            c = 0.5 * rho
+        elif lab == visible_code and np.isfinite(u) and (flow_valid[i] or (photo_valid[i] and _inside(intensity, u, v))):
+            c = 0.0
             node_term[i] = TERM_FLOW
-            if want_derivs and moved[b]:
-                # Split the 2x2 weight into the residual direction (curvature d1 + 2 s d2 when
-                # second-order) and its perpendicular (d1): two rank-1 terms.
-                rn = np.sqrt(s)
-                ex, ey = (du / rn, dv / rn) if rn > 0.0 else (1.0, 0.0)
-                w_par = max(d1 + 2.0 * s * d2, 0.0) if second_order else d1
-                _add_rank1(M, wb, b, pos[i], ex * a0, ex * a1 + ey * b1, ex * a2 + ey * b2, w_par, d1 * rn)
-                _add_rank1(M, wb, b, pos[i], -ey * a0, -ey * a1 + ex * b1, -ey * a2 + ex * b2, d1, 0.0)
+            if flow_valid[i]:
+                du = u - flow_target[i, 0]
+                dv = v - flow_target[i, 1]
+                s = du * du + dv * dv
+                rho, d1, d2 = rho_terms(potential, s, flow_sigma2, nu)
+                c += 0.5 * rho
+                if want_derivs and moved[b]:
+                    # Split the 2x2 weight into the residual direction (curvature d1 + 2 s d2 when
+                    # second-order) and its perpendicular (d1): two rank-1 terms.
+                    rn = np.sqrt(s)
+                    ex, ey = (du / rn, dv / rn) if rn > 0.0 else (1.0, 0.0)
+                    w_par = max(d1 + 2.0 * s * d2, 0.0) if second_order else d1
+                    _add_rank1(M, wb, b, pos[i], ex * a0, ex * a1 + ey * b1, ex * a2 + ey * b2, w_par, d1 * rn)
+                    _add_rank1(M, wb, b, pos[i], -ey * a0, -ey * a1 + ex * b1, -ey * a2 + ex * b2, d1, 0.0)
+            if photo_valid[i] and _inside(intensity, u, v):
+                ih, iw = intensity.shape
+                x0 = min(int(u), iw - 2)
+                y0 = min(int(v), ih - 2)
+                ax, ay = u - x0, v - y0
+                i00, i01 = intensity[y0, x0], intensity[y0, x0 + 1]
+                i10, i11 = intensity[y0 + 1, x0], intensity[y0 + 1, x0 + 1]
+                top = i00 + ax * (i01 - i00)
+                bot = i10 + ax * (i11 - i10)
+                r = top + ay * (bot - top) - template[i]
+                s = r * r
+                rho, d1, d2 = rho_terms(potential, s, photo_sigma2, nu)
+                c += 0.5 * rho
+                if want_derivs and moved[b]:
+                    # dr/d(u, v): the bilinear interpolant's own derivative, so the gradient is exact.
+                    gu = (1.0 - ay) * (i01 - i00) + ay * (i11 - i10)
+                    gv = bot - top
+                    weight = max(d1 + 2.0 * s * d2, 0.0) if second_order else d1
+                    _add_rank1(M, wb, b, pos[i], gu * a0, gu * a1 + gv * b1, gu * a2 + gv * b2, weight, d1 * r)
         elif not np.isfinite(u) or u < 0.0 or v < 0.0 or u > width - 1.0 or v > height - 1.0:
             c = nu
             node_term[i] = TERM_OFF

@@ -7,8 +7,9 @@ passes (e.g. a temporal prior). Joint limits are hard box constraints: `lower`/`
 by the optimizer, all infinite when the config disables them.
 
 One evaluation runs forward kinematics, node placement and visibility, then the fused likelihood
-kernel. The flow term needs where each node was in the previous frame: `x_prev`, the previous
-frame's pose estimate (the flow itself, from the previous frame to this one, is in `features`).
+kernel. The motion term (`motion_term`: photometric, or eq. 9's flow) needs where each node was in
+the previous frame: `x_prev`, the previous frame's pose estimate (the previous frame's image and
+the flow from it to this one are in `features`).
 
 The full cost re-labels the nodes and re-associates edges at every pose, so it is only piecewise
 smooth: a node changing label or a match appearing moves it in steps that a Gauss-Newton model
@@ -36,7 +37,8 @@ from tracker.errors import InputError
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.kinematics import forward_kinematics_into
-from tracker.likelihood import Associations, CostBreakdown, NodeState, ObservationLikelihood, ObservationParams, flow_targets
+from tracker.likelihood import (Associations, CostBreakdown, NodeState, ObservationLikelihood, ObservationParams,
+                                flow_targets, photometric_templates)
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.optimizer import OptimizeResult, Status, minimize
 from tracker.robust import POTENTIALS, make_potential
@@ -69,7 +71,11 @@ class ObjectiveConfig:
     contour_cos: float = _setting(0.2, "|cos(normal, ray)| below which a visible node is on the contour",
                                   min=0.0, max=1.0)
     second_order_hessian: bool = _setting(False, "clamped rho' + 2 s rho'' weights instead of IRLS rho'")
-    use_flow: bool = _setting(True, "flow residuals for visible interior nodes")
+    use_flow: bool = _setting(True, "a motion term for visible interior nodes (motion_term says which)")
+    motion_term: str = _setting("flow+photometric", "how the motion from the previous pose is measured: 'flow' "
+                                "(eq. 9's dense flow residuals), 'photometric' (brightness constancy of the model's "
+                                "nodes) or both, summed per node", choices=("flow", "photometric", "flow+photometric"))
+    photometric_sigma: float = _setting(8.0, "inlier scale of the brightness residuals, grey levels", min=1e-3)
     use_limits: bool = _setting(True, "joint limits as hard box constraints")
     use_interpenetration: bool = _setting(True, "non-interpenetration prior between body parts")
     interpenetration_weight: float = _setting(1.0, "weight of the interpenetration prior", min=0.0)
@@ -95,7 +101,7 @@ class ObjectiveConfig:
         return ObservationParams(make_potential(self.potential, self.sigma * scale, self.nu), self.k_occ,
                                  window, self.k_motion, self.edge_threshold,
                                  self.orientation_tol_deg, self.second_order_hessian, self.k_unmeasured,
-                                 self.flow_sigma * scale)
+                                 self.flow_sigma * scale, self.photometric_sigma)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -224,12 +230,15 @@ class FrameObjective:
         self._part_rotation = np.ascontiguousarray(model.part_rotation, dtype=np.float64)
         self._part_offset = np.ascontiguousarray(model.part_offset, dtype=np.float64)
         self._world = _PoseBuffers(len(model.body_names), self.dim)
-        flow = None
+        flow = photometric = None
         if config.use_flow and features.has_flow and x_prev is not None:
             prev = self._state(np.asarray(x_prev, dtype=float))[0]
-            flow = flow_targets(camera, features, prev.positions, prev.labels)
+            if "flow" in config.motion_term:
+                flow = flow_targets(camera, features, prev.positions, prev.labels)
+            if "photometric" in config.motion_term:
+                photometric = photometric_templates(camera, features, prev.positions, prev.labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,
-                                                config.observation_params(features.image_size[0]), flow)
+                                                config.observation_params(features.image_size[0]), flow, photometric)
         # The leading nodes on bodies no DOF moves (arm8's torso and head): the same at every pose.
         self.unmoved_nodes = self.likelihood.unmoved_prefix(model.node_body)
         self.n_evals = 0

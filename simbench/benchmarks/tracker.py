@@ -114,7 +114,31 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
         g += d1 * w_bar * r * Jr
         H += wh * np.outer(Jr, Jr)
 
-    # Flow residuals of visible interior nodes.
+    # Brightness residuals of visible interior nodes (photometric motion term).
+    if lik.photometric is not None:
+        ppot = dataclasses.replace(pot, sigma=prm.photometric_sigma)
+        img = F.intensity.astype(np.float64)
+        ih, iw = img.shape
+        with np.errstate(invalid="ignore"):
+            inside = front & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] <= iw - 1) & (uv[:, 1] <= ih - 1)
+        vis = np.nonzero((labels == NodeLabel.VISIBLE) & lik.photometric.valid & inside)[0]
+        x, y = uv[vis, 0], uv[vis, 1]
+        x0, y0 = np.minimum(x.astype(np.int64), iw - 2), np.minimum(y.astype(np.int64), ih - 2)
+        ax, ay = x - x0, y - y0
+        i00, i01, i10, i11 = img[y0, x0], img[y0, x0 + 1], img[y0 + 1, x0], img[y0 + 1, x0 + 1]
+        top, bot = i00 + ax * (i01 - i00), i10 + ax * (i11 - i10)
+        r = top + ay * (bot - top) - lik.photometric.template[vis]
+        grad_uv = np.stack([(1 - ay) * (i01 - i00) + ay * (i11 - i10), bot - top], axis=1)
+        s = r * r
+        d1 = ppot.drho(s)
+        wh = ppot.second_order_weight(s) if prm.second_order_hessian else d1
+        Jr = np.einsum("ni,nid->nd", grad_uv, J[vis])
+        cost += 0.5 * ppot.rho(s).sum()
+        g += (d1 * r) @ Jr
+        H += np.einsum("n,nd,ne->de", wh, Jr, Jr)
+        measured[vis] = True
+
+    # Flow residuals of visible interior nodes (eq. 9).
     if lik.flow is not None:
         fpot = pot if prm.flow_sigma is None else dataclasses.replace(pot, sigma=prm.flow_sigma)
         vis = np.nonzero((labels == NodeLabel.VISIBLE) & lik.flow.valid & front)[0]

@@ -8,16 +8,29 @@ p(x_{t-1}) = sum_i pi_i N(mu_i, Sigma_i):
   1-2. draw N seeds from a proposal built on that prior (the subclass's choice; for CSS
      N(mu_i, s Sigma_i) with component i chosen with probability pi_i), projected onto the limits,
      and optimize each with the constrained optimizer to a mode mu_j with Sigma_j = T H(mu_j)^-1;
-     seeds converging to a minimum already found are merged into it. With `probe_evals` > 0 each
+     seeds converging to a minimum already found are merged into it. Each seed is optimized in
+     the frame objective whose motion term starts at the previous mean of the mode it was drawn
+     from (`motion_anchor`): a hypothesis is judged by the motion of its own history, not by the
+     motion measured from another hypothesis's pose. With `probe_evals` > 0 each
      seed is optimized in two legs: after a short probe, a seed already inside a found minimum's
      merge tolerance is merged at once, and one whose cost is so far above the best that its
      posterior weight would be below exp(-prune_log_weight) is dropped; only the rest are
      optimized to convergence. Most seeds of a frame fall into a few basins, so this saves most of
      the evaluations without changing which modes are found;
-  3. weight the distinct modes by their posterior, pi_j ∝ exp(-cost_j / T);
+  3. weight the distinct modes by their posterior, pi_j ∝ exp(-cost_j / T) p(mu_j | R_{t-1}): the
+     likelihood times the temporal prior's density at the mode (eq. 3; `mode_weights`);
   4. prune to the K best;
-  5. match each survivor to its closest prior mode (Bhattacharyya) and multiply the weights;
+  5. match each survivor to its closest prior mode (Bhattacharyya), which gives it its ancestor
+     (and so its velocity); with mode_weights = 'fig6' the weights are also multiplied by the
+     matched prior mode's, as Figure 6 prints it;
   6. renormalise.
+
+Why the default is not Figure 6's step 5 as printed: multiplying by the matched ancestor's weight
+compounds frame after frame, so a mode that was once dominant keeps a weight near one however much
+better a newcomer explains the image (measured with the oracle flow on ci-arm: the chosen mode
+275 mm off at weight ~1 while a mode 18 mm off with a likelihood e^19 higher had weight 1e-18).
+Eq. 3's posterior needs no such product: the temporal prior already enters through its density at
+each new mode. The variant css-fig6 keeps the printed rule measurable.
 
 T (`temperature`) relates the objective to a negative log likelihood (cost = T * NLL), so the same
 T scales the covariance. Covariances are kept positive definite by bounding their standard
@@ -36,9 +49,13 @@ from tracker.mixture import (GaussianMixture, distinct_indices, log_density, log
                              near_any, normalize_weights, regularize_covariance, reweight_by_prior)
 from tracker.optimizer import Objective
 from tracker.problem import TrackingProblem
-from tracker.sampling import ProposalKind, draw_proposals, project_to_bounds
+from tracker.sampling import Draw, ProposalKind, draw_proposals, project_to_bounds
 from tracker.search import kinematic_jumps
 from tracker.search.base import (BudgetConfig, DynamicsConfig, SearchOutcome, Tracker, per_dof, setting)
+
+
+MODE_WEIGHTS = ("posterior", "likelihood", "fig6")
+MOTION_ANCHORS = ("mode", "estimate")
 
 
 @dataclass(frozen=True)
@@ -59,9 +76,15 @@ class MixtureSearchConfig:
     cov_max_std_rad: float = setting(0.5, "ceiling on a mode's angular standard deviation", min=1e-9)
     cov_max_std_m: float = setting(0.3, "ceiling on a mode's translational standard deviation", min=1e-9)
     optimize_prior_means: bool = setting(False, "also optimize each predicted prior mean as a seed")
-    prior_density_weights: bool = setting(
-        False, "weight modes by exp(-cost / T) times the temporal prior's density at them (eq. 4) instead of "
-        "Figure 6's Bhattacharyya-matched prior weight")
+    mode_weights: str = setting(
+        "posterior", "how the optimized modes are weighted: 'posterior', exp(-cost / T) times the temporal "
+        "prior's density at the mode (eq. 3); 'likelihood', exp(-cost / T) alone; 'fig6', Figure 6 step 5 as "
+        "printed, exp(-cost / T) times the weight of the Bhattacharyya-matched prior mode",
+        choices=MODE_WEIGHTS)
+    motion_anchor: str = setting(
+        "mode", "where each seed's motion term starts: 'mode', the previous mean of the prior mode the seed was "
+        "drawn from (each hypothesis keeps its own motion history); 'estimate', the previous point estimate, "
+        "one objective for every seed", choices=MOTION_ANCHORS)
     probe_evals: int = setting(0, "evaluations of each seed's first optimization leg (0: one leg, no early stop)",
                                min=0)
     prune_log_weight: float = setting(12.0, "after the probe, drop a seed whose weight exp(-(cost - best) / T) "
@@ -115,8 +138,18 @@ class MixtureSearchTracker(Tracker):
         return GaussianMixture(means, covs, self.mixture.weights.copy())
 
     @abstractmethod
-    def _propose(self, prior: GaussianMixture, n: int) -> np.ndarray:
-        """(n, D) seeds drawn from the proposal built on `prior`, inside the bounds."""
+    def _propose(self, prior: GaussianMixture, n: int) -> Draw:
+        """n seeds drawn from the proposal built on `prior`, inside the bounds, with the index of the
+        prior mode each was drawn from."""
+
+    def _objectives(self, t: int, objective: Objective) -> list[Objective]:
+        """Frame t's objective for the seeds of each prior mode: with motion_anchor = 'mode' the motion
+        term starts at that mode's previous mean (`objective`, anchored on the previous estimate,
+        serves the mode that estimate came from), else `objective` for all."""
+        means = self.mixture.means
+        if self.settings.motion_anchor != "mode" or t == 0:
+            return [objective] * len(means)
+        return [objective if np.array_equal(m, self._reference) else self.problem.objective(t, m) for m in means]
 
     def _reserve(self) -> int:
         """Evaluations the sampling phase leaves for `_refine`."""
@@ -153,18 +186,21 @@ class MixtureSearchTracker(Tracker):
     def _search(self, t: int, objective: Objective) -> SearchOutcome:
         s = self.settings
         prior = self._temporal_prior(t)
-        seeds = self._propose(prior, s.samples)
+        draw = self._propose(prior, s.samples)
+        seeds, source = draw.samples, draw.component
         if s.optimize_prior_means:
             seeds = np.concatenate([prior.means, seeds])
+            source = np.concatenate([np.arange(prior.size), source])
+        objectives = self._objectives(t, objective)
         xs: list = []
         costs: list = []
         covs: list = []
         tried = 0
         reserve = self._reserve()
-        for seed in seeds:
+        for seed, i in zip(seeds, source):
             if self.remaining_evals <= reserve and tried > 0:
                 break
-            self._add(objective, seed, xs, costs, covs)
+            self._add(objectives[i], seed, xs, costs, covs)
             tried += 1
         self._refine(objective, xs, costs, covs)
 
@@ -178,14 +214,15 @@ class MixtureSearchTracker(Tracker):
 
         x_arr, c_arr, s_arr = np.array(xs)[keep], np.array(costs)[keep], np.array(covs)[keep]
         logw = -c_arr / s.temperature
-        if s.prior_density_weights and t > 0:
+        if s.mode_weights == "posterior" and t > 0:
             logw = logw + log_density(prior, x_arr)
         unpruned = GaussianMixture(x_arr, s_arr, log_weights_normalize(logw))
         top = unpruned.order()[:s.max_modes]
         pruned = unpruned.take(top)
         pruned = GaussianMixture(pruned.means, np.stack([self._regularize(c) for c in pruned.covs]), pruned.weights)
+        # The matching gives each mode its ancestor (for its velocity) whatever the weights.
         reweighted, match = reweight_by_prior(pruned, prior, mean_factor=s.bhattacharyya_mean_factor)
-        if s.prior_density_weights:
+        if s.mode_weights != "fig6":
             reweighted = GaussianMixture(reweighted.means, reweighted.covs, pruned.weights)
         order = reweighted.order()
         final = reweighted.take(order)
@@ -205,10 +242,10 @@ class CSSTracker(MixtureSearchTracker):
 
     settings: CSSConfig
 
-    def _propose(self, prior: GaussianMixture, n: int) -> np.ndarray:
+    def _propose(self, prior: GaussianMixture, n: int) -> Draw:
         s = self.settings
         return draw_proposals(self.rng, prior, n, s.scale, ProposalKind(s.proposal), self._lower, self._upper,
-                              student_dof=s.student_dof, regular_directions=s.regular_directions).samples
+                              student_dof=s.student_dof, regular_directions=s.regular_directions)
 
     def _reserve(self) -> int:
         if not self.settings.kinematic_jumps:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.mixture import GaussianMixture
-from tracker.sampling import choose_components, gaussian_noise, project_to_bounds
+from tracker.sampling import Draw, choose_components, gaussian_noise, project_to_bounds
 from tracker.search.base import per_dof, setting
 from tracker.search.css import MixtureSearchConfig, MixtureSearchTracker
 
@@ -31,7 +31,7 @@ class MHTConfig(MixtureSearchConfig):
 class MHTTracker(MixtureSearchTracker):
     settings: MHTConfig
 
-    def _propose(self, prior: GaussianMixture, n: int) -> np.ndarray:
+    def _propose(self, prior: GaussianMixture, n: int) -> Draw:
         comp = choose_components(self.rng, prior.weights, n)
         z = self.rng.standard_normal((n, prior.dim))
         seeds = np.empty((n, prior.dim))
@@ -40,4 +40,4 @@ class MHTTracker(MixtureSearchTracker):
             seeds[sel] = prior.means[i] + z[sel] @ np.linalg.cholesky(prior.covs[i]).T
         std = per_dof(self.problem.linear_dofs, self.settings.noise_std_rad, self.settings.noise_std_m)
         seeds += gaussian_noise(self.rng, std, n)
-        return project_to_bounds(seeds, self._lower, self._upper)
+        return Draw(project_to_bounds(seeds, self._lower, self._upper), comp)
