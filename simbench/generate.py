@@ -3,7 +3,8 @@
 Steps: draw the subject ('subject' stream), synthesise the scripted motion ('motion'), optionally
 track it with physics, place the jittered camera ('camera') and check it sees the subject, lay out
 the clutter ('clutter'), then render frame by frame while PNGs are encoded in background threads,
-computing the ground truth (joints, projections, depth-buffer visibility) as it goes; pixel noise
+computing the ground truth (joints, projections, depth-buffer visibility and, unless the scene turns
+it off, the true forward flow of every pixel: simbench.gt_flow) as it goes; pixel noise
 and the first-frame click noise come from 'noise'. Everything is written inside
 simbench.atomic.staging_dir, so an interrupted run leaves no folder behind.
 
@@ -27,6 +28,7 @@ from simbench import textures
 from simbench.atomic import staging_dir
 from simbench.bodies import load_model
 from simbench.clutter import Prop, SweptVolume, layout_clutter, swept_volume
+from simbench.gt_flow import pixel_rays, true_flow
 from simbench.motions import MotionError, MotionSegment, synthesize
 from simbench.render import SceneRenderer, joint_visibility
 from simbench.scene import SceneSpec, view_problem
@@ -231,14 +233,16 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
     poser = _Poser(plan.spec, plan.model)
     spec, cam, T = plan.spec, plan.camera, plan.qpos.shape[0]
     front = allowed_front(spec)
-    want_parts = scene.outputs.masks or scene.outputs.parts
+    want_flow = scene.outputs.flow and T > 1
+    want_parts = scene.outputs.masks or scene.outputs.parts or want_flow
+    rays = pixel_rays(cam.K, cam.image_size) if want_flow else None
     joints_cam = cam.world_to_cam(plan.kin.joints_world)
     joints_2d = project_cam(cam.K, joints_cam)
     visible = np.zeros(joints_cam.shape[:2], bool)
     R = cam.R
     with staging_dir(out, force=force) as tmp:
         with SequenceWriter(tmp, masks=scene.outputs.masks, depth=scene.outputs.depth,
-                            parts=scene.outputs.parts) as writer:
+                            parts=scene.outputs.parts, flow=want_flow) as writer:
             for t in tqdm(range(T), desc=f"generate {scene.name}", unit="frame", disable=not progress, leave=False):
                 rgb, frame = _render(renderer, plan, poser, t, want_parts)
                 centers = cam.world_to_cam(plan.kin.geom_pos[t])
@@ -246,6 +250,13 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
                 visible[t] = joint_visibility(frame.depth, cam.K, joints_cam[t], centers, rots, plan.semi_axes, front)
                 noise = _PixelNoise(scene.noise.sigma, seed, t) if scene.noise.sigma > 0 else None
                 writer.write_frame(t, rgb, depth=frame.depth, parts=frame.parts, postprocess=noise)
+                if want_flow and t + 1 < T:
+                    # The flow of frame t's pixels to t + 1 (flow/ file t + 1), computed in a writer
+                    # thread from this frame's depth and part map and the part poses of t and t + 1.
+                    kin = plan.kin
+                    writer.write_flow(t + 1, lambda d=frame.depth, pm=frame.parts, i=t: true_flow(
+                        d, pm, cam.K, cam.T_cam_world, cam.T_cam_world, kin.geom_pos[i], kin.geom_rot[i],
+                        kin.geom_pos[i + 1], kin.geom_rot[i + 1], rays))
             clicks = joints_2d[0] + rng(seed, "noise", "clicks").normal(0.0, scene.init.click_noise_px, joints_2d[0].shape)
             writer.write_init(init_json(body_model=spec.name, joint_names=spec.joint_names, joints_2d=clicks,
                                         click_noise_px=scene.init.click_noise_px))

@@ -162,11 +162,13 @@ class InitSpec:
 
 @dataclass(frozen=True)
 class OutputsSpec:
-    """Extra per-frame outputs: masks/ (subject mask), depth/ (metric depth), parts/ (body index)."""
+    """Extra per-frame outputs: masks/ (subject mask), depth/ (metric depth), parts/ (body index),
+    flow/ (true forward image motion from the previous frame, simbench.gt_flow; on by default)."""
 
     masks: bool
     depth: bool
     parts: bool
+    flow: bool = True
 
 
 @dataclass(frozen=True)
@@ -465,7 +467,8 @@ def parse_scene(data: dict, source: str, name: str) -> SceneSpec:
     init = InitSpec(i.number("click_noise_px", 0.0, 0.0, 20.0))
     i.done()
     o = sec("outputs")
-    outputs = OutputsSpec(o.boolean("masks", False), o.boolean("depth", False), o.boolean("parts", False))
+    outputs = OutputsSpec(o.boolean("masks", False), o.boolean("depth", False), o.boolean("parts", False),
+                          o.boolean("flow", True))
     o.done()
     p = sec("physics")
     physics = PhysicsSpec(p.boolean("enabled", False))

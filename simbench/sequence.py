@@ -1,6 +1,6 @@
 """The writing half of the sequence-folder contract, and the ground-truth reader for evaluators.
 
-`SequenceWriter` writes frames (and masks/, depth/, parts/ where a scene asks) through a small
+`SequenceWriter` writes frames (and masks/, depth/, parts/, flow/ where a scene asks) through a small
 thread pool, so PNG encoding overlaps rendering; meta.json, init.json and gt.npz go through
 simbench.atomic. The keys of meta.json and init.json are exactly those tracker.sequence_input
 documents and reads back. gt.npz is for the evaluator only (the tracker never opens it);
@@ -8,11 +8,20 @@ documents and reads back. gt.npz is for the evaluator only (the tracker never op
 
 On-disk encodings: frames/ RGB PNG; masks/ 8-bit PNG, 255 = subject; depth/ 16-bit PNG of camera
 z in millimetres (0 = nothing hit, saturating at 65.535 m); parts/ 8-bit PNG of body index + 1
-(0 = not the subject), body order = gt.npz's body_names.
+(0 = not the subject), body order = gt.npz's body_names; flow/ the true forward image motion
+(simbench.gt_flow): flow/000001.npz ... (frames 1 to T-1, none for frame 0), read with
+`load_flow(seq_dir, t)`, which returns (H, W, 2) float32 pixels on frame t-1's pixel grid, pixel
+(x, y) of frame t-1 being at (x, y) + flow[y, x] in frame t (subject pixels move with their body
+part, the static background by 0; NaN only where a point would end behind the camera). Each file
+is a deflate-compressed NPZ of `schema_version` (FLOW_SCHEMA_VERSION), `image_size` [W, H],
+`origin` [x0, y0] and `flow` (h, w, 2) float32: the field on the smallest box holding every
+nonzero vector, its top-left pixel at `origin`, the field being 0 outside it (a 640x480 field is
+mostly the static background; the box halves the writer's compression time).
 """
 
 from __future__ import annotations
 
+import io
 import zipfile
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -24,11 +33,12 @@ import numpy as np
 
 from simbench.atomic import write_json, write_npz
 from tracker.errors import InputError
-from tracker.sequence_input import FRAMES_DIR, GT_FILE, INIT_FILE, META_FILE, SCHEMA_VERSION, frame_name
+from tracker.sequence_input import FRAMES_DIR, GT_FILE, INIT_FILE, META_FILE, SCHEMA_VERSION, frame_name, read_meta
 from tracker.skeleton import SEGMENT_GROUPS, Proportions
 
 GT_SCHEMA_VERSION = 1
-MASKS_DIR, DEPTH_DIR, PARTS_DIR = "masks", "depth", "parts"
+FLOW_SCHEMA_VERSION = 1
+MASKS_DIR, DEPTH_DIR, PARTS_DIR, FLOW_DIR = "masks", "depth", "parts", "flow"
 # Frames are stored (zlib level 0, no filter): the tracker decodes every frame on its critical path,
 # and inflating a noisy cluttered 640x480 frame written at level 1 (Huffman-only, 'up' filter) took
 # ~5.6 ms against ~1.4 ms stored, for files 1.9x larger (0.92 against 0.49 MB). Still lossless PNG,
@@ -146,6 +156,80 @@ def load_ground_truth(seq_dir: str | Path) -> GroundTruth:
     )
 
 
+def flow_name(t: int) -> str:
+    """File name inside flow/ of the flow from frame t-1 to frame t (t >= 1)."""
+    return f"{t:06d}.npz"
+
+
+def load_flow(seq_dir: str | Path, t: int) -> np.ndarray:
+    """The true forward flow from frame t-1 to frame t of the sequence folder `seq_dir`.
+
+    Returns (H, W, 2) float32 pixels on frame t-1's grid (see the module docstring). InputError
+    when t is not a frame 1..T-1 of meta.json, the file is missing (the scene did not ask for
+    [outputs] flow) or unreadable, or its schema, sizes or dtype are wrong.
+    """
+    root = Path(seq_dir)
+    meta = read_meta(root)
+    T, size = meta.get("num_frames"), meta.get("image_size")
+    if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or not (isinstance(T, int) and 1 <= t < T):
+        raise InputError(root / FLOW_DIR, "t", f"a frame 1..{T - 1 if isinstance(T, int) else 'T-1'} "
+                         f"(the flow of frame t is from t-1 to t; frame 0 has none), got {t!r}")
+    path = root / FLOW_DIR / flow_name(int(t))
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise InputError(path, "file", "must exist (written by `simbench generate` when the scene's "
+                         "[outputs] flow is on)") from None
+    except (ValueError, OSError, zipfile.BadZipFile) as exc:
+        raise InputError(path, "file", f"a readable NPZ without pickled objects ({exc})") from None
+    version = data.get("schema_version")
+    if version is None or version.shape != () or int(version) != FLOW_SCHEMA_VERSION:
+        raise InputError(path, "schema_version", f"{FLOW_SCHEMA_VERSION}, got {version!r}")
+    for k in ("image_size", "origin", "flow"):
+        if k not in data:
+            raise InputError(path, k, "required array is missing")
+    stored, origin, crop = data["image_size"], data["origin"], data["flow"]
+    if stored.shape != (2,) or list(stored) != list(size):
+        raise InputError(path, "image_size", f"meta.json's image_size {size}, got {stored.tolist()}")
+    w, h = int(size[0]), int(size[1])
+    if crop.dtype != np.float32 or crop.ndim != 3 or crop.shape[2] != 2:
+        raise InputError(path, "flow", f"a float32 array of shape (h, w, 2), got {crop.dtype} {crop.shape}")
+    if (origin.shape != (2,) or not np.issubdtype(origin.dtype, np.integer) or origin.min() < 0
+            or origin[0] + crop.shape[1] > w or origin[1] + crop.shape[0] > h):
+        raise InputError(path, "origin", f"an integer [x0, y0] placing `flow` {crop.shape[:2]} inside the "
+                         f"{w}x{h} image, got {origin.tolist()}")
+    flow = np.zeros((h, w, 2), np.float32)
+    x0, y0 = int(origin[0]), int(origin[1])
+    flow[y0:y0 + crop.shape[0], x0:x0 + crop.shape[1]] = crop
+    return flow
+
+
+def _write_flow(path: Path, flow: np.ndarray | Callable[[], np.ndarray]) -> None:
+    """Write one flow/ file (see the module docstring): the box of the nonzero vectors, deflate level 1."""
+    if callable(flow):
+        flow = flow()
+    flow = np.asarray(flow, dtype=np.float32)
+    if flow.ndim != 3 or flow.shape[2] != 2:
+        raise ValueError(f"flow must have shape (H, W, 2), got {flow.shape}")
+    h, w = flow.shape[:2]
+    # A pixel's two float32 components as one 8-byte word: nonzero unless both are +0 (NaN is kept).
+    moving = np.ascontiguousarray(flow).view(np.uint64)[..., 0] != 0
+    rows, cols = np.flatnonzero(moving.any(axis=1)), np.flatnonzero(moving.any(axis=0))
+    if rows.size:
+        y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    else:
+        y0 = y1 = x0 = x1 = 0
+    arrays = {"schema_version": np.array(FLOW_SCHEMA_VERSION), "image_size": np.array([w, h], np.int64),
+              "origin": np.array([x0, y0], np.int64), "flow": np.ascontiguousarray(flow[y0:y1, x0:x1])}
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for key, arr in arrays.items():
+            with zf.open(f"{key}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, arr, allow_pickle=False)
+    path.write_bytes(buf.getvalue())
+
+
 def meta_json(*, scene: str, seed: int, fps: float, num_frames: int, image_size: tuple[int, int], K: np.ndarray,
               T_cam_world: np.ndarray, body_model: str, joint_names, dof_names, limbs, renderer: dict,
               version: str) -> dict:
@@ -187,9 +271,9 @@ class SequenceWriter:
     """
 
     def __init__(self, root: Path, *, masks: bool = False, depth: bool = False, parts: bool = False,
-                 workers: int = 2, max_pending: int = 12):
+                 flow: bool = False, workers: int = 2, max_pending: int = 12):
         self.root = Path(root)
-        self.want = {MASKS_DIR: masks, DEPTH_DIR: depth, PARTS_DIR: parts}
+        self.want = {MASKS_DIR: masks, DEPTH_DIR: depth, PARTS_DIR: parts, FLOW_DIR: flow}
         for d in [FRAMES_DIR] + [k for k, v in self.want.items() if v]:
             (self.root / d).mkdir(parents=True, exist_ok=True)
         self.pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="png")
@@ -234,6 +318,16 @@ class SequenceWriter:
             mm = np.clip(np.rint(np.asarray(depth, float) * 1000.0), 0, 65535).astype(np.uint16)
             jobs.append((self.root / DEPTH_DIR / name, mm))
         self.pending.extend(self.pool.submit(_imwrite, p, img, _PNG_MAP) for p, img in jobs)
+
+    def write_flow(self, t: int, flow: np.ndarray | Callable[[], np.ndarray]) -> None:
+        """Queue flow/ file t (the flow from frame t-1 to t, t >= 1): an (H, W, 2) array of pixels,
+        or a function returning it, which then runs in a writer thread (off the render loop)."""
+        if not self.want[FLOW_DIR]:
+            raise ValueError("write_flow: this writer was not asked to write flow")
+        if t < 1:
+            raise ValueError(f"write_flow: the flow of frame t is from t-1 to t, so t >= 1 (got {t})")
+        self._drain(self.max_pending)
+        self.pending.append(self.pool.submit(_write_flow, self.root / FLOW_DIR / flow_name(t), flow))
 
     def write_meta(self, meta: dict) -> None:
         write_json(self.root / META_FILE, meta)

@@ -17,7 +17,7 @@ from simbench.motions import MotionSegment, synthesize
 from simbench.posecheck import INTERPENETRATION_TOL_M, check_trajectory
 from simbench.scenes import load_scene, scene_names
 from simbench.seeding import STREAMS, rng
-from simbench.sequence import load_ground_truth
+from simbench.sequence import load_flow, load_ground_truth
 from simbench.subject import draw_proportions
 from tracker.errors import InputError
 from tracker.sequence_input import load_sequence_input
@@ -84,6 +84,10 @@ def test_folder_matches_the_contract(generated, name):
         assert (seq_dir / sub).is_dir() == wanted
         if wanted:
             assert len(list((seq_dir / sub).iterdir())) == T
+    # flow/ (on by default): the true forward flow into frames 1..T-1.
+    assert scene.outputs.flow
+    assert sorted(p.name for p in (seq_dir / "flow").iterdir()) == [f"{t:06d}.npz" for t in range(1, T)]
+    assert load_flow(seq_dir, T - 1).shape == (240, 320, 2)
 
     gt = load_ground_truth(seq_dir)
     assert gt.qpos.shape == (T, len(meta["dof_names"])) and gt.visible.shape == (T, J)
@@ -131,6 +135,9 @@ def test_same_seed_is_identical_and_different_seeds_differ(generated):
         name = f"frames/{t:06d}.png"
         assert (a / name).read_bytes() == (b / name).read_bytes()
         assert (a / name).read_bytes() != (c / name).read_bytes()
+    for t in (1, 39):
+        name = f"flow/{t:06d}.npz"
+        assert (a / name).read_bytes() == (b / name).read_bytes()
     meta_a, meta_c = (json.loads((d / "meta.json").read_text()) for d in (a, c))
     assert meta_a["T_cam_world"] != meta_c["T_cam_world"]        # camera jitter is per seed
 
