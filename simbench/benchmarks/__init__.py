@@ -22,6 +22,7 @@ TARGETS: dict[str, str] = {
     "drift": "simbench.benchmarks.drift",
     "init": "simbench.benchmarks.init",
     "fit": "simbench.benchmarks.fit",
+    "flow": "simbench.benchmarks.flow",
     "generate": "simbench.benchmarks.generate",
     "track": "simbench.benchmarks.track",
     "tracker": "simbench.benchmarks.tracker",

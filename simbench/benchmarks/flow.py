@@ -1,0 +1,337 @@
+"""`simbench bench flow`: how much of the subject's true image motion the tracker's motion evidence
+measures, and how much of the true joint motion a one-frame fit recovers from it. (A diagnostic:
+it reads gt.npz and the generator's flow/, as evaluation may; the tracker never does.)
+
+For each scene (SCENES, seed SEED, the first FRAMES[-1] + 1 frames, generated with part maps) and
+each frame t in FRAMES, the true subject's tracker body model (its proportions from gt.npz) is put
+at the true pose of t-1 and its visible interior nodes (tracker.visibility label VISIBLE) are
+projected. A node counts when the rendered part map shows its own body on all four pixels around
+its projection (so the pixel's true motion is that body's) and it is *moving*: true image motion
+> MOVING_PX. The truth at a node is the generator's flow/ (simbench.gt_flow) sampled bilinearly
+at its projection; it is checked against the node's own projected motion (the model at the true
+poses of t-1 and t: the model's surface is not the rendered mesh, so they differ a little).
+
+(1) Dense flow, per tracker.features.FeatureExtractor configuration (DENSE_CONFIGS): the
+measured flow at the node (bilinear, as tracker.likelihood.flow_targets samples it), and
+  ratio = (measured . true) / |true|^2, the measured motion projected onto the true motion's
+          direction over the true motion's length (1: all of it; 0: none; per node, median);
+  fastest quarter: the same median over the nodes whose true motion is in the top quarter of
+          the scene's moving nodes; valid only: over the nodes whose flow the extractor does not
+          flag as an outlier;
+  end-point error |measured - true| (px, median); valid: the fraction of moving nodes not
+          flagged by flow_outlier (the ones the flow term uses);
+  extraction time: FeatureExtractor.extract(previous, current) per frame, wall and CPU ms,
+          median over frames and repeats, at the scene's size and scaled to 640x480 by area.
+(2) One-frame fit recovery, per objective row (FIT_ROWS: a label and ObjectiveConfig overrides
+on the VARIANT's objective): fit_frame (its budget) started at the true pose of t-1 with the
+flow anchored there, on frame t's features (default FeatureConfig). Per frame,
+  recovery = mean over moving joints of 1 - |j_fit - j_t| / |j_t - j_{t-1}|
+(joints: the model's keypoints at the fitted and the true poses, world frame; moving: the true
+joint moves more than MOVING_JOINT_M), 1 = all of the motion recovered, 0 = no better than not
+moving, < 0 = further off than not moving; reported: the median over frames, and the mean 3D
+joint error of the fit against not moving at all.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import platform
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from simbench.generate import generate
+from simbench.scenes import load_scene
+from simbench.sequence import load_flow, load_ground_truth
+from tracker.body_model import BodyModel
+from tracker.camera import project_cam
+from tracker.features import FeatureConfig, FeatureExtractor, FrameFeatures
+from tracker.objective import FitSettings, FrameObjective, ObjectiveConfig, fit_frame
+from tracker.sequence_input import load_sequence_input
+from tracker.skeleton import skeleton
+from tracker.variants import load_variant
+from tracker.visibility import NodeLabel, view_nodes
+
+DESCRIPTION = "measured vs true image motion on the subject's moving nodes, and one-frame fit recovery"
+RESULTS_FILE = "results/bench_flow.md"
+SCENES = ("ci-arm", "ci-body", "arm-clutter", "body-pivot-clutter", "body-complex-dark")
+SEED = 0
+FRAMES = (3, 5, 7, 9, 11, 13)
+MOVING_PX = 0.5
+MOVING_JOINT_M = 0.005
+VARIANT = "robust-single-limits"
+DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
+    ("DIS default (FeatureConfig())", FeatureConfig()),
+    ("DIS finer (medium, finest 0, stride 4)",
+     FeatureConfig(flow_preset="medium", flow_finest_scale=0, flow_patch_stride=4)),
+)
+# (label, ObjectiveConfig overrides on the variant's objective): add rows here.
+FIT_ROWS: tuple[tuple[str, dict], ...] = (
+    ("the variant's objective as is", {}),
+    ("eq. 9 dense flow", {"motion_term": "flow"}),
+    ("photometric", {"motion_term": "photometric"}),
+    ("no motion term", {"use_flow": False}),
+)
+
+
+def generate_with_parts(name: str, out_dir: Path, num_frames: int, seed: int = SEED) -> Path:
+    """The first `num_frames` frames of built-in scene `name`, with part maps and flow written."""
+    scene = load_scene(name)
+    scene = dataclasses.replace(
+        scene, sequence=dataclasses.replace(scene.sequence, duration_s=num_frames / scene.sequence.fps),
+        outputs=dataclasses.replace(scene.outputs, parts=True, flow=True))
+    return generate(scene, out_dir, seed, force=True, progress=False)
+
+
+def _bilinear(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """field (H, W, C) sampled at uv (n, 2) pixels (inside the image)."""
+    h, w = field.shape[:2]
+    x, y = uv[:, 0], uv[:, 1]
+    x0 = np.minimum(x.astype(np.int64), w - 2)
+    y0 = np.minimum(y.astype(np.int64), h - 2)
+    ax, ay = (x - x0)[:, None], (y - y0)[:, None]
+    return ((1 - ay) * ((1 - ax) * field[y0, x0] + ax * field[y0, x0 + 1])
+            + ay * ((1 - ax) * field[y0 + 1, x0] + ax * field[y0 + 1, x0 + 1]))
+
+
+@dataclass(frozen=True)
+class MovingNodes:
+    """The counted nodes of one frame pair (n nodes): uv (n, 2) their projections at t-1 (px);
+    true (n, 2) the generator's flow there (px); projected (n, 2) the model nodes' own projected
+    motion from the true pose of t-1 to that of t (px)."""
+
+    uv: np.ndarray
+    true: np.ndarray
+    projected: np.ndarray
+
+
+class Sequence:
+    """A generated sequence folder with its truth: frames, gt.npz, flow/, part maps, the true
+    subject's tracker model."""
+
+    def __init__(self, seq_dir: Path):
+        self.dir = Path(seq_dir)
+        self.seq = load_sequence_input(seq_dir)
+        self.gt = load_ground_truth(seq_dir)
+        self.camera = self.seq.camera
+        self.model = BodyModel(skeleton(self.seq.body_model), self.gt.proportions())
+        # The part map's body index (gt.npz body_names) of each model node.
+        index = {n: i for i, n in enumerate(self.gt.body_names)}
+        self.node_part = np.array([index[self.model.body_names[b]] for b in self.model.node_body])
+
+    def parts(self, t: int) -> np.ndarray:
+        img = cv2.imread(str(self.dir / "parts" / f"{t:06d}.png"), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise FileNotFoundError(self.dir / "parts" / f"{t:06d}.png")
+        return img.astype(np.int64) - 1
+
+    def moving_nodes(self, t: int, moving_px: float = MOVING_PX) -> MovingNodes:
+        """The visible interior nodes of the true model at the true pose of t-1 that lie on their own
+        body in the rendered part map and move by more than `moving_px` (true image motion)."""
+        m, cam = self.model, self.camera
+        view = view_nodes(m, m.forward(self.gt.qpos[t - 1]), cam)
+        uv = project_cam(cam.K, view.positions_cam)
+        w, h = cam.image_size
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] < h - 1)
+        keep = (view.labels == NodeLabel.VISIBLE) & inside
+        parts = self.parts(t - 1)
+        x0, y0 = uv[:, 0].astype(np.int64), uv[:, 1].astype(np.int64)
+        x0, y0 = np.clip(x0, 0, w - 2), np.clip(y0, 0, h - 2)
+        own = self.node_part
+        on_own = ((parts[y0, x0] == own) & (parts[y0, x0 + 1] == own) & (parts[y0 + 1, x0] == own)
+                  & (parts[y0 + 1, x0 + 1] == own))
+        keep &= on_own
+        true = _bilinear(load_flow(self.dir, t), uv[keep])
+        pos_t, _ = m.nodes_world(m.forward(self.gt.qpos[t]))
+        projected = cam.project(pos_t[keep]) - uv[keep]
+        fast = np.linalg.norm(true, axis=1) > moving_px
+        return MovingNodes(uv[keep][fast], true[fast], projected[fast])
+
+
+@dataclass(frozen=True)
+class DenseFlowResult:
+    """One scene and one feature configuration, nodes pooled over the frames (n nodes).
+
+    ratio: (n,) measured . true / |true|^2; speed: (n,) |true| px; epe: (n,) |measured - true| px;
+    valid: (n,) bool not flagged by flow_outlier; truth_gap: (n,) |true - projected node motion| px;
+    wall_ms, cpu_ms: extraction time per frame pair (median); pixels: W * H of the frames.
+    """
+
+    ratio: np.ndarray
+    speed: np.ndarray
+    epe: np.ndarray
+    valid: np.ndarray
+    truth_gap: np.ndarray
+    wall_ms: float
+    cpu_ms: float
+    pixels: int
+
+    def summary(self) -> dict[str, float]:
+        fastest = self.speed >= np.quantile(self.speed, 0.75)
+        return {
+            "nodes": float(self.ratio.size),
+            "ratio": float(np.median(self.ratio)),
+            "ratio_fastest": float(np.median(self.ratio[fastest])),
+            "ratio_valid": float(np.median(self.ratio[self.valid])) if self.valid.any() else float("nan"),
+            "epe": float(np.median(self.epe)),
+            "valid": float(self.valid.mean()),
+            "truth_gap": float(np.median(self.truth_gap)),
+            "speed": float(np.median(self.speed)),
+            "wall_ms": self.wall_ms, "cpu_ms": self.cpu_ms,
+            "wall_ms_640": self.wall_ms * 640 * 480 / self.pixels,
+        }
+
+
+def measure_dense_flow(sequence: Sequence, frames, config: FeatureConfig, repeats: int = 1) -> DenseFlowResult:
+    """Dense flow of FeatureExtractor(config) at the moving nodes of each frame t in `frames`."""
+    cam = sequence.camera
+    ex = FeatureExtractor(config, image_size=cam.image_size)
+    ratio, speed, epe, valid, gap, wall, cpu = [], [], [], [], [], [], []
+    ex.extract(sequence.seq.frame(0), sequence.seq.frame(1))     # warm-up (compiled kernels, DIS buffers)
+    for t in frames:
+        prev, cur = sequence.seq.frame(t - 1), sequence.seq.frame(t)
+        for _ in range(repeats):
+            w0, c0 = time.perf_counter(), time.process_time()
+            feats = ex.extract(prev, cur)
+            wall.append(time.perf_counter() - w0)
+            cpu.append(time.process_time() - c0)
+        nodes = sequence.moving_nodes(t)
+        measured = _bilinear(feats.flow, nodes.uv)
+        s2 = np.sum(nodes.true ** 2, axis=1)
+        ratio.append(np.sum(measured * nodes.true, axis=1) / s2)
+        speed.append(np.sqrt(s2))
+        epe.append(np.linalg.norm(measured - nodes.true, axis=1))
+        px = np.rint(nodes.uv).astype(np.int64)
+        valid.append(~feats.flow_outlier[px[:, 1], px[:, 0]])
+        gap.append(np.linalg.norm(nodes.true - nodes.projected, axis=1))
+    w, h = cam.image_size
+    return DenseFlowResult(*(np.concatenate(a) for a in (ratio, speed, epe, valid, gap)),
+                           1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu)), w * h)
+
+
+@dataclass(frozen=True)
+class FitRecovery:
+    """One-frame fits from the true pose of t-1 (one entry per frame): recovery (fraction of the
+    true joint motion recovered, see the module docstring), err_fit_mm and err_still_mm (mean 3D
+    joint error of the fit and of not moving, mm), evals (cost evaluations)."""
+
+    recovery: np.ndarray
+    err_fit_mm: np.ndarray
+    err_still_mm: np.ndarray
+    evals: np.ndarray
+
+
+def fit_recovery(sequence: Sequence, frames, config: ObjectiveConfig, max_evals: int | None,
+                 features: dict[int, FrameFeatures] | None = None) -> FitRecovery:
+    """fit_frame from the true pose of t-1 (flow anchored there) on each frame t in `frames`."""
+    m, cam, gt = sequence.model, sequence.camera, sequence.gt
+    ex = FeatureExtractor(image_size=cam.image_size)
+    rec, e_fit, e_still, evals = [], [], [], []
+    for t in frames:
+        feats = features[t] if features and t in features else ex.extract(sequence.seq.frame(t - 1),
+                                                                          sequence.seq.frame(t))
+        x_prev = gt.qpos[t - 1]
+        obj = FrameObjective(m, cam, feats, x_prev, config)
+        res = fit_frame(obj, x_prev, settings=FitSettings(), max_cost_evals=max_evals)
+        j_prev, j_true, j_fit = (m.keypoints(m.forward(x)) for x in (x_prev, gt.qpos[t], res.x))
+        motion = np.linalg.norm(j_true - j_prev, axis=1)
+        off = np.linalg.norm(j_fit - j_true, axis=1)
+        moving = motion > MOVING_JOINT_M
+        rec.append(float(np.mean(1.0 - off[moving] / motion[moving])) if moving.any() else np.nan)
+        e_fit.append(1e3 * off.mean())
+        e_still.append(1e3 * motion.mean())
+        evals.append(res.cost_evals)
+    return FitRecovery(*(np.array(a, float) for a in (rec, e_fit, e_still, evals)))
+
+
+def objective_for(overrides: dict, base: ObjectiveConfig) -> ObjectiveConfig | str:
+    """`base` with `overrides`, or why not (a field this ObjectiveConfig does not have)."""
+    fields = {f.name for f in dataclasses.fields(ObjectiveConfig)}
+    missing = sorted(set(overrides) - fields)
+    if missing:
+        return f"ObjectiveConfig has no field {', '.join(missing)}"
+    return dataclasses.replace(base, **overrides)
+
+
+def run(repeats: int = 3) -> str:
+    variant = load_variant(VARIANT)
+    base, max_evals = variant.objective, variant.budget.evals_per_optimization
+    dense = ["| scene | image | configuration | moving nodes | true motion px (median) | measured / true "
+             "(median) | fastest quarter | valid nodes only | end-point error px | valid | truth check px | "
+             "extract ms (wall / CPU) | ms per 640x480 |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    fits = ["| scene | objective | recovered (median over frames) | per frame | 3D error fit / not moving mm "
+            "(median) | evaluations |", "|---|---|---:|---|---:|---:|"]
+    per_640: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory(prefix="bench_flow_") as tmp:
+        for name in SCENES:
+            s = Sequence(generate_with_parts(name, Path(tmp) / name, max(FRAMES) + 1))
+            w, h = s.camera.image_size
+            for label, cfg in DENSE_CONFIGS:
+                r = measure_dense_flow(s, FRAMES, cfg, repeats).summary()
+                if (w, h) == (640, 480):
+                    per_640.setdefault(label, []).append(r["wall_ms"])
+                dense.append(f"| {name} | {w}x{h} | {label} | {r['nodes']:.0f} | {r['speed']:.2f} | "
+                             f"**{r['ratio']:.2f}** | {r['ratio_fastest']:.2f} | {r['ratio_valid']:.2f} | "
+                             f"{r['epe']:.2f} | {r['valid']:.2f} | {r['truth_gap']:.2f} | "
+                             f"{r['wall_ms']:.1f} / {r['cpu_ms']:.1f} | {r['wall_ms_640']:.1f} |")
+            ex = FeatureExtractor(image_size=s.camera.image_size)
+            feats = {t: ex.extract(s.seq.frame(t - 1), s.seq.frame(t)) for t in FRAMES}
+            for label, overrides in FIT_ROWS:
+                cfg = objective_for(overrides, base)
+                if isinstance(cfg, str):
+                    fits.append(f"| {name} | {label} | n/a ({cfg}) | | | |")
+                    continue
+                f = fit_recovery(s, FRAMES, cfg, max_evals, feats)
+                fits.append(f"| {name} | {label} | **{np.nanmedian(f.recovery):.2f}** | "
+                            + ", ".join(f"{v:.2f}" for v in f.recovery)
+                            + f" | {np.median(f.err_fit_mm):.1f} / {np.median(f.err_still_mm):.1f} | "
+                            f"{np.median(f.evals):.0f} |")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    timing = "; ".join(f"{label}: {np.median(v):.1f} ms" for label, v in per_640.items())
+    rows = "; ".join(f"{label} = {overrides or 'no override'}" for label, overrides in FIT_ROWS)
+    lines = [
+        "# simbench bench flow",
+        "",
+        f"Scenes {', '.join(SCENES)} (seed {SEED}), frames t = {', '.join(map(str, FRAMES))} (motion t-1 -> t). "
+        "The truth is the generator's flow/ (simbench.gt_flow: each pixel's surface point moved with its body "
+        "part) sampled at the nodes.",
+        f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; load average "
+        f"{load:.1f} at the end (timings: medians of {repeats} repeats per frame; other jobs inflate wall times).",
+        "",
+        "## Dense flow on the moving nodes of the true model at the true pose of t-1",
+        "",
+        "Nodes: the true subject's tracker model at the true pose of t-1, visible interior nodes (label VISIBLE) "
+        "whose projection has their own body on all four surrounding pixels of the rendered part map, and whose "
+        f"true image motion exceeds {MOVING_PX} px; pooled over the frames. **measured / true** = (measured . "
+        "true) / |true|^2 per node, the measured flow projected onto the true motion's direction over the true "
+        "motion's length (1: all of it, 0: none), median over the nodes; fastest quarter: the nodes whose true "
+        "motion is in the scene's top quarter; valid nodes only: those not flagged by flow_outlier. End-point "
+        "error |measured - true| px, median. valid: fraction of moving nodes not flagged by flow_outlier (the "
+        "ones eq. 9's flow term uses). truth check: median |generator flow - the node's own projected motion| "
+        "(the model's surface is not the rendered mesh, so a little above 0). extract ms: FeatureExtractor."
+        "extract per frame pair (edges too), wall / CPU; ms per 640x480: wall scaled by area.",
+        "",
+        *dense,
+        "",
+        f"Extraction wall ms per 640x480 frame, median over the 640x480 scenes: {timing}.",
+        "",
+        "## One-frame fit recovery from the true pose of t-1",
+        "",
+        f"fit_frame (default FitSettings, at most {max_evals} evaluations: the {VARIANT} variant's budget) started "
+        "at the true pose of t-1 with the flow (and brightness) anchored there, on frame t's features (default "
+        f"FeatureConfig), the true subject's model; objective: the {VARIANT} variant's, with each row's "
+        f"ObjectiveConfig overrides ({rows}). **recovered** = mean over the joints that truly move more than "
+        f"{1e3 * MOVING_JOINT_M:.0f} mm of 1 - |j_fit - j_true(t)| / |j_true(t) - j_true(t-1)| (model keypoints, "
+        "world frame): 1 = all of the true joint motion recovered, 0 = no better than not moving, < 0 = further "
+        "off than not moving; median over the frames.",
+        "",
+        *fits,
+        "",
+    ]
+    return "\n".join(lines)

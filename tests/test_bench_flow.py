@@ -1,0 +1,37 @@
+"""`simbench bench flow`'s measurements on one tiny generated sequence (no timing assertions)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def test_flow_benchmark_target_is_registered():
+    from simbench.benchmarks import TARGETS, load_target
+
+    target = load_target("flow")
+    assert TARGETS["flow"] == target.__name__
+    assert target.RESULTS_FILE == "results/bench_flow.md" and target.DESCRIPTION and callable(target.run)
+    labels = [label for label, _ in target.FIT_ROWS]
+    assert "eq. 9 dense flow" in labels and "no motion term" in labels
+
+
+@pytest.mark.render
+def test_flow_benchmark_measures_motion_on_a_tiny_sequence(tmp_path):
+    from simbench.benchmarks import flow as bench
+    from tracker.features import FeatureConfig
+    from tracker.objective import ObjectiveConfig
+
+    seq = bench.Sequence(bench.generate_with_parts("ci-arm", tmp_path / "arm", 9))
+    nodes = seq.moving_nodes(8)
+    assert len(nodes.uv) >= 10
+    assert np.all(np.linalg.norm(nodes.true, axis=1) > bench.MOVING_PX)
+    # The generator's flow and the true model's own projected node motion agree closely.
+    assert np.median(np.linalg.norm(nodes.true - nodes.projected, axis=1)) < 0.2
+    r = bench.measure_dense_flow(seq, (7, 8), FeatureConfig()).summary()
+    assert r["nodes"] >= 10 and 0 <= r["valid"] <= 1 and r["epe"] >= 0 and r["wall_ms"] > 0
+    assert 0.0 < r["ratio"] < 1.5             # DIS measures some, and not wildly more, of the motion
+    fit = bench.fit_recovery(seq, (8,), ObjectiveConfig(use_flow=False), max_evals=30)
+    assert fit.recovery.shape == (1,) and np.isfinite(fit.err_fit_mm).all() and fit.err_still_mm[0] > 0
+    assert isinstance(bench.objective_for({"no_such_field": 1}, ObjectiveConfig()), str)
+    assert bench.objective_for({"use_flow": False}, ObjectiveConfig()).use_flow is False
