@@ -42,7 +42,10 @@ class FeatureConfig:
 
     smooth_sigma_px: Gaussian smoothing before the Sobel operator.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
-        (its reach: a brightness residual linearises over about this many pixels).
+        (its reach: a brightness residual linearises over about this many pixels). 3 px against 1:
+        one-frame fits from perturbed true poses (ci-body / ci-arm, seed 1, 16 draws, with the flow
+        term) end 20 / 19 mm from the truth against 23 / 31, and single trackers started on the
+        truth drift less (6 seeds each, bench drift's protocol; see ObjectiveConfig.motion_term).
     contrast_window_px: side of the box window of the local RMS gradient (odd).
     contrast_floor: grey levels per pixel added to the local RMS gradient, so flat noisy regions
         are not amplified into edges.
@@ -74,7 +77,7 @@ class FeatureConfig:
     """
 
     smooth_sigma_px: float = 1.0
-    intensity_sigma_px: float = 1.0
+    intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15
     contrast_floor: float = 2.0
     edge_scale: float = 1.0

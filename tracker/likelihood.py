@@ -77,7 +77,7 @@ class ObservationParams:
     second_order_hessian: bool = False
     k_unmeasured: float = 1.0
     flow_sigma: float | None = None
-    photometric_sigma: float = 8.0
+    photometric_sigma: float = 16.0
 
 
 @dataclass(frozen=True)

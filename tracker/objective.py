@@ -72,10 +72,16 @@ class ObjectiveConfig:
                                   min=0.0, max=1.0)
     second_order_hessian: bool = _setting(False, "clamped rho' + 2 s rho'' weights instead of IRLS rho'")
     use_flow: bool = _setting(True, "a motion term for visible interior nodes (motion_term says which)")
+    # Measured with robust-single-limits started on the truth (bench drift's protocol, 16 frames,
+    # true subject, sequence seeds 0-5), mean MPJPE over frames and seeds, ci-arm / ci-body: flow
+    # 146 / 75 mm, photometric 154 / 82, flow+photometric 75 / 71 (per seed 41-117 / 61-81). The
+    # dense flow alone is short (it smooths the subject's motion into the static background) and
+    # pulls towards standing still; brightness alone has a reach of a few pixels; summed, the flow
+    # gives the reach and the brightness the precision.
     motion_term: str = _setting("flow+photometric", "how the motion from the previous pose is measured: 'flow' "
                                 "(eq. 9's dense flow residuals), 'photometric' (brightness constancy of the model's "
                                 "nodes) or both, summed per node", choices=("flow", "photometric", "flow+photometric"))
-    photometric_sigma: float = _setting(8.0, "inlier scale of the brightness residuals, grey levels", min=1e-3)
+    photometric_sigma: float = _setting(16.0, "inlier scale of the brightness residuals, grey levels", min=1e-3)
     use_limits: bool = _setting(True, "joint limits as hard box constraints")
     use_interpenetration: bool = _setting(True, "non-interpenetration prior between body parts")
     interpenetration_weight: float = _setting(1.0, "weight of the interpenetration prior", min=0.0)
