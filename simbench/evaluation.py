@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Mapping
@@ -151,27 +152,38 @@ def _read_meta(seq_dir: Path) -> _Meta:
         meta = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(path, "file", "must exist (a sequence folder made by `simbench generate`)") from None
+    except IsADirectoryError:
+        raise InputError(path, "file", "a JSON file, got a folder") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(path, "file", f"valid JSON ({exc})") from None
+        raise InputError(path, "file", f"valid JSON ({' '.join(str(exc).split())})") from None
+    if not isinstance(meta, dict):
+        raise InputError(path, "top level", "a JSON object")
     for key in ("scene", "seed", "num_frames", "K", "body_model", "joint_names", "limbs"):
         if key not in meta:
             raise InputError(path, key, "required key is missing")
+    if isinstance(meta["seed"], bool) or not isinstance(meta["seed"], int):
+        raise InputError(path, "seed", f"an integer, got {meta['seed']!r}")
+    if not (isinstance(meta["joint_names"], list) and all(isinstance(n, str) for n in meta["joint_names"])):
+        raise InputError(path, "joint_names", "a list of joint names (strings)")
     names = tuple(meta["joint_names"])
-    try:
-        limbs = np.array([[names.index(p), names.index(c)] for p, c in meta["limbs"]], int).reshape(-1, 2)
-    except (ValueError, TypeError):
-        raise InputError(path, "limbs", "pairs [parent, child] of names in joint_names") from None
+    pairs = meta["limbs"]
+    if not (isinstance(pairs, list) and all(isinstance(l, list) and len(l) == 2 and all(n in names for n in l)
+                                            for l in pairs)):
+        raise InputError(path, "limbs", "pairs [parent, child] of names in joint_names")
+    limbs = np.array([[names.index(p), names.index(c)] for p, c in pairs], int).reshape(-1, 2)
     try:
         K = np.asarray(meta["K"], float)
     except (TypeError, ValueError):
         raise InputError(path, "K", "a 3x3 matrix of numbers") from None
     if K.shape != (3, 3):
         raise InputError(path, "K", f"a 3x3 matrix, got shape {K.shape}")
+    if not np.isfinite(K).all():
+        raise InputError(path, "K", "finite numbers (no NaN or inf)")
     n = meta["num_frames"]
-    if not (isinstance(n, int) and n > 0):
+    if isinstance(n, bool) or not (isinstance(n, int) and n > 0):
         raise InputError(path, "num_frames", "a positive integer")
-    return _Meta(str(meta["scene"]), int(meta["seed"]), n, K, str(meta["body_model"]), names, limbs,
-                 tuple((p, c) for p, c in meta["limbs"]))
+    return _Meta(str(meta["scene"]), meta["seed"], n, K, str(meta["body_model"]), names, limbs,
+                 tuple((p, c) for p, c in pairs))
 
 
 def _load_npz(path: Path, what: str) -> dict[str, np.ndarray]:
@@ -184,7 +196,7 @@ def _load_npz(path: Path, what: str) -> dict[str, np.ndarray]:
             raise InputError(path, "file", f"an NPZ archive of named arrays ({what}), got a single .npy array")
         with z:
             return {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError, KeyError) as exc:
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError) as exc:
         if isinstance(exc, InputError):
             raise
         msg = " ".join(str(exc).split())
@@ -220,7 +232,8 @@ def load_track(track_path: str | Path, seq_dir: str | Path) -> dict[str, np.ndar
 
 def _validate_track(path: Path, tr: dict, meta: _Meta) -> dict[str, np.ndarray]:
     version = tr.get("schema_version")
-    if version is None or version.shape != () or int(version) != TRACK_SCHEMA_VERSION:
+    if (version is None or version.shape != () or version.dtype.kind not in "iu"  # 'x', 1+0j: int() raised
+            or int(version) != TRACK_SCHEMA_VERSION):
         raise InputError(path, "schema_version", f"{TRACK_SCHEMA_VERSION}, got {None if version is None else version}")
     T, J = meta.num_frames, len(meta.joint_names)
     if "joint_names" in tr and tuple(str(n) for n in tr["joint_names"]) != meta.joint_names:

@@ -93,9 +93,11 @@ def load_gates(path: str | Path) -> tuple[GateRule, ...]:
     out = []
     for i, r in enumerate(rules):
         where = f"gate[{i}]"
+        if not isinstance(r, dict):
+            raise InputError(path, where, "a [[gate]] table")
         if set(r) - _RULE_KEYS:
             raise InputError(path, f"{where}.{sorted(set(r) - _RULE_KEYS)[0]}", f"one of {', '.join(sorted(_RULE_KEYS))}")
-        if r.get("metric") not in METRICS:
+        if not isinstance(r.get("metric"), str) or r["metric"] not in METRICS:
             raise InputError(path, f"{where}.metric", f"one of {', '.join(METRICS)}; got {r.get('metric')!r}")
         for k in ("scene", "variant"):
             if not isinstance(r.get(k, "*"), str):

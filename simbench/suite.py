@@ -17,6 +17,7 @@ file and the field, raised before anything runs or is written.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -85,8 +86,8 @@ def _eval_config(table, path: Path) -> EvalConfig:
         if k not in kinds:
             raise InputError(path, f"eval.{k}", f"one of {', '.join(kinds)}")
         allowed = (int,) if kinds[k] is int else (int, float)
-        if isinstance(v, bool) or not isinstance(v, allowed) or v < 0:
-            raise InputError(path, f"eval.{k}", f"a non-negative {kinds[k].__name__}")
+        if isinstance(v, bool) or not isinstance(v, allowed) or not (0 <= v < math.inf):  # NaN, inf: refused
+            raise InputError(path, f"eval.{k}", f"a finite non-negative {kinds[k].__name__}, got {v!r}")
     return EvalConfig(**{k: kinds[k](v) for k, v in table.items()})
 
 
