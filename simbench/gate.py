@@ -19,6 +19,10 @@ refuses to pass what it cannot see; a group fails, with one line saying which, w
   flip_recovered_frac with no flip to recover from, or a NaN track): NO VALUE;
 - its aggregate is past a threshold (strictly: a value equal to min or max passes): PAST THRESHOLD.
 
+An oracle run (simbench.oracle: a variant fed ground-truth features, named 'css+oracle-flow') is
+matched only by a variant pattern that names the oracle ('css+oracle-flow', '*+oracle-*'): its
+accuracy is a diagnostic, never what a gate on 'css' or '*' vouches for.
+
 A rule fails when it matches no group at all (an empty results folder never passes). Only the
 declared seeds are aggregated; a job folder of a seed the suite no longer declares is ignored.
 """
@@ -32,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from simbench.evaluation import METRICS
+from simbench.oracle import TAG as ORACLE_TAG, is_oracle
 from simbench.runner import SUITE_FILE, JobStatus, ResultRow, SuiteRecord
 from tracker.errors import InputError
 from tracker.tomlfile import read_toml
@@ -167,6 +172,12 @@ def _check_group(rule: GateRule, scene: str, variant: str, rows: list[ResultRow]
     return check(GateStatus.THRESHOLD if past else GateStatus.PASS, value=value)
 
 
+def _variant_matches(variant: str, pattern: str) -> bool:
+    """fnmatch, except that an oracle run (simbench.oracle) is gated only by a pattern that names
+    the oracle: its accuracy is a diagnostic, and 'css' or '*' must not pass on it."""
+    return fnmatch.fnmatchcase(variant, pattern) and (not is_oracle(variant) or ORACLE_TAG in pattern)
+
+
 def check_gates(rules: tuple[GateRule, ...], rows: tuple[ResultRow, ...],
                 suite: SuiteRecord | None) -> tuple[GateCheck, ...]:
     """Every rule on every (scene, variant) group it matches, in rule then group order.
@@ -183,7 +194,7 @@ def check_gates(rules: tuple[GateRule, ...], rows: tuple[ResultRow, ...],
     checks = []
     for rule in rules:
         matched = [k for k in sorted(groups)
-                   if fnmatch.fnmatchcase(k[0], rule.scene) and fnmatch.fnmatchcase(k[1], rule.variant)]
+                   if fnmatch.fnmatchcase(k[0], rule.scene) and _variant_matches(k[1], rule.variant)]
         if not matched:
             checks.append(GateCheck(rule, rule.scene, rule.variant, None, 0, GateStatus.NO_RESULTS))
         checks.extend(_check_group(rule, s, v, groups[(s, v)], suite) for s, v in matched)

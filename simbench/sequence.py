@@ -156,6 +156,18 @@ def load_ground_truth(seq_dir: str | Path) -> GroundTruth:
     )
 
 
+def load_parts(seq_dir: str | Path, t: int) -> np.ndarray:
+    """The part map of frame t of the sequence folder `seq_dir`: (H, W) uint8, 0 = not the subject,
+    b + 1 = body b (gt.npz's body_names order). InputError when it is missing (the scene did not ask
+    for [outputs] parts or flow) or unreadable."""
+    path = Path(seq_dir) / PARTS_DIR / frame_name(int(t))
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
+    if img is None or img.ndim != 2 or img.dtype != np.uint8:
+        raise InputError(path, "file", "an 8-bit single-channel PNG written by `simbench generate` (the scene's "
+                         "[outputs] parts or flow on)")
+    return img
+
+
 def flow_name(t: int) -> str:
     """File name inside flow/ of the flow from frame t-1 to frame t (t >= 1)."""
     return f"{t:06d}.npz"

@@ -5,7 +5,8 @@
     description = "..."
     scenes = ["ci-arm"]               # built-in scene names (simbench list)
     seeds = [0, 1]
-    variants = ["css", "ss"]          # tracker variants (tracker.variants)
+    variants = ["css", "ss"]          # tracker variants (tracker.variants); "css+oracle-flow": an
+                                      # oracle run of css (simbench.oracle, diagnostics)
     [eval]                            # optional: simbench.evaluation.EvalConfig fields
     recover_window = 10
     [overrides.css]                   # optional: per-variant tracker config overrides
@@ -25,6 +26,7 @@ from types import MappingProxyType
 from typing import Callable, Collection, Mapping
 
 from simbench.evaluation import EvalConfig
+from simbench.oracle import is_oracle, split_oracle
 from tracker.errors import InputError
 from tracker.tomlfile import read_toml
 
@@ -70,6 +72,11 @@ def _names(data: dict, path: Path, key: str, known: Collection[str]) -> tuple[st
     if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
         raise InputError(path, key, "a non-empty list of names")
     for v in value:
+        if key == "variants" and is_oracle(v):
+            try:
+                v = split_oracle(v)[0]  # an oracle run of a known variant (simbench.oracle)
+            except InputError as exc:
+                raise InputError(path, key, exc.allowed) from None
         if v not in known:
             raise InputError(path, key, f"one of {', '.join(sorted(known))}; got unknown {v!r}")
     if len(set(value)) != len(value):
@@ -103,7 +110,7 @@ def _registry_variants() -> Collection[str]:
 
 def _check_variant_overrides(name: str, overrides: Mapping) -> None:
     from tracker.variants import load_variant
-    load_variant(name, dict(overrides), overrides_source="overrides")
+    load_variant(split_oracle(name)[0], dict(overrides), overrides_source="overrides")
 
 
 def load_suite(path: str | Path, *, scenes: Collection[str] | None = None,

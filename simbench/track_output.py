@@ -11,12 +11,14 @@ stream of the run's seed.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
 
 from simbench.atomic import write_npz
+from simbench.oracle import feature_oracle, oracle_name, split_oracle, with_oracle_overrides
 from simbench.seeding import rng as seeded_rng
 from tracker.problem import ImageTrackingProblem
 from tracker.search.base import TrackResult
@@ -26,8 +28,9 @@ from tracker.variants import VariantConfig, build_tracker, load_variant
 TRACK_SCHEMA_VERSION = 1
 
 
-def track_arrays(result: TrackResult, config: VariantConfig) -> dict[str, np.ndarray]:
-    """The track.npz arrays of `result` (pure)."""
+def track_arrays(result: TrackResult, config: VariantConfig, oracle: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The track.npz arrays of `result` (pure); `oracle`: the ground-truth features the run was fed
+    (simbench.oracle), recorded in the variant's name and in its config."""
     frames = result.frames
     t_count = len(frames)
     k = max(f.modes.size for f in frames)
@@ -52,16 +55,19 @@ def track_arrays(result: TrackResult, config: VariantConfig) -> dict[str, np.nda
         "cost": cost,
         "frame_time_s": np.array([s.time_s for s in result.stats]),
         "cost_evals": np.array([s.cost_evals for s in result.stats], dtype=np.int64),
-        "variant": np.array(config.name),
-        "config": np.array(config.to_json()),
+        "variant": np.array(oracle_name(config.name, oracle)),
+        "config": np.array(json.dumps({**config.to_dict(), "oracle": list(oracle)}, sort_keys=True)),
     }
 
 
-def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False) -> TrackResult:
-    """Track the sequence in `seq_dir` with the resolved variant `config`."""
+def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False,
+                oracle: tuple[str, ...] = ()) -> TrackResult:
+    """Track the sequence in `seq_dir` with the resolved variant `config`; `oracle`: ground-truth
+    features to feed it instead of the measured ones (simbench.oracle; diagnostics only)."""
     sequence = load_sequence_input(seq_dir)
     rng = seeded_rng(seed, "tracker")
-    problem = ImageTrackingProblem(sequence, config.objective, rng=seeded_rng(seed, "tracker", "initialization"))
+    problem = ImageTrackingProblem(sequence, config.objective, rng=seeded_rng(seed, "tracker", "initialization"),
+                                   oracle=feature_oracle(seq_dir, oracle))
     tracker = build_tracker(config, problem, rng)
     if not progress:
         return tracker.run()
@@ -73,9 +79,14 @@ def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progre
 def track_to_file(seq_dir: str | Path, variant: str, out_path: str | Path, *, seed: int,
                   overrides: Mapping | None = None, progress: bool = False,
                   overrides_source: str | Path = "overrides") -> Path:
-    """Run `variant` (plus `overrides`) on `seq_dir` and write track.npz to `out_path` atomically."""
-    config = load_variant(variant, overrides, overrides_source=overrides_source)
-    result = run_variant(seq_dir, config, seed=seed, progress=progress)
+    """Run `variant` (plus `overrides`) on `seq_dir` and write track.npz to `out_path` atomically.
+
+    `variant` may name an oracle run (simbench.oracle: 'css+oracle-flow'): the variant fed the
+    sequence's ground-truth features, with the objective settings that oracle needs."""
+    name, oracle = split_oracle(variant)
+    config = load_variant(name, with_oracle_overrides(overrides, oracle),
+                          overrides_source=overrides_source)
+    result = run_variant(seq_dir, config, seed=seed, progress=progress, oracle=oracle)
     out_path = Path(out_path)
-    write_npz(out_path, **track_arrays(result, config))
+    write_npz(out_path, **track_arrays(result, config, oracle))
     return out_path

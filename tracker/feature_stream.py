@@ -17,7 +17,9 @@ single-hypothesis tracker), and the second thread shortens the wait. Results dep
 
 from __future__ import annotations
 
+import dataclasses
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Callable
 
 import cv2
@@ -26,15 +28,41 @@ import numpy as np
 from tracker.features import FeatureExtractor, FrameFeatures
 
 
+@dataclass(frozen=True)
+class FeatureOracle:
+    """Stand-ins for measured features, for diagnostic (oracle) runs only: the normal pipeline never
+    builds one, and the tracker does not know where they come from (simbench.oracle builds them from
+    a sequence's ground truth). flow(t): (H, W, 2) float32 forward flow t-1 -> t on frame t-1's grid
+    (NaN where undefined: marked as flow outliers); edges(t): (edge energy (H, W) in [0, 1), gradient
+    direction (H, W) radians). None keeps the measured feature."""
+
+    flow: Callable[[int], np.ndarray] | None = None
+    edges: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None
+
+    def apply(self, t: int, features: FrameFeatures) -> FrameFeatures:
+        """`features` of frame t with the oracle's fields in place of the measured ones."""
+        out = features
+        if self.flow is not None and features.has_flow:
+            flow = np.asarray(self.flow(t), np.float32)
+            bad = ~np.isfinite(flow).all(axis=2)
+            out = dataclasses.replace(out, flow=np.where(bad[..., None], np.float32(0), flow), flow_outlier=bad)
+        if self.edges is not None:
+            edge, edge_dir = self.edges(t)
+            out = dataclasses.replace(out, edge=np.asarray(edge, np.float32), edge_dir=np.asarray(edge_dir, np.float32))
+        return out
+
+
 class FeatureStream:
     """FrameFeatures of frames 0..num_frames-1; `get(t)` is cheapest when t follows the last one.
 
-    read_frame(t) -> (H, W, 3) uint8 RGB; extractor: used only by the worker thread from here on.
+    read_frame(t) -> (H, W, 3) uint8 RGB; extractor: used only by the worker thread from here on;
+    oracle: ground-truth stand-ins for some features (diagnostic runs only), or None.
     """
 
     def __init__(self, read_frame: Callable[[int], np.ndarray], num_frames: int, extractor: FeatureExtractor,
-                 *, prefetch: bool = True):
+                 *, prefetch: bool = True, oracle: FeatureOracle | None = None):
         self._read, self._n, self._extractor, self._prefetch = read_frame, int(num_frames), extractor, prefetch
+        self._oracle = oracle
         if prefetch:
             cv2.setNumThreads(1)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="features")
@@ -45,7 +73,8 @@ class FeatureStream:
         rgb = self._read(t)
         if t > 0 and prev_rgb is None:
             prev_rgb = self._read(t - 1)
-        return rgb, self._extractor.extract(prev_rgb, rgb, source=f"frame {t}", concurrent=concurrent)
+        feats = self._extractor.extract(prev_rgb, rgb, source=f"frame {t}", concurrent=concurrent)
+        return rgb, feats if self._oracle is None else self._oracle.apply(t, feats)
 
     def _submit(self, t: int, concurrent: bool) -> Future:
         prev = self._last[1] if self._last is not None and self._last[0] == t - 1 else None

@@ -114,10 +114,12 @@ class ImageTrackingProblem:
     sequence: the SequenceInput; config: the variant's ObjectiveConfig; rng: the initialization's
     random stream (its perturbed starts); fit: the IRLS schedule of each local optimization;
     prefetch: extract frame t+1's features in the background while frame t is searched
-    (tracker.feature_stream; the results are the same either way).
+    (tracker.feature_stream; the results are the same either way). oracle: a
+    tracker.feature_stream.FeatureOracle for diagnostic runs (None: every feature measured).
     """
 
-    def __init__(self, sequence, config, *, rng: np.random.Generator, fit=None, prefetch: bool = True):
+    def __init__(self, sequence, config, *, rng: np.random.Generator, fit=None, prefetch: bool = True,
+                 oracle=None):
         # Imported here so the search algorithms (and their toy-problem tests) need no image stack.
         from tracker.body_model import BodyModel
         from tracker.feature_stream import FeatureStream
@@ -132,7 +134,8 @@ class ImageTrackingProblem:
         self.camera = sequence.camera
         spec = skeleton(sequence.body_model)
         self._features = FeatureStream(sequence.frame, sequence.num_frames,
-                                       FeatureExtractor(image_size=self.camera.image_size), prefetch=prefetch)
+                                       FeatureExtractor(image_size=self.camera.image_size), prefetch=prefetch,
+                                       oracle=oracle)
         self._interpenetration = None  # built on first use, shared by every frame's objective
         self.init_result = initialize(BodyModel(spec), self.camera, sequence.init, self.features(0), rng=rng)
         self.model = self.init_result.model

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from simbench.oracle import ORACLE_KINDS, oracle_name
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("track", help="run a tracker variant on a sequence folder, write track.npz",
@@ -15,6 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="overrides: the variant's tables ([search], [objective], [dynamics], [budget])")
     p.add_argument("--seed", type=int, default=0, help="run seed (the tracker's random stream; default 0)")
     p.add_argument("--out", required=True, help="output track.npz path")
+    p.add_argument("--oracle", action="append", choices=ORACLE_KINDS, default=[],
+                   help="diagnostic run: feed the tracker this ground-truth feature instead of the measured one "
+                        "(flow: the true image motion, flow term only; edges: boundaries of the true part maps); "
+                        "repeatable; recorded in track.npz and labelled '+oracle-...' in its variant name")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -29,7 +35,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--seed", "seed", f"a non-negative integer, got {args.seed}")
     check_output_file(args.out, "--out")  # before tracking, not after the whole sequence
     overrides = read_toml(args.config) if args.config else None
-    out = track_to_file(args.seq_dir, args.variant, args.out, seed=args.seed, overrides=overrides,
+    variant = oracle_name(args.variant, tuple(dict.fromkeys(args.oracle)))
+    out = track_to_file(args.seq_dir, variant, args.out, seed=args.seed, overrides=overrides,
                         progress=not args.no_progress,
                         overrides_source=args.config or "overrides")
     print(f"wrote {out}")
