@@ -2,14 +2,15 @@
 measures, and how much of the true joint motion a one-frame fit recovers from it. (A diagnostic:
 it reads gt.npz and the generator's flow/, as evaluation may; the tracker never does.)
 
-For each scene (SCENES, seed SEED, the first FRAMES[-1] + 1 frames, generated with part maps) and
-each frame t in FRAMES, the true subject's tracker body model (its proportions from gt.npz) is put
-at the true pose of t-1 and its visible interior nodes (tracker.visibility label VISIBLE) are
-projected. A node counts when the rendered part map shows its own body on all four pixels around
-its projection (so the pixel's true motion is that body's) and it is *moving*: true image motion
-> MOVING_PX. The truth at a node is the generator's flow/ (simbench.gt_flow) sampled bilinearly
-at its projection; it is checked against the node's own projected motion (the model at the true
-poses of t-1 and t: the model's surface is not the rendered mesh, so they differ a little).
+For each scene (SCENES, seed SEED, generated with part maps up to its last measured frame) and
+each frame t in FRAMES (offsets from the scene's FRAME_START, 0 unless given), the true subject's
+tracker body model (its proportions from gt.npz) is put at the true pose of t-1 and its visible
+interior nodes (tracker.visibility label VISIBLE) are projected. A node counts when the rendered
+part map shows its own body on all four pixels around its projection (so the pixel's true motion
+is that body's) and it is *moving*: true image motion > MOVING_PX. The truth at a node is the
+generator's flow/ (simbench.gt_flow) sampled bilinearly at its projection; it is checked against
+the node's own projected motion (the model at the true poses of t-1 and t: the model's surface is
+not the rendered mesh, so they differ a little).
 
 (1) Dense flow, per tracker.features.FeatureExtractor configuration (DENSE_CONFIGS): the
 measured flow at the node (bilinear, as tracker.likelihood.flow_targets samples it), and
@@ -21,7 +22,7 @@ measured flow at the node (bilinear, as tracker.likelihood.flow_targets samples 
   end-point error |measured - true| (px, median); valid: the fraction of moving nodes not
           flagged by flow_outlier (the ones the flow term uses);
   extraction time: FeatureExtractor.extract(previous, current) per frame, wall and CPU ms,
-          median over frames and repeats, at the scene's size and scaled to 640x480 by area.
+          median over frames and repeats, at the scene's size.
 (2) One-frame fit recovery, per objective row (FIT_ROWS: a label and ObjectiveConfig overrides
 on the VARIANT's objective): fit_frame (its budget) started at the true pose of t-1 with the
 flow anchored there, on frame t's features (default FeatureConfig). Per frame,
@@ -62,6 +63,9 @@ RESULTS_FILE = "results/bench_flow.md"
 SCENES = ("ci-arm", "ci-body", "arm-clutter", "body-pivot-clutter", "body-complex-dark")
 SEED = 0
 FRAMES = (3, 5, 7, 9, 11, 13)
+# Where each scene's measured frames start (FRAMES are offsets from it): body-complex-dark (50 fps)
+# only turns slowly at first (under 1.3 px per frame) and reaches from frame ~75 on.
+FRAME_START = {"body-complex-dark": 76}
 MOVING_PX = 0.5
 MOVING_JOINT_M = 0.005
 VARIANT = "robust-single-limits"
@@ -172,6 +176,12 @@ class DenseFlowResult:
     pixels: int
 
     def summary(self) -> dict[str, float]:
+        if self.ratio.size == 0:
+            nan = float("nan")
+            return {"nodes": 0.0, **{k: nan for k in ("ratio", "ratio_fastest", "ratio_valid", "epe", "valid",
+                                                      "truth_gap", "speed")},
+                    "wall_ms": self.wall_ms, "cpu_ms": self.cpu_ms,
+                    "wall_ms_640": self.wall_ms * 640 * 480 / self.pixels}
         fastest = self.speed >= np.quantile(self.speed, 0.75)
         return {
             "nodes": float(self.ratio.size),
@@ -270,24 +280,26 @@ def run(repeats: int = 3) -> str:
     per_640: dict[str, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_flow_") as tmp:
         for name in SCENES:
-            s = Sequence(generate_with_parts(name, Path(tmp) / name, max(FRAMES) + 1))
+            frames = tuple(FRAME_START.get(name, 0) + f for f in FRAMES)
+            s = Sequence(generate_with_parts(name, Path(tmp) / name, max(frames) + 1))
             w, h = s.camera.image_size
             for label, cfg in DENSE_CONFIGS:
-                r = measure_dense_flow(s, FRAMES, cfg, repeats).summary()
+                r = measure_dense_flow(s, frames, cfg, repeats).summary()
                 if (w, h) == (640, 480):
                     per_640.setdefault(label, []).append(r["wall_ms"])
                 dense.append(f"| {name} | {w}x{h} | {label} | {r['nodes']:.0f} | {r['speed']:.2f} | "
                              f"**{r['ratio']:.2f}** | {r['ratio_fastest']:.2f} | {r['ratio_valid']:.2f} | "
                              f"{r['epe']:.2f} | {r['valid']:.2f} | {r['truth_gap']:.2f} | "
-                             f"{r['wall_ms']:.1f} / {r['cpu_ms']:.1f} | {r['wall_ms_640']:.1f} |")
+                             f"{r['wall_ms']:.1f} / {r['cpu_ms']:.1f} | "
+                             + (f"{r['wall_ms']:.1f} |" if (w, h) == (640, 480) else "- |"))
             ex = FeatureExtractor(image_size=s.camera.image_size)
-            feats = {t: ex.extract(s.seq.frame(t - 1), s.seq.frame(t)) for t in FRAMES}
+            feats = {t: ex.extract(s.seq.frame(t - 1), s.seq.frame(t)) for t in frames}
             for label, overrides in FIT_ROWS:
                 cfg = objective_for(overrides, base)
                 if isinstance(cfg, str):
                     fits.append(f"| {name} | {label} | n/a ({cfg}) | | | |")
                     continue
-                f = fit_recovery(s, FRAMES, cfg, max_evals, feats)
+                f = fit_recovery(s, frames, cfg, max_evals, feats)
                 fits.append(f"| {name} | {label} | **{np.nanmedian(f.recovery):.2f}** | "
                             + ", ".join(f"{v:.2f}" for v in f.recovery)
                             + f" | {np.median(f.err_fit_mm):.1f} / {np.median(f.err_still_mm):.1f} | "
@@ -298,7 +310,8 @@ def run(repeats: int = 3) -> str:
     lines = [
         "# simbench bench flow",
         "",
-        f"Scenes {', '.join(SCENES)} (seed {SEED}), frames t = {', '.join(map(str, FRAMES))} (motion t-1 -> t). "
+        f"Scenes {', '.join(SCENES)} (seed {SEED}), frames t = {', '.join(map(str, FRAMES))} (motion t-1 -> t; "
+        + ", ".join(f"{n} from frame {k} on: {k} + those" for n, k in FRAME_START.items()) + "). "
         "The truth is the generator's flow/ (simbench.gt_flow: each pixel's surface point moved with its body "
         "part) sampled at the nodes.",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; load average "
@@ -315,7 +328,8 @@ def run(repeats: int = 3) -> str:
         "error |measured - true| px, median. valid: fraction of moving nodes not flagged by flow_outlier (the "
         "ones eq. 9's flow term uses). truth check: median |generator flow - the node's own projected motion| "
         "(the model's surface is not the rendered mesh, so a little above 0). extract ms: FeatureExtractor."
-        "extract per frame pair (edges too), wall / CPU; ms per 640x480: wall scaled by area.",
+        "extract per frame pair (edges too, its worker thread on), wall / CPU ms at the scene's size; ms per "
+        "640x480: the wall time of the 640x480 scenes (not extrapolated from 320x240).",
         "",
         *dense,
         "",
