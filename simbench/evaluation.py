@@ -14,8 +14,6 @@ it is scored is the missing-prediction rule of simbench.metrics, and their count
 from __future__ import annotations
 
 import json
-import zipfile
-import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Mapping
@@ -24,7 +22,7 @@ import numpy as np
 
 from simbench import metrics as M
 from simbench.atomic import write_json
-from simbench.sequence import GroundTruth, load_ground_truth
+from simbench.sequence import GroundTruth, check_schema_version, load_ground_truth, read_npz
 from tracker.errors import InputError
 from tracker.sequence_input import GT_FILE, META_FILE
 
@@ -186,23 +184,6 @@ def _read_meta(seq_dir: Path) -> _Meta:
                  tuple((p, c) for p, c in pairs))
 
 
-def _load_npz(path: Path, what: str) -> dict[str, np.ndarray]:
-    """Every array of an NPZ file, read eagerly so a truncated member fails here, as an InputError."""
-    if not path.is_file():
-        raise InputError(path, "file", f"must exist ({what})")
-    try:
-        z = np.load(path, allow_pickle=False)
-        if not isinstance(z, np.lib.npyio.NpzFile):
-            raise InputError(path, "file", f"an NPZ archive of named arrays ({what}), got a single .npy array")
-        with z:
-            return {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError) as exc:
-        if isinstance(exc, InputError):
-            raise
-        msg = " ".join(str(exc).split())
-        raise InputError(path, "file", f"a complete NPZ archive ({what}); it is truncated or corrupt: {msg}") from None
-
-
 def _check_shape(path: Path, arrays: dict, key: str, shape: tuple) -> np.ndarray:
     if key not in arrays:
         raise InputError(path, key, "required array is missing")
@@ -227,14 +208,11 @@ def _ground_truth(seq_dir: Path, meta: _Meta) -> GroundTruth:
 def load_track(track_path: str | Path, seq_dir: str | Path) -> dict[str, np.ndarray]:
     """track.npz checked against the sequence's meta.json: frames, joints and the contract's shapes."""
     track_path, seq_dir = Path(track_path), Path(seq_dir)
-    return _validate_track(track_path, _load_npz(track_path, "written by `simbench track`"), _read_meta(seq_dir))
+    return _validate_track(track_path, read_npz(track_path, "written by `simbench track`"), _read_meta(seq_dir))
 
 
 def _validate_track(path: Path, tr: dict, meta: _Meta) -> dict[str, np.ndarray]:
-    version = tr.get("schema_version")
-    if (version is None or version.shape != () or version.dtype.kind not in "iu"  # 'x', 1+0j: int() raised
-            or int(version) != TRACK_SCHEMA_VERSION):
-        raise InputError(path, "schema_version", f"{TRACK_SCHEMA_VERSION}, got {None if version is None else version}")
+    check_schema_version(path, tr, TRACK_SCHEMA_VERSION)
     T, J = meta.num_frames, len(meta.joint_names)
     if "joint_names" in tr and tuple(str(n) for n in tr["joint_names"]) != meta.joint_names:
         raise InputError(path, "joint_names", f"the {J} joints of meta.json ({meta.body_model}) in their order")
@@ -272,7 +250,7 @@ def evaluate(seq_dir: str | Path, track_path: str | Path, config: EvalConfig = E
     """Score track.npz against the ground truth of the sequence folder `seq_dir`."""
     seq_dir, track_path = Path(seq_dir), Path(track_path)
     meta = _read_meta(seq_dir)
-    tr = _validate_track(track_path, _load_npz(track_path, "written by `simbench track`"), meta)
+    tr = _validate_track(track_path, read_npz(track_path, "written by `simbench track`"), meta)
     gt = _ground_truth(seq_dir, meta)
     pred, gcam = tr["joints_cam"].astype(float), gt.joints_cam
     missing = M.missing_frames(pred)

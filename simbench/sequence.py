@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import zipfile
+import zlib
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,26 +103,38 @@ def subject_ground_truth(props: Proportions, body_names: tuple[str, ...]) -> dic
     }
 
 
-def load_ground_truth(seq_dir: str | Path) -> GroundTruth:
-    """Read and check gt.npz of the sequence folder `seq_dir` (InputError on any problem)."""
-    path = Path(seq_dir) / GT_FILE
+def read_npz(path: Path, what: str) -> dict[str, np.ndarray]:
+    """Every array of the NPZ file `path`, read eagerly so that a truncated or corrupt member fails
+    here: InputError (naming `what` wrote it) for a missing file, a single .npy, pickled objects or
+    damage."""
     if not path.is_file():
-        raise InputError(path, "file", "must exist (written by `simbench generate`)")
+        raise InputError(path, "file", f"must exist ({what})")
     try:
         z = np.load(path, allow_pickle=False)
         if not isinstance(z, np.lib.npyio.NpzFile):
-            raise InputError(path, "file", "an NPZ archive of named arrays (written by `simbench generate`), "
-                                           "got a single .npy array")
+            raise InputError(path, "file", f"an NPZ archive of named arrays ({what}), got a single .npy array")
         with z:
-            data = {k: z[k] for k in z.files}
-    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+            return {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError) as exc:
         if isinstance(exc, InputError):
             raise
         msg = " ".join(str(exc).split())
-        raise InputError(path, "file", f"a readable NPZ without pickled objects ({msg})") from None
-    version = data.get("schema_version")
-    if version is None or version.shape != () or int(version) != GT_SCHEMA_VERSION:
-        raise InputError(path, "schema_version", f"{GT_SCHEMA_VERSION}, got {version!r}")
+        raise InputError(path, "file", f"a complete NPZ archive without pickled objects ({what}); "
+                         f"it is truncated or corrupt: {msg}") from None
+
+
+def check_schema_version(path: Path, data: dict[str, np.ndarray], want: int) -> None:
+    """InputError unless data['schema_version'] is the integer scalar `want`."""
+    v = data.get("schema_version")
+    if v is None or v.shape != () or v.dtype.kind not in "iu" or int(v) != want:  # int() of 'x' or 1+0j raises
+        raise InputError(path, "schema_version", f"{want}, got {None if v is None else v}")
+
+
+def load_ground_truth(seq_dir: str | Path) -> GroundTruth:
+    """Read and check gt.npz of the sequence folder `seq_dir` (InputError on any problem)."""
+    path = Path(seq_dir) / GT_FILE
+    data = read_npz(path, "written by `simbench generate`")
+    check_schema_version(path, data, GT_SCHEMA_VERSION)
     need = ("qpos", "joints_world", "joints_cam", "joints_2d", "visible", "stature", "length_scales",
             "flesh_scales", "dof_names", "joint_names", "body_names", "group_names")
     for k in need:
@@ -187,17 +200,8 @@ def load_flow(seq_dir: str | Path, t: int) -> np.ndarray:
         raise InputError(root / FLOW_DIR, "t", f"a frame 1..{T - 1 if isinstance(T, int) else 'T-1'} "
                          f"(the flow of frame t is from t-1 to t; frame 0 has none), got {t!r}")
     path = root / FLOW_DIR / flow_name(int(t))
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise InputError(path, "file", "must exist (written by `simbench generate` when the scene's "
-                         "[outputs] flow is on)") from None
-    except (ValueError, OSError, zipfile.BadZipFile) as exc:
-        raise InputError(path, "file", f"a readable NPZ without pickled objects ({exc})") from None
-    version = data.get("schema_version")
-    if version is None or version.shape != () or int(version) != FLOW_SCHEMA_VERSION:
-        raise InputError(path, "schema_version", f"{FLOW_SCHEMA_VERSION}, got {version!r}")
+    data = read_npz(path, "written by `simbench generate` when the scene's [outputs] flow is on")
+    check_schema_version(path, data, FLOW_SCHEMA_VERSION)
     for k in ("image_size", "origin", "flow"):
         if k not in data:
             raise InputError(path, k, "required array is missing")

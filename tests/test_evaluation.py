@@ -280,3 +280,24 @@ def test_eval_output_path_is_checked_before_scoring(tmp_path, capsys, case):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--json" in err[0] and str(out) in err[0]
     assert (tmp_path / "afile").read_text() == "x" if case == "parent_file" else not any(out.iterdir())
+
+
+@pytest.mark.parametrize("version", [np.array("x"), np.array(1 + 0j), np.array([1])])
+def test_ground_truth_with_a_non_integer_schema_version_is_one_line(tmp_path, version):
+    from simbench.sequence import load_ground_truth
+
+    np.savez(tmp_path / "gt.npz", schema_version=version)
+    with pytest.raises(InputError, match="gt.npz: schema_version: 1, got"):
+        load_ground_truth(tmp_path)
+
+
+def test_ground_truth_with_a_damaged_member_is_one_line(tmp_path):
+    from simbench.sequence import load_ground_truth
+
+    np.savez_compressed(tmp_path / "gt.npz", schema_version=np.array(1), qpos=np.zeros((50, 40)))
+    raw = bytearray((tmp_path / "gt.npz").read_bytes())
+    mid = len(raw) // 2
+    raw[mid:mid + 16] = b"\xff" * 16
+    (tmp_path / "gt.npz").write_bytes(bytes(raw))
+    with pytest.raises(InputError, match="gt.npz: file: a complete NPZ archive"):
+        load_ground_truth(tmp_path)

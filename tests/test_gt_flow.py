@@ -120,11 +120,11 @@ def test_flow_loader_rejects_bad_requests_and_files(tmp_path):
         load_flow(root, 1)
     path = root / FLOW_DIR / flow_name(1)
     path.write_bytes(b"not a zip")
-    with pytest.raises(InputError, match="000001.npz: file: a readable NPZ"):
+    with pytest.raises(InputError, match="000001.npz: file: a complete NPZ archive"):
         load_flow(root, 1)
     np.savez(path, schema_version=np.array(1), image_size=np.array([8, 6]), origin=np.array([0, 0]),
              flow=np.array([None, 1], dtype=object))
-    with pytest.raises(InputError, match="000001.npz: file: a readable NPZ without pickled objects"):
+    with pytest.raises(InputError, match="000001.npz: file: a complete NPZ archive without pickled objects"):
         load_flow(root, 1)
     np.savez(path, schema_version=np.array(7))
     with pytest.raises(InputError, match="000001.npz: schema_version: 1, got"):
