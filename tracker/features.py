@@ -42,10 +42,10 @@ class FeatureConfig:
 
     smooth_sigma_px: Gaussian smoothing before the Sobel operator.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
-        (its reach: a brightness residual linearises over about this many pixels). 3 px against 1:
-        one-frame fits from perturbed true poses (ci-body / ci-arm, seed 1, 16 draws, with the flow
-        term) end 20 / 19 mm from the truth against 23 / 31, and single trackers started on the
-        truth drift less (6 seeds each, bench drift's protocol; see ObjectiveConfig.motion_term).
+        (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
+        with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
+        ci-arm, seed 1, 16 draws) end 26 / 6.5 mm from the truth against 23 / 31, and single
+        trackers started on the truth drift less (ObjectiveConfig.motion_term).
     contrast_window_px: side of the box window of the local RMS gradient (odd).
     contrast_floor: grey levels per pixel added to the local RMS gradient, so flat noisy regions
         are not amplified into edges.

@@ -72,13 +72,15 @@ class ObjectiveConfig:
                                   min=0.0, max=1.0)
     second_order_hessian: bool = _setting(False, "clamped rho' + 2 s rho'' weights instead of IRLS rho'")
     use_flow: bool = _setting(True, "a motion term for visible interior nodes (motion_term says which)")
-    # Measured with robust-single-limits started on the truth (bench drift's protocol, 16 frames,
-    # true subject, sequence seeds 0-5), mean MPJPE over frames and seeds, ci-arm / ci-body: flow
-    # 146 / 75 mm, photometric 154 / 82, flow+photometric 75 / 71 (per seed 41-117 / 61-81). The
-    # dense flow alone is short (it smooths the subject's motion into the static background) and
-    # pulls towards standing still; brightness alone has a reach of a few pixels; summed, the flow
-    # gives the reach and the brightness the precision.
-    motion_term: str = _setting("flow+photometric", "how the motion from the previous pose is measured: 'flow' "
+    # Which motion term is the default was decided end to end. Started on the truth (bench drift's
+    # protocol: robust-single-limits, true subject, 16 frames, sequence seeds 0-5; mean MPJPE
+    # ci-arm / ci-body) the brightness term helps: flow 146 / 75 mm, photometric 154 / 82,
+    # flow+photometric 75 / 71. From the clicks (css, 40 frames, seeds 0-5, root-aligned MPJPE) it
+    # does not: flow 163 / 95 mm, flow+photometric 244 / 109 (photometric_sigma 16) and 180 / 98
+    # (32). The striped and plaid clothes give brightness periodic minima a stripe apart, which a
+    # model started a few pixels off (the fitted proportions are not the subject's) locks onto;
+    # the dense flow is biased short (bench flow: 0.46-0.98 of the true motion) but has one basin.
+    motion_term: str = _setting("flow", "how the motion from the previous pose is measured: 'flow' "
                                 "(eq. 9's dense flow residuals), 'photometric' (brightness constancy of the model's "
                                 "nodes) or both, summed per node", choices=("flow", "photometric", "flow+photometric"))
     photometric_sigma: float = _setting(16.0, "inlier scale of the brightness residuals, grey levels", min=1e-3)

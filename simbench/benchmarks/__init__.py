@@ -19,6 +19,7 @@ from types import ModuleType
 
 TARGETS: dict[str, str] = {
     "accuracy": "simbench.benchmarks.accuracy",
+    "ci-spread": "simbench.benchmarks.ci_spread",
     "drift": "simbench.benchmarks.drift",
     "init": "simbench.benchmarks.init",
     "fit": "simbench.benchmarks.fit",
