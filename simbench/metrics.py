@@ -273,12 +273,44 @@ def hypothesis_coverage(modes_joints_cam: np.ndarray, modes_w: np.ndarray, gt_ca
     scored limb is covered by any live mode; a frame with no live mode is not covered.
     """
     mj = np.asarray(modes_joints_cam, float)
-    w = np.asarray(modes_w, float)
-    live = np.isfinite(w) & (np.nan_to_num(w, nan=-np.inf) > w_min) & np.all(np.isfinite(mj), axis=(2, 3))
+    live = _live_modes(mj, modes_w, w_min)
     scored = scored_limbs(gt_cam, limbs, min_dz_frac)  # (T, L)
     right = depth_sign_right(np.nan_to_num(mj), gt_cam, limbs)  # (T, K, L)
     mode_ok = np.all(right | ~scored[:, None, :], axis=-1) & live
     return mode_ok.any(axis=1)
+
+
+def _live_modes(modes_joints_cam: np.ndarray, modes_w: np.ndarray, w_min: float) -> np.ndarray:
+    """(T, K) bool: the mode exists (finite weight above w_min, finite joints)."""
+    mj, w = np.asarray(modes_joints_cam, float), np.asarray(modes_w, float)
+    return np.isfinite(w) & (np.nan_to_num(w, nan=-np.inf) > w_min) & np.all(np.isfinite(mj), axis=(2, 3))
+
+
+def limb_coverage(modes_joints_cam: np.ndarray, modes_w: np.ndarray, gt_cam: np.ndarray, limbs: np.ndarray,
+                  min_dz_frac: float = 0.05, w_min: float = 0.01) -> float:
+    """Fraction of scored (frame, limb) pairs where some live mode (weight > w_min) has that limb's
+    depth sign right: unlike hypothesis_coverage, the right signs may come from different modes.
+    NaN when no pair is scored. Shapes as hypothesis_coverage."""
+    live = _live_modes(modes_joints_cam, modes_w, w_min)
+    scored = scored_limbs(gt_cam, limbs, min_dz_frac)  # (T, L)
+    right = depth_sign_right(np.nan_to_num(np.asarray(modes_joints_cam, float)), gt_cam, limbs)  # (T, K, L)
+    some = np.any(right & live[:, :, None], axis=1)
+    return float(some[scored].mean()) if scored.any() else float("nan")
+
+
+def best_mode_mpjpe_mm(modes_joints_cam: np.ndarray, modes_w: np.ndarray, gt_cam: np.ndarray, root: int,
+                       w_min: float = 0.01) -> float:
+    """Oracle over modes: per frame the root-aligned MPJPE (mm) of the live mode closest to the truth,
+    averaged over the frames that have a live mode (NaN if none has). What the mixture holds, not
+    what it chose."""
+    mj = np.asarray(modes_joints_cam, float)
+    gt = np.asarray(gt_cam, float)
+    live = _live_modes(mj, modes_w, w_min)
+    aligned = (mj - mj[:, :, root:root + 1]) - (gt - gt[:, root:root + 1])[:, None]
+    err = np.linalg.norm(np.nan_to_num(aligned), axis=-1).mean(axis=-1) * 1e3  # (T, K)
+    best = np.where(live, err, np.inf).min(axis=1)
+    ok = np.isfinite(best)
+    return float(best[ok].mean()) if ok.any() else float("nan")
 
 
 def survival(frame_error_mm: np.ndarray, threshold_mm: float = PCK_THRESHOLD_MM) -> Survival:

@@ -115,7 +115,10 @@ def read_npz(path: Path, what: str) -> dict[str, np.ndarray]:
             raise InputError(path, "file", f"an NPZ archive of named arrays ({what}), got a single .npy array")
         with z:
             return {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError) as exc:
+    # zipfile raises RuntimeError for a member flagged encrypted, NotImplementedError for an unknown
+    # compression method: both only a damaged archive gives.
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, KeyError, RuntimeError,
+            NotImplementedError) as exc:
         if isinstance(exc, InputError):
             raise
         msg = " ".join(str(exc).split())

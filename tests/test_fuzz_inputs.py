@@ -40,7 +40,9 @@ from test_evaluation import make_sequence, make_track
 from test_runner import FAKES, load, write_suite
 from test_sequence_input import _write_sequence
 
-_FUZZ = settings(deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+# derandomize: the same examples on every run, so CI cannot go red by the luck of a draw (a new
+# failure is found by running with --hypothesis-seed=N, then kept as an explicit example).
+_FUZZ = settings(deadline=None, database=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                                       HealthCheck.function_scoped_fixture])
 
 
@@ -415,6 +417,12 @@ def _init(seq: Path) -> dict:
 @given(data=st.data())
 def test_fuzzed_meta_json_is_tracked_or_refused_in_one_line(track_seq, data):
     check_track(track_seq, "meta.json", data.draw(mutated(_meta(track_seq))))
+
+
+@pytest.mark.parametrize("body_model", [[], {}, 3, None])
+def test_meta_json_body_model_not_a_name_is_one_line(track_seq, body_model):
+    # Found by the fuzzer (a list raised 'unhashable type' from the registry lookup).
+    check_track(track_seq, "meta.json", {**_meta(track_seq), "body_model": body_model})
 
 
 @fuzz(40)

@@ -137,6 +137,40 @@ def test_hypothesis_coverage():
     np.testing.assert_array_equal(cov, [True, False, False, True])
 
 
+def test_limb_coverage_takes_each_limb_from_any_mode():
+    """Two limbs (0 -> 1 and 0 -> 2), two modes each right on one limb only: no single mode covers a
+    frame (hypothesis_coverage 0), but every scored (frame, limb) pair is covered by some mode."""
+    gt = np.zeros((3, 3, 3))
+    gt[..., 2] = 3.0
+    gt[:, 1] += [0.8, 0.0, 0.6]       # child 1 behind its parent
+    gt[:, 2] += [-0.8, 0.0, 0.6]      # child 2 behind too
+    a, b = gt.copy(), gt.copy()
+    a[:, 2, 2] = 2.4                  # mode a: limb 2 in front (wrong)
+    b[:, 1, 2] = 2.4                  # mode b: limb 1 in front (wrong)
+    limbs = np.array([[0, 1], [0, 2]])
+    modes = np.stack([a, b], axis=1)
+    w = np.array([[0.6, 0.4], [0.6, 0.4], [1.0, np.nan]])
+    assert not M.hypothesis_coverage(modes, w, gt, limbs).any()
+    # frames 0-1: both limbs covered; frame 2: only mode a is live: limb 1 right, limb 2 wrong -> 5 / 6.
+    assert M.limb_coverage(modes, w, gt, limbs) == pytest.approx(5 / 6)
+    flat = gt.copy()
+    flat[..., 2] = 3.0                # no limb out of the image plane: nothing scored
+    assert np.isnan(M.limb_coverage(modes, w, flat, limbs))
+
+
+def test_best_mode_mpjpe_is_the_closest_live_mode_per_frame():
+    gt = np.zeros((2, 2, 3))
+    gt[:, 1, 0] = 1.0
+    near, far = gt.copy(), gt.copy()
+    near[:, 1, 1] += 0.010            # 10 mm off at one of two joints: 5 mm mean
+    far[:, 1, 1] += 0.100             # 50 mm mean
+    far[:, :, 0] += 5.0               # a translation is removed by the root alignment
+    modes = np.stack([far, near], axis=1)
+    w = np.array([[0.9, 0.1], [0.995, 0.005]])   # frame 1: the near mode is below w_min
+    assert M.best_mode_mpjpe_mm(modes, w, gt, root=0, w_min=0.01) == pytest.approx((5.0 + 50.0) / 2)
+    assert np.isnan(M.best_mode_mpjpe_mm(modes, np.full((2, 2), np.nan), gt, root=0))
+
+
 def test_survival():
     s = M.survival(np.array([10.0, 149.9, 150.0, 20.0, np.nan]))
     np.testing.assert_array_equal(s.tracked, [True, True, False, True, False])

@@ -236,7 +236,7 @@ def load_sequence_input(root: str | Path) -> SequenceInput:
     meta = read_meta(root)
     camera = read_camera(meta, path)
     body_model = _get(meta, path, "body_model")
-    if body_model not in SKELETONS:
+    if not isinstance(body_model, str) or body_model not in SKELETONS:
         raise InputError(path, "body_model", f"one of {', '.join(SKELETONS)}, got {body_model!r}")
     joint_names = _names(meta, path, "joint_names")
     if joint_names != SKELETONS[body_model].joint_names:
