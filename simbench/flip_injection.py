@@ -99,26 +99,13 @@ def limb_recovery(state: np.ndarray, limb: tuple[str, str], start: FlipStart) ->
     return LimbRecovery(limb, start, FlipOutcome.RECOVERED, first, int(right[0]))
 
 
-class _StartFrom:
-    """A tracking problem whose initialization is replaced by `init` (everything else delegated)."""
-
-    def __init__(self, problem, init):
-        self._problem, self._init = problem, init
-
-    def initial_state(self):
-        return self._init
-
-    def __getattr__(self, name):
-        return getattr(self._problem, name)
-
-
 def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str, str]], out_dir: str | Path,
                    *, seed: int, overrides: Mapping | None = None,
                    eval_config: EvalConfig = EvalConfig()) -> FlipTrial:
     """Track `seq_dir` with `variant` from its initialization with `limbs` (parent, child joint names,
     from meta.json's limbs) flipped in depth; writes track.npz and flip_trial.json into `out_dir`."""
     from simbench.sequence import load_ground_truth
-    from simbench.track_output import track_arrays
+    from simbench.track_output import StartFrom, track_arrays
     from tracker.problem import ImageTrackingProblem, InitialState
     from tracker.search.kinematic_jumps import flip_limb
     from tracker.sequence_input import load_sequence_input
@@ -152,7 +139,7 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
             continue
         starts.append(FlipStart.INJECTED)
         x = flipped
-    tracker = build_tracker(config, _StartFrom(problem, InitialState(x, init.cov)), seeded_rng(seed, "tracker"))
+    tracker = build_tracker(config, StartFrom(problem, InitialState(x, init.cov)), seeded_rng(seed, "tracker"))
     result = tracker.run()
     out_dir = Path(out_dir)
     write_npz(out_dir / "track.npz", **track_arrays(result, config))

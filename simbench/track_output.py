@@ -20,7 +20,7 @@ import numpy as np
 from simbench.atomic import write_npz
 from simbench.oracle import feature_oracle, oracle_name, split_oracle, with_oracle_overrides
 from simbench.seeding import rng as seeded_rng
-from tracker.problem import ImageTrackingProblem
+from tracker.problem import ImageTrackingProblem, InitialState
 from tracker.search.base import TrackResult
 from tracker.sequence_input import load_sequence_input
 from tracker.variants import VariantConfig, build_tracker, load_variant
@@ -60,14 +60,32 @@ def track_arrays(result: TrackResult, config: VariantConfig, oracle: tuple[str, 
     }
 
 
+class StartFrom:
+    """A tracking problem whose initialization is replaced by the InitialState `init` (everything
+    else delegated): a benchmark's or a trial's chosen start, never a normal run's."""
+
+    def __init__(self, problem, init: InitialState):
+        self._problem, self._init = problem, init
+
+    def initial_state(self) -> InitialState:
+        return self._init
+
+    def __getattr__(self, name):
+        return getattr(self._problem, name)
+
+
 def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False,
-                oracle: tuple[str, ...] = ()) -> TrackResult:
-    """Track the sequence in `seq_dir` with the resolved variant `config`; `oracle`: ground-truth
-    features to feed it instead of the measured ones (simbench.oracle; diagnostics only)."""
+                oracle: tuple[str, ...] = (), start_at: np.ndarray | None = None) -> TrackResult:
+    """Track the sequence in `seq_dir` with the resolved variant `config`. Diagnostics only:
+    `oracle`, ground-truth features to feed it instead of the measured ones (simbench.oracle);
+    `start_at`, a state (D,) to start from instead of the initialization's hypotheses (with the
+    initialization's covariance; the body model is still the one fitted to the clicks)."""
     sequence = load_sequence_input(seq_dir)
     rng = seeded_rng(seed, "tracker")
     problem = ImageTrackingProblem(sequence, config.objective, rng=seeded_rng(seed, "tracker", "initialization"),
                                    oracle=feature_oracle(seq_dir, oracle))
+    if start_at is not None:
+        problem = StartFrom(problem, InitialState(np.asarray(start_at, float), problem.initial_state().cov))
     tracker = build_tracker(config, problem, rng)
     if not progress:
         return tracker.run()

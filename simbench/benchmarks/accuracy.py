@@ -1,27 +1,39 @@
-"""`simbench bench accuracy`: end-to-end 3D joint error of the main tracker variants on the CI scenes.
+"""`simbench bench accuracy`: end-to-end 3D joint error of the main tracker variants on the CI scenes,
+over six sequence seeds, under two protocols -> results/tracking_ci.md.
 
-Each CI scene is generated once (sequence seed 0) into a temporary folder; each variant tracks all
-of its frames at one stated budget of objective evaluations per frame (a cap: a single-hypothesis
-tracker stops when its fit converges, a particle filter spends it all on particles) with tracker
-seeds 0 .. repeats-1 (a seed drives both the initialization's perturbed starts and the search, so
-all variants of one seed start from the same initialization). Reported: MPJPE and PA-MPJPE (simbench.metrics, camera frame, mm) as the
-mean over the seeds with their range, seconds per frame (median over frames 1.., frame 0 also pays
-for features) and evaluations per frame (mean).
+- clicks: the tracker as a user runs it, initialized from init.json's noisy 2D clicks;
+- truth: the same tracker started at the true pose of frame 0 (its own fitted body model, every
+  initial hypothesis replaced by the true pose with the initialization's covariance), which
+  isolates tracking from initialization. A benchmark may read gt.npz; the tracker does not.
+
+Each (scene, sequence seed) is generated once; every variant tracks all of its frames at one stated
+budget of objective evaluations per frame (a cap), tracker seed = sequence seed. Variants: css,
+css-fig6 (Figure 6 step 5 as printed), robust-single-limits and condensation, plus the oracle run
+css+oracle-flow (the generator's true image motion instead of the measured flow: simbench.oracle),
+labelled as such. Reported per (protocol, scene, variant): mean ± SD over the seeds of the
+root-aligned MPJPE, the tracked fraction, the best-mode MPJPE (oracle over the live modes: what the
+mixture holds, not what it chose) and the limb coverage (scored frame-limb pairs where some live mode
+has the limb's depth sign right), from simbench.evaluation; and seconds per frame (median).
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-DESCRIPTION = "tracker variants: MPJPE / PA-MPJPE, s/frame and evaluations/frame on ci-body and ci-arm"
+DESCRIPTION = "tracker variants from the clicks and from the truth, six seeds: MPJPE, tracked, best mode, coverage"
 RESULTS_FILE = "results/tracking_ci.md"
 SCENES = ("ci-body", "ci-arm")
-VARIANTS = ("css", "robust-single", "robust-single-limits", "condensation")
+SEEDS = (0, 1, 2, 3, 4, 5)
+VARIANTS = ("css", "css-fig6", "robust-single-limits", "condensation", "css+oracle-flow")
+PROTOCOLS = ("clicks", "truth")
 EVALS_PER_FRAME = 300
+METRICS = ("mpjpe_root_mm", "tracked_frac", "best_mode_mpjpe_root_mm", "limb_coverage")
 
 
 @dataclass(frozen=True)
@@ -38,18 +50,28 @@ class AccuracyRow:
     evals_per_frame: float
 
 
+def _config(variant: str, evals_per_frame: int):
+    from simbench.oracle import split_oracle, with_oracle_overrides
+    from tracker.variants import load_variant
+
+    name, oracle = split_oracle(variant)
+    budget = {"evals_per_frame": evals_per_frame}
+    config = load_variant(name, with_oracle_overrides({"budget": budget}, oracle))
+    if config.budget.evals_per_optimization > evals_per_frame:
+        budget["evals_per_optimization"] = evals_per_frame
+        config = load_variant(name, with_oracle_overrides({"budget": budget}, oracle))
+    return config, oracle
+
+
 def measure(seq_dir: str | Path, variant: str, *, seed: int, evals_per_frame: int = EVALS_PER_FRAME) -> AccuracyRow:
-    """Track `seq_dir` with `variant` (budget capped at `evals_per_frame`) and score it against gt.npz."""
+    """Track `seq_dir` with `variant` from the clicks (budget capped at `evals_per_frame`) and score
+    it against gt.npz."""
     from simbench.metrics import mpjpe_mm, pa_mpjpe_mm
     from simbench.sequence import load_ground_truth
     from simbench.track_output import run_variant
-    from tracker.variants import load_variant
 
-    budget = {"evals_per_frame": evals_per_frame}
-    config = load_variant(variant, {"budget": budget})
-    if config.budget.evals_per_optimization > evals_per_frame:
-        config = load_variant(variant, {"budget": {**budget, "evals_per_optimization": evals_per_frame}})
-    result = run_variant(seq_dir, config, seed=seed)
+    config, oracle = _config(variant, evals_per_frame)
+    result = run_variant(seq_dir, config, seed=seed, oracle=oracle)
     gt = load_ground_truth(seq_dir)
     pred = np.stack([f.estimate_joints_cam for f in result.frames])
     init_err = float(np.mean(np.linalg.norm(result.frames[0].estimate_joints_cam - gt.joints_cam[0], axis=-1))) * 1e3
@@ -58,38 +80,68 @@ def measure(seq_dir: str | Path, variant: str, *, seed: int, evals_per_frame: in
                        init_err, float(np.median(times)), float(np.mean([s.cost_evals for s in result.stats])))
 
 
+def _job(args) -> tuple:
+    """One (protocol, scene, seed, variant) run, tracked, written and evaluated; returns its metrics."""
+    protocol, scene, seed, variant, seq_dir, out_dir = args
+    from simbench.evaluation import evaluate
+    from simbench.atomic import write_npz
+    from simbench.sequence import load_ground_truth
+    from simbench.track_output import run_variant, track_arrays
+
+    config, oracle = _config(variant, EVALS_PER_FRAME)
+    start = load_ground_truth(seq_dir).qpos[0] if protocol == "truth" else None
+    result = run_variant(seq_dir, config, seed=seed, oracle=oracle, start_at=start)
+    path = Path(out_dir) / f"{protocol}-{scene}-{seed}-{variant}.npz"
+    write_npz(path, **track_arrays(result, config, oracle))
+    m = evaluate(seq_dir, path).metrics
+    times = [s.time_s for s in result.stats[1:]]
+    return protocol, scene, seed, variant, {k: m[k] for k in METRICS}, float(np.median(times))
+
+
+def _cell(values: list) -> str:
+    v = np.array([np.nan if x is None else x for x in values], float)
+    digits = 0 if np.nanmax(np.abs(v)) > 10 else 2
+    return f"{np.nanmean(v):.{digits}f} ± {np.nanstd(v, ddof=1):.{digits}f}"
+
+
 def run(repeats: int = 3) -> str:
+    """`repeats` is unused: the sequence seeds are the repeats (the metrics are not timings)."""
+    del repeats
     import os
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from simbench.generate import generate
     from simbench.scenes import load_scene
 
-    rows: dict[tuple[str, str], list[AccuracyRow]] = {}
     with tempfile.TemporaryDirectory(prefix="bench-accuracy-") as tmp:
+        jobs = []
         for scene in SCENES:
-            seq_dir = generate(load_scene(scene), Path(tmp) / scene, 0, force=True, progress=False)
-            for name in VARIANTS:
-                rows[scene, name] = [measure(seq_dir, name, seed=s) for s in range(repeats)]
+            for seed in SEEDS:
+                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
+                jobs += [(p, scene, seed, v, seq, tmp) for p in PROTOCOLS for v in VARIANTS]
+        with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+            done = list(pool.map(_job, jobs))
+    table: dict[tuple, list] = {}
+    for protocol, scene, seed, variant, metrics, spf in done:
+        table.setdefault((protocol, scene, variant), []).append((metrics, spf))
     lines = [
         "# Tracking accuracy on the CI scenes",
         "",
-        f"Command: `simbench bench accuracy --repeats {repeats}`. Sequence seed 0 (40 frames, 320x240); "
-        f"tracker seeds 0-{repeats - 1}; budget {EVALS_PER_FRAME} objective evaluations per frame for every "
-        "variant (a cap). MPJPE / PA-MPJPE: mean over the seeds [min-max], mm, camera frame, all frames "
-        "including frame 0. s/frame: median over frames 1.. and seeds. Frame 0 of every optimizing "
-        "tracker is the initialization, the same for all variants of a seed (seed 0's MPJPE at frame 0: "
-        + ", ".join(f"{s} {rows[s, 'css'][0].init_mpjpe_mm:.0f} mm" for s in SCENES) + ").",
+        f"Command: `simbench bench accuracy`. Sequence seeds {SEEDS[0]}-{SEEDS[-1]} (40 frames, 320x240), tracker "
+        f"seed = sequence seed; budget {EVALS_PER_FRAME} objective evaluations per frame for every variant (a cap). "
+        "Protocols: clicks (initialized from init.json) and truth (started at the true pose of frame 0). "
+        "Cells: mean ± SD over the seeds. MPJPE: root-aligned, camera frame, mm; best mode: the live mode "
+        "closest to the truth per frame (oracle over modes); limb coverage: scored frame-limb pairs where some "
+        "live mode has the depth sign right. `+oracle-flow` rows are diagnostics fed the true image motion.",
         "",
-        "| scene | variant | MPJPE mm | PA-MPJPE mm | s/frame | evals/frame |",
-        "|---|---|---:|---:|---:|---:|",
+        "| protocol | scene | variant | MPJPE mm | tracked | best-mode MPJPE mm | limb coverage | s/frame |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
     ]
-    for scene in SCENES:
-        for name in VARIANTS:
-            r = rows[scene, name]
-            mp = np.array([x.mpjpe_mm for x in r])
-            pa = np.array([x.pa_mpjpe_mm for x in r])
-            lines.append(f"| {scene} | {name} | {mp.mean():.0f} [{mp.min():.0f}-{mp.max():.0f}] | "
-                         f"{pa.mean():.0f} [{pa.min():.0f}-{pa.max():.0f}] | "
-                         f"{np.median([x.s_per_frame for x in r]):.3f} | {np.mean([x.evals_per_frame for x in r]):.0f} |")
+    for protocol in PROTOCOLS:
+        for scene in SCENES:
+            for variant in VARIANTS:
+                rows = table[protocol, scene, variant]
+                cells = [_cell([m[k] for m, _ in rows]) for k in METRICS]
+                lines.append(f"| {protocol} | {scene} | {variant} | " + " | ".join(cells)
+                             + f" | {np.median([s for _, s in rows]):.3f} |")
     return "\n".join(lines) + "\n"
