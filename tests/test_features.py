@@ -176,3 +176,17 @@ def test_fused_gradient_magnitude_rounds_as_numpy_does():
     ref = np.sqrt(gx * gx + gy * gy)
     np.testing.assert_array_equal(mag, ref)
     np.testing.assert_array_equal(mag_sq, ref * ref)
+
+
+def test_intensity_images_are_optional_and_change_nothing_else():
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    moved = np.roll(photo, 2, axis=1)
+    on = FeatureExtractor(image_size=SIZE).extract(photo, moved)
+    off = FeatureExtractor(FeatureConfig(intensity=False), SIZE).extract(photo, moved)
+    assert on.intensity.shape == (SIZE[1], SIZE[0]) and on.prev_intensity is not None
+    assert off.intensity is None and off.prev_intensity is None
+    for name in ("edge", "edge_dir", "flow", "flow_outlier", "motion_potential"):
+        np.testing.assert_array_equal(getattr(on, name), getattr(off, name), err_msg=name)
+    # The smoothed previous frame is the one compared: blurring the previous image reproduces it.
+    grey = cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    np.testing.assert_allclose(on.prev_intensity, cv2.GaussianBlur(grey, (0, 0), 3.0), atol=1e-4)

@@ -41,6 +41,8 @@ class FeatureConfig:
     """Feature-extraction settings (pixels and grey levels of the 8-bit image).
 
     smooth_sigma_px: Gaussian smoothing before the Sobel operator.
+    intensity: compute those grey images (FrameFeatures.intensity, prev_intensity); a tracker
+        without the photometric term skips the two blurs.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -77,6 +79,7 @@ class FeatureConfig:
     """
 
     smooth_sigma_px: float = 1.0
+    intensity: bool = True
     intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15
     contrast_floor: float = 2.0
@@ -134,7 +137,8 @@ class FrameFeatures:
     motion_potential: (H, W) S_p in [0, 1]: 0 on motion boundaries, 1 far from them.
     intensity: (H, W) grey levels of this frame, Gaussian-smoothed (FeatureConfig.intensity_sigma_px);
         prev_intensity: (H, W) the previous frame smoothed alike (None for a first frame). The
-        photometric motion term (tracker.likelihood) compares them at the model's nodes.
+        photometric motion term (tracker.likelihood) compares them at the model's nodes; both None
+        when FeatureConfig.intensity is off.
     """
 
     edge: np.ndarray
@@ -231,8 +235,11 @@ class FeatureExtractor:
     def _smooth(self, grey: np.ndarray) -> np.ndarray:
         return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.smooth_sigma_px)
 
-    def _intensity(self, grey: np.ndarray) -> np.ndarray:
-        """The grey image the photometric term compares, smoothed by intensity_sigma_px."""
+    def _intensity(self, grey: np.ndarray) -> np.ndarray | None:
+        """The grey image the photometric term compares, smoothed by intensity_sigma_px (None when
+        the config does not ask for it)."""
+        if not self.config.intensity:
+            return None
         return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.intensity_sigma_px)
 
     def _edges(self, smooth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -224,7 +224,7 @@ def photometric_templates(camera: Camera, features: FrameFeatures, prev_position
     pose (prev_positions_cam (N, 3) camera frame, prev_labels (N,)). Requires features with a
     previous frame."""
     if features.prev_intensity is None:
-        raise ValueError("photometric_templates needs features computed with a previous frame")
+        raise ValueError("photometric_templates needs features of a frame with a predecessor, with intensity on")
     uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     template = np.zeros(len(uv))
     # Sampled as the kernel samples the current frame, so equal images give zero residuals to the bit.

@@ -123,7 +123,7 @@ class ImageTrackingProblem:
         # Imported here so the search algorithms (and their toy-problem tests) need no image stack.
         from tracker.body_model import BodyModel
         from tracker.feature_stream import FeatureStream
-        from tracker.features import FeatureExtractor
+        from tracker.features import FeatureConfig, FeatureExtractor
         from tracker.initialization import initialize
         from tracker.skeleton import skeleton
 
@@ -133,9 +133,11 @@ class ImageTrackingProblem:
         self.fit = fit if fit is not None else FitSettings()
         self.camera = sequence.camera
         spec = skeleton(sequence.body_model)
+        # The brightness images are only read by the photometric motion term.
+        intensity = config.use_flow and "photometric" in config.motion_term
         self._features = FeatureStream(sequence.frame, sequence.num_frames,
-                                       FeatureExtractor(image_size=self.camera.image_size), prefetch=prefetch,
-                                       oracle=oracle)
+                                       FeatureExtractor(FeatureConfig(intensity=intensity), self.camera.image_size),
+                                       prefetch=prefetch, oracle=oracle)
         self._interpenetration = None  # built on first use, shared by every frame's objective
         self.init_result = initialize(BodyModel(spec), self.camera, sequence.init, self.features(0), rng=rng)
         self.model = self.init_result.model
