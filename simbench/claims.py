@@ -595,7 +595,9 @@ def _limb_outcomes(res: StudyResults, scene: str, variant: str) -> tuple[list[fl
             continue
         for l in rec.limbs:
             if l.outcome not in ("recovered", "not_recovered"):
-                continue  # no trial (could not be flipped) or never scored: not evidence either way
+                # no trial (could not be flipped), never scored, or right again no sooner than the
+                # flipped start held still (the motion's doing): not evidence either way
+                continue
             ok = l.outcome == "recovered" and l.frames_to_recover is not None and l.frames_to_recover <= res.recover_window
             hits.append(1.0 if ok else 0.0)
             if ok:

@@ -6,8 +6,11 @@ user's first-frame clicks give) and puts each chosen limb on the wrong side of t
 depth: a limb the initialization has right is flipped about its parent joint with
 tracker.search.kinematic_jumps.flip_limb (same image projection, other depth sign); one it already
 has wrong is left so. The sequence is then tracked from there with the variant's usual seeds and
-scored: for each limb, how many frames the tracker took to bring its depth sign back. (The ground
-truth only chooses the start; the tracker never sees it.)
+scored: for each limb, how many frames the tracker took to bring its depth sign back and hold it
+for min_hold scored frames. The same start held still is scored alike: a limb whose true depth sign
+changes as it swings through the image plane comes "back" whatever the tracker does, so a recovery
+no sooner than the frozen start's is the motion's (FlipOutcome.MOTION), not the tracker's. (The
+ground truth only chooses the start and scores it; the tracker never sees it.)
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 
 from simbench.atomic import write_json, write_npz
 from simbench.evaluation import EvalConfig, EvalResult, evaluate
-from simbench.metrics import depth_sign_right, scored_limbs
+from simbench.metrics import depth_flips, depth_sign_right, scored_limbs
 from simbench.seeding import rng as seeded_rng
 from tracker.errors import InputError
 
@@ -40,8 +43,9 @@ class FlipStart(str, enum.Enum):
 class FlipOutcome(str, enum.Enum):
     """What happened to one injected limb."""
 
-    RECOVERED = "recovered"          # its depth sign is right at some scored frame
-    NOT_RECOVERED = "not_recovered"  # wrong at every scored frame
+    RECOVERED = "recovered"          # the tracker brought its depth sign back and held it
+    MOTION = "motion"                # right again, but no sooner than the flipped start held still
+    NOT_RECOVERED = "not_recovered"  # never right for min_hold scored frames in a row
     NOT_SCORED = "not_scored"        # the GT limb never leaves the image plane
     NO_TRIAL = "no_trial"            # it could not be put on the wrong side (see FlipStart)
 
@@ -49,14 +53,17 @@ class FlipOutcome(str, enum.Enum):
 @dataclass(frozen=True)
 class LimbRecovery:
     """One chosen limb. first_scored: first frame where its GT depth sign counts (None: never);
-    frames_to_recover: the first frame whose estimate has the right depth sign (0: the first
-    frame's search already fixed it; None unless recovered)."""
+    frames_to_recover: the first frame of the first run of min_hold scored frames whose estimate has
+    the right depth sign (0: the first frame's search already fixed it; None unless right again);
+    frozen_frames_to_recover: the same for the flipped start held still, whose "recoveries" are the
+    motion's (the true limb swinging through the image plane), not a tracker's."""
 
     limb: tuple[str, str]
     start: FlipStart
     outcome: FlipOutcome
     first_scored: int | None
     frames_to_recover: int | None
+    frozen_frames_to_recover: int | None = None
 
 
 @dataclass(frozen=True)
@@ -78,25 +85,50 @@ class FlipTrial:
             "variant": self.variant,
             "seed": self.seed,
             "limbs": [{"limb": list(l.limb), "start": l.start.value, "outcome": l.outcome.value,
-                       "first_scored": l.first_scored,
-                       "frames_to_recover": l.frames_to_recover} for l in self.limbs],
+                       "first_scored": l.first_scored, "frames_to_recover": l.frames_to_recover,
+                       "frozen_frames_to_recover": l.frozen_frames_to_recover} for l in self.limbs],
             "start_joints_cam": np.round(self.start_joints_cam, 5).tolist(),
             "metrics": dict(self.evaluation.metrics),
         }
 
 
-def limb_recovery(state: np.ndarray, limb: tuple[str, str], start: FlipStart) -> LimbRecovery:
-    """Recovery of one limb from its (T,) flip state (1 flipped, 0 right, -1 not scored); pure."""
+def _held_right(state: np.ndarray, min_hold: int) -> int | None:
+    """First frame of the first run of `min_hold` scored frames (state >= 0, unscored ones skipped)
+    whose sign is right (state 0); None if there is none."""
+    scored = np.flatnonzero(state >= 0)
+    right = state[scored] == 0
+    for k in range(len(scored) - min_hold + 1):
+        if right[k:k + min_hold].all():
+            return int(scored[k])
+    return None
+
+
+def limb_recovery(state: np.ndarray, limb: tuple[str, str], start: FlipStart, *, min_hold: int = 1,
+                  frozen_state: np.ndarray | None = None) -> LimbRecovery:
+    """Recovery of one limb from its (T,) flip state (1 flipped, 0 right, -1 not scored); pure.
+
+    Recovered: the right sign held for `min_hold` scored frames in a row. frozen_state: the same
+    limb's state for the flipped start held still; a recovery no sooner than the frozen start's
+    is the motion's (FlipOutcome.MOTION), not evidence of the tracker.
+    """
     scored = np.flatnonzero(state >= 0)
     first = int(scored[0]) if scored.size else None
     if start not in (FlipStart.INJECTED, FlipStart.ALREADY_FLIPPED):
         return LimbRecovery(limb, start, FlipOutcome.NO_TRIAL, first, None)
+    frozen = None if frozen_state is None else _held_right(np.asarray(frozen_state), min_hold)
     if first is None:
-        return LimbRecovery(limb, start, FlipOutcome.NOT_SCORED, None, None)
-    right = np.flatnonzero(state == 0)
-    if not right.size:
-        return LimbRecovery(limb, start, FlipOutcome.NOT_RECOVERED, first, None)
-    return LimbRecovery(limb, start, FlipOutcome.RECOVERED, first, int(right[0]))
+        return LimbRecovery(limb, start, FlipOutcome.NOT_SCORED, None, None, frozen)
+    back = _held_right(np.asarray(state), min_hold)
+    if back is None:
+        return LimbRecovery(limb, start, FlipOutcome.NOT_RECOVERED, first, None, frozen)
+    outcome = FlipOutcome.MOTION if frozen is not None and frozen <= back else FlipOutcome.RECOVERED
+    return LimbRecovery(limb, start, outcome, first, back, frozen)
+
+
+def _limb_index(ev: EvalResult, limbs: Sequence[tuple[str, str]]) -> np.ndarray:
+    """(L, 2) joint indices of the chosen limbs in the evaluation's joint order."""
+    names = list(ev.joint_names)
+    return np.array([[names.index(p), names.index(c)] for p, c in limbs], int).reshape(-1, 2)
 
 
 def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str, str]], out_dir: str | Path,
@@ -144,9 +176,14 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     out_dir = Path(out_dir)
     write_npz(out_dir / "track.npz", **track_arrays(result, config))
     ev = evaluate(seq_dir, out_dir / "track.npz", eval_config)
+    # The flipped start held still, scored the same way: what the motion alone does to the signs.
+    gt = load_ground_truth(seq_dir).joints_cam
+    frozen = depth_flips(np.repeat(problem.joints_cam(x)[None], len(gt), axis=0), gt, _limb_index(ev, limbs),
+                         eval_config.min_dz_frac, eval_config.min_hold).state
     recoveries = tuple(
-        limb_recovery(ev.flips.state[:, list(ev.limbs).index(tuple(l))], tuple(l), start)
-        for l, start in zip(limbs, starts)
+        limb_recovery(ev.flips.state[:, list(ev.limbs).index(tuple(l))], tuple(l), start,
+                      min_hold=eval_config.min_hold, frozen_state=frozen[:, k])
+        for k, (l, start) in enumerate(zip(limbs, starts))
     )
     trial = FlipTrial(config.name, seed, recoveries, problem.joints_cam(x), ev)
     write_json(out_dir / "flip_trial.json", trial.to_json())

@@ -182,6 +182,23 @@ def test_flip_trial_limb_recovery():
         assert limb_recovery(np.array([1, 0]), limb, start).outcome is FlipOutcome.NO_TRIAL
 
 
+def test_flip_recovery_must_hold_and_beat_the_frozen_start():
+    from simbench.flip_injection import FlipOutcome, FlipStart, limb_recovery
+    limb, inj = ("r_elbow", "r_wrist"), FlipStart.INJECTED
+    state = np.array([1, 0, 1, 0, -1, 0, 0, 1])
+    # One right frame is not a recovery with min_hold 3; frames 3, (4 unscored), 5, 6 hold it.
+    r = limb_recovery(state, limb, inj, min_hold=3)
+    assert (r.outcome, r.frames_to_recover) == (FlipOutcome.RECOVERED, 3)
+    assert limb_recovery(np.array([1, 0, 0, 1, 0, 0]), limb, inj, min_hold=3).outcome is FlipOutcome.NOT_RECOVERED
+    # The flipped start held still comes back at frame 3 too: the motion turned the sign, not the tracker.
+    frozen = np.array([1, 1, 1, 0, -1, 0, 0, 0])
+    m = limb_recovery(state, limb, inj, min_hold=3, frozen_state=frozen)
+    assert (m.outcome, m.frames_to_recover, m.frozen_frames_to_recover) == (FlipOutcome.MOTION, 3, 3)
+    later = np.array([1, 1, 1, 1, -1, 1, 0, 0])   # held still it is right only from frame 6 (and not 3 frames)
+    assert limb_recovery(state, limb, inj, min_hold=3, frozen_state=later).outcome is FlipOutcome.RECOVERED
+    assert limb_recovery(state, limb, inj, min_hold=2, frozen_state=later).frozen_frames_to_recover == 6
+
+
 def test_frames_without_prediction_are_counted_lost_and_reported(tmp_path):
     seq = make_sequence(tmp_path / "seq", T=12)
     gt = np.load(seq / "gt.npz")["joints_cam"]
