@@ -42,6 +42,7 @@ from __future__ import annotations
 
 from abc import abstractmethod
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -142,14 +143,21 @@ class MixtureSearchTracker(Tracker):
         """n seeds drawn from the proposal built on `prior`, inside the bounds, with the index of the
         prior mode each was drawn from."""
 
-    def _objectives(self, t: int, objective: Objective) -> list[Objective]:
-        """Frame t's objective for the seeds of each prior mode: with motion_anchor = 'mode' the motion
-        term starts at that mode's previous mean (`objective`, anchored on the previous estimate,
-        serves the mode that estimate came from), else `objective` for all."""
+    def _objectives(self, t: int, objective: Objective) -> Callable[[int], Objective]:
+        """Frame t's objective for the seeds of prior mode i, built on first use: with motion_anchor =
+        'mode' its motion term starts at that mode's previous mean (`objective`, anchored on the
+        previous estimate, serves the mode that estimate came from), else `objective` for all."""
         means = self.mixture.means
         if self.settings.motion_anchor != "mode" or t == 0:
-            return [objective] * len(means)
-        return [objective if np.array_equal(m, self._reference) else self.problem.objective(t, m) for m in means]
+            return lambda i: objective
+        built: dict[int, Objective] = {}
+
+        def objective_of(i: int) -> Objective:
+            if i not in built:
+                m = means[i]
+                built[i] = objective if np.array_equal(m, self._reference) else self.problem.objective(t, m)
+            return built[i]
+        return objective_of
 
     def _reserve(self) -> int:
         """Evaluations the sampling phase leaves for `_refine`."""
@@ -200,7 +208,7 @@ class MixtureSearchTracker(Tracker):
         for seed, i in zip(seeds, source):
             if self.remaining_evals <= reserve and tried > 0:
                 break
-            self._add(objectives[i], seed, xs, costs, covs)
+            self._add(objectives(int(i)), seed, xs, costs, covs)
             tried += 1
         self._refine(objective, xs, costs, covs)
 
