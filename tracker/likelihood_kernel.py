@@ -65,6 +65,21 @@ def _bilinear_inside(img, x, y):
     return top + ay * (bot - top)
 
 
+@numba.njit(cache=True, inline="always")
+def _bilinear_and_gradient(img, x, y):
+    """img (H, W) at (x, y) inside the image, as _bilinear_inside, and the interpolant's own
+    derivatives d/dx, d/dy there (so a gradient built on them is exact)."""
+    h, w = img.shape
+    x0 = min(int(x), w - 2)
+    y0 = min(int(y), h - 2)
+    ax = x - x0
+    ay = y - y0
+    i00, i01, i10, i11 = img[y0, x0], img[y0, x0 + 1], img[y0 + 1, x0], img[y0 + 1, x0 + 1]
+    top = i00 + ax * (i01 - i00)
+    bot = i10 + ax * (i11 - i10)
+    return top + ay * (bot - top), (1.0 - ay) * (i01 - i00) + ay * (i11 - i10), bot - top
+
+
 @numba.njit(cache=True, nogil=True)
 def sample_bilinear(img, uv, valid, out):
     """out[i] <- img (H, W) at pixel uv[i] (N, 2) for every i with valid[i] (points inside the image),
@@ -284,22 +299,13 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, templat
                     _add_rank1(M, wb, b, pos[i], ex * a0, ex * a1 + ey * b1, ex * a2 + ey * b2, w_par, d1 * rn)
                     _add_rank1(M, wb, b, pos[i], -ey * a0, -ey * a1 + ex * b1, -ey * a2 + ex * b2, d1, 0.0)
             if photo_valid[i] and _inside(intensity, u, v):
-                ih, iw = intensity.shape
-                x0 = min(int(u), iw - 2)
-                y0 = min(int(v), ih - 2)
-                ax, ay = u - x0, v - y0
-                i00, i01 = intensity[y0, x0], intensity[y0, x0 + 1]
-                i10, i11 = intensity[y0 + 1, x0], intensity[y0 + 1, x0 + 1]
-                top = i00 + ax * (i01 - i00)
-                bot = i10 + ax * (i11 - i10)
-                r = top + ay * (bot - top) - template[i]
+                value, gu, gv = _bilinear_and_gradient(intensity, u, v)
+                r = value - template[i]
                 s = r * r
                 rho, d1, d2 = rho_terms(potential, s, photo_sigma2, nu)
                 c += 0.5 * rho
                 if want_derivs and moved[b]:
-                    # dr/d(u, v): the bilinear interpolant's own derivative, so the gradient is exact.
-                    gu = (1.0 - ay) * (i01 - i00) + ay * (i11 - i10)
-                    gv = bot - top
+                    # dr/d(u, v) = (gu, gv): the interpolant's own derivative, so the gradient is exact.
                     weight = max(d1 + 2.0 * s * d2, 0.0) if second_order else d1
                     _add_rank1(M, wb, b, pos[i], gu * a0, gu * a1 + gv * b1, gu * a2 + gv * b2, weight, d1 * r)
         elif not np.isfinite(u) or u < 0.0 or v < 0.0 or u > width - 1.0 or v > height - 1.0:

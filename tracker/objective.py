@@ -100,6 +100,11 @@ class ObjectiveConfig:
             if (lo is not None and not value >= lo) or (hi is not None and not value <= hi):
                 raise InputError("objective config", f.name, f"a value in [{lo}, {hi}], got {value!r}")
 
+    @property
+    def motion_terms(self) -> tuple[str, ...]:
+        """The motion terms this config evaluates: () without use_flow, else motion_term's parts."""
+        return tuple(self.motion_term.split("+")) if self.use_flow else ()
+
     def observation_params(self, image_width: int | None = None) -> ObservationParams:
         """The observation settings for frames `image_width` pixels wide (None: unscaled)."""
         scale = 1.0
@@ -239,11 +244,11 @@ class FrameObjective:
         self._part_offset = np.ascontiguousarray(model.part_offset, dtype=np.float64)
         self._world = _PoseBuffers(len(model.body_names), self.dim)
         flow = photometric = None
-        if config.use_flow and features.has_flow and x_prev is not None:
+        if config.motion_terms and features.has_flow and x_prev is not None:
             prev = self._state(np.asarray(x_prev, dtype=float))[0]
-            if "flow" in config.motion_term:
+            if "flow" in config.motion_terms:
                 flow = flow_targets(camera, features, prev.positions, prev.labels)
-            if "photometric" in config.motion_term:
+            if "photometric" in config.motion_terms:
                 photometric = photometric_templates(camera, features, prev.positions, prev.labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,
                                                 config.observation_params(features.image_size[0]), flow, photometric)

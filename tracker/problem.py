@@ -134,7 +134,7 @@ class ImageTrackingProblem:
         self.camera = sequence.camera
         spec = skeleton(sequence.body_model)
         # The brightness images are only read by the photometric motion term.
-        intensity = config.use_flow and "photometric" in config.motion_term
+        intensity = "photometric" in config.motion_terms
         self._features = FeatureStream(sequence.frame, sequence.num_frames,
                                        FeatureExtractor(FeatureConfig(intensity=intensity), self.camera.image_size),
                                        prefetch=prefetch, oracle=oracle)
