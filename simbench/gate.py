@@ -172,10 +172,12 @@ def _check_group(rule: GateRule, scene: str, variant: str, rows: list[ResultRow]
     return check(GateStatus.THRESHOLD if past else GateStatus.PASS, value=value)
 
 
-def _variant_matches(variant: str, pattern: str) -> bool:
-    """fnmatch, except that an oracle run (simbench.oracle) is gated only by a pattern that names
-    the oracle: its accuracy is a diagnostic, and 'css' or '*' must not pass on it."""
-    return fnmatch.fnmatchcase(variant, pattern) and (not is_oracle(variant) or ORACLE_TAG in pattern)
+def rule_matches(rule: GateRule, scene: str, variant: str) -> bool:
+    """Whether `rule` gates the (scene, variant) group: fnmatch on both, except that an oracle run
+    (simbench.oracle) is gated only by a variant pattern that names the oracle: its accuracy is a
+    diagnostic, and 'css' or '*' must not pass on it."""
+    return (fnmatch.fnmatchcase(scene, rule.scene) and fnmatch.fnmatchcase(variant, rule.variant)
+            and (not is_oracle(variant) or ORACLE_TAG in rule.variant))
 
 
 def check_gates(rules: tuple[GateRule, ...], rows: tuple[ResultRow, ...],
@@ -193,8 +195,7 @@ def check_gates(rules: tuple[GateRule, ...], rows: tuple[ResultRow, ...],
             groups.setdefault((r.scene, r.variant), []).append(r)
     checks = []
     for rule in rules:
-        matched = [k for k in sorted(groups)
-                   if fnmatch.fnmatchcase(k[0], rule.scene) and _variant_matches(k[1], rule.variant)]
+        matched = [k for k in sorted(groups) if rule_matches(rule, *k)]
         if not matched:
             checks.append(GateCheck(rule, rule.scene, rule.variant, None, 0, GateStatus.NO_RESULTS))
         checks.extend(_check_group(rule, s, v, groups[(s, v)], suite) for s, v in matched)

@@ -20,7 +20,6 @@ at least three standard errors (thresholds and their numbers are written in gate
 
 from __future__ import annotations
 
-import fnmatch
 import os
 import subprocess
 import sys
@@ -33,22 +32,29 @@ DESCRIPTION = "CI suite's gated metrics across emulated CPUs (numba targets, Ope
 RESULTS_FILE = "results/ci_spread.md"
 SUITE = "suites/ci.toml"
 GATES = "gates/ci.toml"
-SETTINGS = {
-    "native": {},
-    "numba-generic": {"NUMBA_CPU_NAME": "generic"},
-    "numba-haswell": {"NUMBA_CPU_NAME": "haswell"},
-    "cv-unoptimized": {"cv2_unoptimized": "1"},
+# Per setting: the environment it sets, and whether OpenCV's optimized paths are switched off.
+SETTINGS: dict[str, tuple[dict[str, str], bool]] = {
+    "native": ({}, False),
+    "numba-generic": ({"NUMBA_CPU_NAME": "generic"}, False),
+    "numba-haswell": ({"NUMBA_CPU_NAME": "haswell"}, False),
+    "cv-unoptimized": ({}, True),
 }
 _SITECUSTOMIZE = "import cv2\ncv2.setUseOptimized(False)\n"
 
 
-def _run_suite(root: Path, suite: Path, results: Path, setting: dict[str, str], tmp: Path) -> None:
+def _describe(env: dict[str, str], cv_unoptimized: bool) -> str:
+    parts = [f"{k}={v}" for k, v in env.items()] + (["cv2.setUseOptimized(False)"] if cv_unoptimized else [])
+    return ", ".join(parts) or "as is"
+
+
+def _run_suite(root: Path, suite: Path, results: Path, setting: tuple[dict[str, str], bool], tmp: Path) -> None:
     """`simbench run` of `suite` into `results` in fresh processes under `setting`."""
+    extra, cv_unoptimized = setting
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-    env.update({k: v for k, v in setting.items() if k.isupper()})
+    env.update(extra)
     env["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache")  # compiled for this setting, not reused
     env.setdefault("PYOPENGL_PLATFORM", "egl")
-    if setting.get("cv2_unoptimized"):
+    if cv_unoptimized:
         site = tmp / "site"
         site.mkdir(exist_ok=True)
         (site / "sitecustomize.py").write_text(_SITECUSTOMIZE)
@@ -60,7 +66,7 @@ def _run_suite(root: Path, suite: Path, results: Path, setting: dict[str, str], 
 
 def measure(root: Path, suite_file: Path, gates_file: Path) -> dict[str, dict[tuple[str, str, str], np.ndarray]]:
     """Per setting, per gated (scene, variant, metric): the (seeds,) values."""
-    from simbench.gate import load_gates
+    from simbench.gate import load_gates, rule_matches
     from simbench.runner import load_results
     from simbench.suite import load_suite
 
@@ -77,7 +83,7 @@ def measure(root: Path, suite_file: Path, gates_file: Path) -> dict[str, dict[tu
             for rule in rules:
                 for scene in suite.scenes:
                     for variant in suite.variants:
-                        if fnmatch.fnmatchcase(scene, rule.scene) and fnmatch.fnmatchcase(variant, rule.variant):
+                        if rule_matches(rule, scene, variant):
                             vals = [r.metrics.get(rule.metric) for r in rows if r.scene == scene and r.variant == variant]
                             values[scene, variant, rule.metric] = np.array(
                                 [np.nan if v is None else float(v) for v in vals])
@@ -92,7 +98,7 @@ def report(values: dict[str, dict[tuple[str, str, str], np.ndarray]]) -> str:
              f"Command: `simbench bench ci-spread` ({SUITE}, gated metrics of {GATES}). Per setting: mean ± SD "
              "over the suite's seeds; SE: standard error of the native mean; shift: the largest difference "
              "between two settings' means. Settings: " + "; ".join(
-                 f"{n} ({', '.join(f'{k}={v}' for k, v in s.items()) or 'as is'})" for n, s in SETTINGS.items()) + ".",
+                 f"{n} ({_describe(*s)})" for n, s in SETTINGS.items()) + ".",
              "", "| scene | variant | metric | " + " | ".join(settings) + " | SE | shift |",
              "|---|---|---|" + "---:|" * (len(settings) + 2)]
     for key in keys:
