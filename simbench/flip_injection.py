@@ -4,7 +4,7 @@ Monocular projection cannot tell a limb sloped towards the camera from its mirro
 (the paper's kinematic-jump ambiguity). The trial takes the tracker's own initialization (what the
 user's first-frame clicks give) and puts each chosen limb on the wrong side of the ground truth in
 depth: a limb the initialization has right is flipped about its parent joint with
-tracker.search.kinematic_jumps.flip_limb (same image projection, other depth sign); one it already
+tracker.depth_flip.flip_limb (same image projection, other depth sign); one it already
 has wrong is left so. The sequence is then tracked from there with the variant's usual seeds and
 scored: for each limb, how many frames the tracker took to bring its depth sign back and hold it
 for min_hold scored frames. The same start held still is scored alike: a limb whose true depth sign
@@ -137,9 +137,9 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     """Track `seq_dir` with `variant` from its initialization with `limbs` (parent, child joint names,
     from meta.json's limbs) flipped in depth; writes track.npz and flip_trial.json into `out_dir`."""
     from simbench.sequence import load_ground_truth
-    from simbench.track_output import StartFrom, track_arrays
-    from tracker.problem import ImageTrackingProblem, InitialState
-    from tracker.search.kinematic_jumps import flip_limb
+    from simbench.track_output import image_problem, track_arrays
+    from tracker.depth_flip import flip_limb
+    from tracker.problem import InitialState
     from tracker.sequence_input import load_sequence_input
     from tracker.variants import build_tracker, load_variant
 
@@ -150,7 +150,7 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
         if tuple(l) not in names:
             raise InputError("--limbs", "limb", f"pairs of meta.json's limbs ({', '.join('-'.join(n) for n in names)})")
     # The same streams as track_output.run_variant, so that no flip reproduces `simbench track`.
-    problem = ImageTrackingProblem(sequence, config.objective, rng=seeded_rng(seed, "tracker", "initialization"))
+    problem = image_problem(sequence, config.objective, seed=seed)
     init = problem.initial_state()
     lower, upper = problem.bounds
     gt0 = load_ground_truth(seq_dir).joints_cam[:1]
@@ -171,7 +171,7 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
             continue
         starts.append(FlipStart.INJECTED)
         x = flipped
-    tracker = build_tracker(config, StartFrom(problem, InitialState(x, init.cov)), seeded_rng(seed, "tracker"))
+    tracker = build_tracker(config, problem.with_initial_state(InitialState(x, init.cov)), seeded_rng(seed, "tracker"))
     result = tracker.run()
     out_dir = Path(out_dir)
     write_npz(out_dir / "track.npz", **track_arrays(result, config))

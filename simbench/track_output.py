@@ -20,9 +20,14 @@ import numpy as np
 from simbench.atomic import write_npz
 from simbench.oracle import feature_oracle, oracle_name, split_oracle, with_oracle_overrides
 from simbench.seeding import rng as seeded_rng
-from tracker.problem import ImageTrackingProblem, InitialState
+from tracker.body_model import BodyModel
+from tracker.image_problem import ImageTrackingProblem, feature_stream, initial_state
+from tracker.initialization import initialize
+from tracker.objective import ObjectiveConfig
+from tracker.problem import InitialState
 from tracker.search.base import TrackResult
-from tracker.sequence_input import load_sequence_input
+from tracker.sequence_input import SequenceInput, load_sequence_input
+from tracker.skeleton import skeleton
 from tracker.variants import VariantConfig, build_tracker, load_variant
 
 TRACK_SCHEMA_VERSION = 1
@@ -60,18 +65,16 @@ def track_arrays(result: TrackResult, config: VariantConfig, oracle: tuple[str, 
     }
 
 
-class StartFrom:
-    """A tracking problem whose initialization is replaced by the InitialState `init` (everything
-    else delegated): a benchmark's or a trial's chosen start, never a normal run's."""
-
-    def __init__(self, problem, init: InitialState):
-        self._problem, self._init = problem, init
-
-    def initial_state(self) -> InitialState:
-        return self._init
-
-    def __getattr__(self, name):
-        return getattr(self._problem, name)
+def image_problem(sequence: SequenceInput, config: ObjectiveConfig, *, seed: int, oracle=None,
+                  prefetch: bool = True) -> ImageTrackingProblem:
+    """The tracking problem of `sequence` as a normal run starts it: frame 0's features and the
+    clicks initialize the subject's body model and the first mixture (section 5; the 'tracker',
+    'initialization' stream of `seed`). oracle: a tracker.feature_stream.FeatureOracle for
+    diagnostic runs only (None: every feature measured)."""
+    features = feature_stream(sequence, config, prefetch=prefetch, oracle=oracle)
+    init = initialize(BodyModel(skeleton(sequence.body_model)), sequence.camera, sequence.init, features.get(0),
+                      rng=seeded_rng(seed, "tracker", "initialization"))
+    return ImageTrackingProblem(sequence, config, features, init.model, initial_state(init))
 
 
 def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False,
@@ -82,10 +85,9 @@ def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progre
     initialization's covariance; the body model is still the one fitted to the clicks)."""
     sequence = load_sequence_input(seq_dir)
     rng = seeded_rng(seed, "tracker")
-    problem = ImageTrackingProblem(sequence, config.objective, rng=seeded_rng(seed, "tracker", "initialization"),
-                                   oracle=feature_oracle(seq_dir, oracle))
+    problem = image_problem(sequence, config.objective, seed=seed, oracle=feature_oracle(seq_dir, oracle))
     if start_at is not None:
-        problem = StartFrom(problem, InitialState(np.asarray(start_at, float), problem.initial_state().cov))
+        problem = problem.with_initial_state(InitialState(np.asarray(start_at, float), problem.initial_state().cov))
     tracker = build_tracker(config, problem, rng)
     if not progress:
         return tracker.run()

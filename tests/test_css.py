@@ -9,7 +9,7 @@ from tracker.optimizer import minimize
 from tracker.problem import InitialState
 from tracker.search.base import BudgetConfig, DynamicsConfig
 from tracker.search.css import CSSConfig, CSSTracker
-from tracker.search.kinematic_jumps import depth_flip_point, flip_limb
+from tracker.depth_flip import depth_flip_point, flip_limb
 from tracker.search.mht import MHTConfig, MHTTracker
 from tracker.search.single import SingleConfig, SingleTracker
 

@@ -387,7 +387,7 @@ def _no_tracking(*args, **kwargs):
 def check_track(base_seq: Path, file: str, doc) -> str:
     with tempfile.TemporaryDirectory() as tmp, pytest.MonkeyPatch.context() as mp:
         tmp = Path(tmp)
-        mp.setattr("simbench.track_output.ImageTrackingProblem", _no_tracking)
+        mp.setattr("simbench.track_output.image_problem", _no_tracking)
         seq = shutil.copytree(base_seq, tmp / "seq")
         if doc is DELETE:
             (seq / file).unlink()

@@ -16,7 +16,7 @@ estimate are held by equal lower and upper bounds. Hard joint limits apply throu
    from it, and in both profiles, each with the limbs at rest and with perturbations of the limb
    angles drawn from `rng` (`starts` in all). Every start gets a short probe; only the lowest few
    are optimized to convergence. Then every limb of the best is flipped in depth
-   (tracker.search.kinematic_jumps) and refitted: forward/backward limb slopes are near-ties of the
+   (tracker.depth_flip) and refitted: forward/backward limb slopes are near-ties of the
    click cost. The lowest cost wins. Flesh shape does not affect joint positions, so clicks say
    nothing about it: stage 1 leaves x_d at the standard.
 2. Volumetric parameters (cross-section semi-axes a1, a2 and tapers of every part) from the image
@@ -50,17 +50,18 @@ import numpy as np
 
 from tracker.body_model import BodyModel
 from tracker.camera import Camera, cam_to_world, project_cam
+from tracker.depth_flip import flip_limb
 from tracker.features import FeatureExtractor, FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.joint_reprojection import JointReprojectionCost, projection_jacobian
 from tracker.kinematics import PROPORTION_NAMES, point_jacobian
 from tracker.likelihood import ObservationLikelihood, ObservationParams, node_state
 from tracker.mixture import weights_from_costs
+from tracker.model_view import ModelView
 from tracker.optimizer import OptimizeResult, Status, minimize
 from tracker.priors import (AnthropometricPrior, anthropometric_prior, proportion_bounds, stabiliser_prior,
                             standard_proportions)
 from tracker.robust import make_potential
-from tracker.search.kinematic_jumps import flip_limb
 from tracker.sequence_input import InitClicks
 from tracker.superquadric import NPARAM, PARAM_NAMES
 from tracker.visibility import NodeLabel, view_nodes
@@ -441,20 +442,7 @@ def _stage_result(name: str, res: OptimizeResult, start_costs: tuple[float, ...]
     return StageResult(name, StageStatus.RAN, res.cost, res.status, res.iterations, res.cost_evals, start_costs)
 
 
-class _PoseView:
-    """The joints of one body model in the camera frame, as tracker.search.kinematic_jumps reads them."""
-
-    def __init__(self, model: BodyModel, camera: Camera):
-        self.model, self.camera = model, camera
-
-    def joints_cam(self, q: np.ndarray) -> np.ndarray:
-        return self.camera.world_to_cam(self.model.keypoints(self.model.forward(q)))
-
-    def joints_cam_jacobian(self, q: np.ndarray) -> np.ndarray:
-        return np.einsum("ij,kjd->kid", self.camera.R, self.model.keypoint_jacobian(q))
-
-
-def _distinct(view: _PoseView, q: np.ndarray, others: list[np.ndarray], tol_m: float) -> bool:
+def _distinct(view: ModelView, q: np.ndarray, others: list[np.ndarray], tol_m: float) -> bool:
     """q's joints differ from every one of `others`' by more than tol_m somewhere (camera frame)."""
     j = view.joints_cam(q)
     return all(np.max(np.linalg.norm(j - view.joints_cam(o), axis=1)) > tol_m for o in others)
@@ -496,10 +484,10 @@ def _stage1(model: BodyModel, camera: Camera, joints_2d: np.ndarray, config: Ini
 
 def _flip_candidates(model: BodyModel, camera: Camera, objective: _FitObjective, best: OptimizeResult,
                      config: InitConfig) -> list[OptimizeResult]:
-    """Stage-1 optima reached from `best` with one limb flipped in depth (kinematic_jumps), each refitted."""
+    """Stage-1 optima reached from `best` with one limb flipped in depth (tracker.depth_flip), each refitted."""
     D = model.ndof
     fitted = model.with_param_vector(best.x[D:])
-    view = _PoseView(fitted, camera)
+    view = ModelView(fitted, camera)
     names = model.joint_names
     out = []
     for p, c in model.spec.limbs:
@@ -523,7 +511,7 @@ def _hypotheses(model: BodyModel, camera: Camera, joints_2d: np.ndarray, config:
     """
     D = model.ndof
     none = np.array([], dtype=np.int64)
-    view = _PoseView(model.with_param_vector(final.x[D:]), camera)
+    view = ModelView(model.with_param_vector(final.x[D:]), camera)
     lo, hi = _stage_bounds(model, final.x, z_std, config, True, False, none)
     pose_objective = _FitObjective(model, camera, joints_2d, config, lo, hi, z_std, final.x, none, None, sigma_px)
     hyps = [InitHypothesis(final.x[:D], final.covariance[:D, :D], pose_objective.cost(final.x))]

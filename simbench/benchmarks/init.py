@@ -3,7 +3,7 @@
 Each scene of SCENES is generated for sequence seeds SEEDS, first frames only (the initialization
 sees frame 0 and its clicks), into a temporary folder. The tracker's initialization
 (tracker.initialization.initialize, tracker seed 0) runs on the clicks and frame 0's features, as
-ImageTrackingProblem runs it. Ground truth is read here only to score the result. Per sequence:
+a tracking run starts it (simbench.track_output.image_problem). Ground truth is read here only to score the result. Per sequence:
 
 - MPJPE: mean 3D joint error of the best (first) hypothesis, camera frame, mm; "oracle" is the
   lowest MPJPE among all initial hypotheses (what a multi-modal first mixture can still reach);

@@ -46,14 +46,14 @@ def _measure_once(seq_dir: Path, name: str, overrides, prefetch: bool) -> tuple[
     """One fresh tracker over the scene's frames: (step seconds, evaluations, tried seeds) of frames
     1.. and the initialization's seconds."""
     from simbench.seeding import rng
-    from tracker.problem import ImageTrackingProblem
+    from simbench.track_output import image_problem
     from tracker.sequence_input import load_sequence_input
     from tracker.variants import build_tracker, load_variant
 
     config = load_variant(name, overrides)
     seq = load_sequence_input(seq_dir)
     start = time.perf_counter()
-    problem = ImageTrackingProblem(seq, config.objective, rng=rng(0, "tracker", "initialization"), prefetch=prefetch)
+    problem = image_problem(seq, config.objective, seed=0, prefetch=prefetch)
     init_s = time.perf_counter() - start
     tracker = build_tracker(config, problem, rng(0, "tracker"))
     for t in range(min(FRAMES, problem.num_frames)):
