@@ -28,12 +28,14 @@ from simbench import textures
 from simbench.atomic import staging_dir
 from simbench.bodies import load_model
 from simbench.clutter import Prop, SweptVolume, layout_clutter, swept_volume
-from simbench.gt_flow import pixel_rays, true_flow
+from simbench.gt_flow import pixel_rays, skinned_flow, true_flow
 from simbench.motions import MotionError, MotionSegment, synthesize
 from simbench.render import SceneRenderer, joint_visibility
 from simbench.scene import SceneSpec, view_problem
 from simbench.scenes import load_scene
 from simbench.seeding import rng
+from simbench.skin_mesh import SkinMesh, bind_qpos, build_skin_mesh, draw_build
+from simbench.skin_render import SkinnedSceneRenderer, mesh_joint_visibility
 from simbench.sequence import GroundTruth, SequenceWriter, init_json, meta_json, subject_ground_truth
 from simbench.subject import draw_proportions
 from tracker.camera import Camera, look_at, project_cam
@@ -58,7 +60,8 @@ class SequencePlan:
     """Everything drawn for one (scene, seed) before rendering.
 
     qpos: (T, nq); model: the subject's MuJoCo model; semi_axes: (B, 3) metres; body_textures: B images (shared per garment);
-    volume: space the subject sweeps; clutter: props in the world.
+    volume: space the subject sweeps; clutter: props in the world; skin: the skinned surface
+    when the scene's subject is `body = "skinned"`, else None (flesh ellipsoids are rendered).
     """
 
     scene: SceneSpec
@@ -73,6 +76,7 @@ class SequencePlan:
     volume: SweptVolume
     clutter: tuple[Prop, ...]
     body_textures: tuple[np.ndarray, ...]
+    skin: SkinMesh | None = None
 
 
 class _Poser:
@@ -122,6 +126,17 @@ def _check_view(scene: SceneSpec, camera: Camera, joints_world: np.ndarray, seed
         raise InputError(scene.source, "camera.position", f"{why} (seed {seed}, frame 0)")
 
 
+def skin_mesh(spec: SkeletonSpec, model: mujoco.MjModel, rng_build: np.random.Generator) -> SkinMesh:
+    """The skinned surface of the subject `model`, meshed in the bind pose, with a Build drawn from `rng_build`."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = bind_qpos(spec)
+    mujoco.mj_kinematics(model, data)
+    geoms = [model.geom(f"{b.name}_flesh").id for b in spec.bodies]
+    bodies = [model.body(b.name).id for b in spec.bodies]
+    return build_skin_mesh(spec, data.geom_xpos[geoms], data.geom_xmat[geoms].reshape(-1, 3, 3),
+                           model.geom_size[geoms], data.xpos[bodies], draw_build(rng_build))
+
+
 def plan_sequence(scene: SceneSpec, seed: int) -> SequencePlan:
     """Draw subject, motion, camera and clutter for `scene` and `seed` (no rendering)."""
     spec = skeleton(scene.subject.model)
@@ -150,7 +165,10 @@ def plan_sequence(scene: SceneSpec, seed: int) -> SequencePlan:
     garments = textures.clothing(sub.texture, rng(seed, "subject", "texture"))
     body_textures = tuple(garments[textures.GARMENT_OF_GROUP[b.group]] for b in spec.bodies)
     semi_axes = model.geom_size[poser.geoms].copy()
-    return SequencePlan(scene, seed, spec, props, qpos, model, kin, semi_axes, camera, volume, clutter, body_textures)
+    # The build has its own sub-stream: a geoms scene and its skinned twin draw the same subject.
+    skin = skin_mesh(spec, model, rng(seed, "subject", "build")) if sub.body == "skinned" else None
+    return SequencePlan(scene, seed, spec, props, qpos, model, kin, semi_axes, camera, volume, clutter, body_textures,
+                        skin)
 
 
 def build_renderer(plan: SequencePlan, *, composite: bool = True) -> SceneRenderer:
@@ -159,9 +177,10 @@ def build_renderer(plan: SequencePlan, *, composite: bool = True) -> SceneRender
     scene = plan.scene
     target = np.array([*plan.volume.center_xy, 0.55 * plan.volume.top])
     bg = (0, 0, 0) if scene.clutter.background == "black" else _BACKGROUND_GREY
-    return SceneRenderer(plan.camera, plan.semi_axes, list(plan.body_textures), plan.clutter, scene.lighting,
-                         target, multisample=scene.render.multisample, znear=scene.camera.znear,
-                         zfar=scene.camera.zfar, background_rgb=bg, composite=composite)
+    kind, subject = (SceneRenderer, plan.semi_axes) if plan.skin is None else (SkinnedSceneRenderer, plan.skin)
+    return kind(plan.camera, subject, list(plan.body_textures), plan.clutter, scene.lighting,
+                target, multisample=scene.render.multisample, znear=scene.camera.znear,
+                zfar=scene.camera.zfar, background_rgb=bg, composite=composite)
 
 
 def allowed_front(spec: SkeletonSpec) -> np.ndarray:
@@ -231,7 +250,7 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
     plan = plan_sequence(scene, seed)
     renderer = build_renderer(plan)
     poser = _Poser(plan.spec, plan.model)
-    spec, cam, T = plan.spec, plan.camera, plan.qpos.shape[0]
+    spec, cam, T, skin = plan.spec, plan.camera, plan.qpos.shape[0], plan.skin
     front = allowed_front(spec)
     want_flow = scene.outputs.flow and T > 1
     want_parts = scene.outputs.masks or scene.outputs.parts or want_flow
@@ -245,12 +264,22 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
                             parts=scene.outputs.parts, flow=want_flow) as writer:
             for t in tqdm(range(T), desc=f"generate {scene.name}", unit="frame", disable=not progress, leave=False):
                 rgb, frame = _render(renderer, plan, poser, t, want_parts)
-                centers = cam.world_to_cam(plan.kin.geom_pos[t])
-                rots = np.einsum("ij,bjk->bik", R, plan.kin.geom_rot[t])
-                visible[t] = joint_visibility(frame.depth, cam.K, joints_cam[t], centers, rots, plan.semi_axes, front)
+                if skin is None:
+                    centers = cam.world_to_cam(plan.kin.geom_pos[t])
+                    rots = np.einsum("ij,bjk->bik", R, plan.kin.geom_rot[t])
+                    visible[t] = joint_visibility(frame.depth, cam.K, joints_cam[t], centers, rots, plan.semi_axes,
+                                                  front)
+                else:
+                    visible[t] = mesh_joint_visibility(frame.depth, cam.K, joints_cam[t], cam.world_to_cam(frame.vertices),
+                                                       skin.faces, skin.face_part, front)
                 noise = _PixelNoise(scene.noise.sigma, seed, t) if scene.noise.sigma > 0 else None
                 writer.write_frame(t, rgb, depth=frame.depth, parts=frame.parts, postprocess=noise)
-                if want_flow and t + 1 < T:
+                if want_flow and skin is not None and t > 0:
+                    # The skinned surface's flow of frame t-1's pixels to t needs both frames' vertices.
+                    writer.write_flow(t, lambda tri=prev.triangles, a=prev.vertices, b=frame.vertices: skinned_flow(
+                        tri, cam.K, cam.world_to_cam(a), cam.world_to_cam(b), skin.faces, rays))
+                prev = frame
+                if want_flow and skin is None and t + 1 < T:
                     # The flow of frame t's pixels to t + 1 (flow/ file t + 1), computed in a writer
                     # thread from this frame's depth and part map and the part poses of t and t + 1.
                     kin = plan.kin

@@ -9,6 +9,9 @@ backdrop) or nothing: it moves only if the camera does, then by the same back-pr
 camera pose of t (rays that hit nothing are points at infinity and move by the camera's rotation
 alone). The scenes' cameras and props never move, so background flow is exactly 0.
 
+A skinned subject (simbench.skin_mesh) deforms instead of moving rigidly: `skinned_flow` takes the
+mesh face each pixel shows and carries the pixel's surface point with its face's vertices.
+
 What the flow does not say: whether the point is still visible at t (it may move behind another
 part or out of the image). Compare the moved point's depth with frame t's depth map for that.
 
@@ -112,3 +115,63 @@ def _flow_kernel(depth, parts, rays, M, cam, moving_camera, K, out) -> None:
             v = (K[1, 1] * qy + K[1, 2] * qz) / qz
             out[y, x, 0] = u - x
             out[y, x, 1] = v - y
+
+
+def skinned_flow(triangles: np.ndarray, K: np.ndarray, vertices_cam_prev: np.ndarray, vertices_cam_next: np.ndarray,
+                 faces: np.ndarray, rays: np.ndarray | None = None) -> np.ndarray:
+    """(H, W, 2) float32 true forward flow of a skinned subject (static camera and world).
+
+    triangles: (H, W) the mesh face each pixel of frame t-1 shows (-1 = not the subject;
+    simbench.skin_raster); vertices_cam_*: (V, 3) the mesh's camera-frame vertices at t-1 and t;
+    faces (F, 3). A subject pixel's ray meets its face's plane at barycentric coordinates (a, b, c)
+    of the face at t-1; skinning moves each vertex on its own, and a point of a face moves with the
+    same barycentric combination of its vertices' motions, so the point at t is a A' + b B' + c C'.
+    That is exact for the piecewise-linear surface the renderer draws. Background pixels: 0.
+    """
+    h, w = triangles.shape
+    if rays is None:
+        rays = pixel_rays(K, (w, h))
+    flow = np.empty((h, w, 2), np.float32)
+    _skinned_flow_kernel(np.ascontiguousarray(triangles, dtype=np.int32), np.ascontiguousarray(rays, dtype=np.float64),
+                         np.ascontiguousarray(vertices_cam_prev, dtype=np.float64),
+                         np.ascontiguousarray(vertices_cam_next, dtype=np.float64),
+                         np.ascontiguousarray(faces, dtype=np.int64), np.ascontiguousarray(K, dtype=np.float64), flow)
+    return flow
+
+
+@numba.njit(cache=True, nogil=True)
+def _skinned_flow_kernel(tri, rays, v0, v1, faces, K, out) -> None:
+    """out[y, x] <- flow of pixel (x, y): its ray's point on face tri[y, x] of v0, carried to v1 by
+    its barycentric coordinates and projected with K; 0 off the subject, NaN behind the camera."""
+    h, w = tri.shape
+    nan = np.float32(np.nan)
+    for y in range(h):
+        for x in range(w):
+            f = tri[y, x]
+            if f < 0:
+                out[y, x, 0] = 0.0
+                out[y, x, 1] = 0.0
+                continue
+            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+            dx, dy, dz = rays[y, x, 0], rays[y, x, 1], rays[y, x, 2]
+            e1x, e1y, e1z = v0[b, 0] - v0[a, 0], v0[b, 1] - v0[a, 1], v0[b, 2] - v0[a, 2]
+            e2x, e2y, e2z = v0[c, 0] - v0[a, 0], v0[c, 1] - v0[a, 1], v0[c, 2] - v0[a, 2]
+            hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+            det = e1x * hx + e1y * hy + e1z * hz
+            if abs(det) < 1e-15:                      # a ray in the face's plane: take the first vertex
+                u, vv = 0.0, 0.0
+            else:
+                sx, sy, sz = -v0[a, 0], -v0[a, 1], -v0[a, 2]
+                u = (sx * hx + sy * hy + sz * hz) / det
+                qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+                vv = (dx * qx + dy * qy + dz * qz) / det
+            wa = 1.0 - u - vv
+            px = wa * v1[a, 0] + u * v1[b, 0] + vv * v1[c, 0]
+            py = wa * v1[a, 1] + u * v1[b, 1] + vv * v1[c, 1]
+            pz = wa * v1[a, 2] + u * v1[b, 2] + vv * v1[c, 2]
+            if pz <= 1e-9:
+                out[y, x, 0] = nan
+                out[y, x, 1] = nan
+                continue
+            out[y, x, 0] = (K[0, 0] * px + K[0, 1] * py + K[0, 2] * pz) / pz - x
+            out[y, x, 1] = (K[1, 1] * py + K[1, 2] * pz) / pz - y

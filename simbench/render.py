@@ -49,11 +49,15 @@ class RendererInfo:
 @dataclass(frozen=True)
 class FrameRender:
     """One rendered frame. rgb: (H, W, 3) uint8; depth: (H, W) float32 metres, camera z, 0 = empty;
-    parts: (H, W) int16 index into the subject's bodies (-1 = not the subject), or None."""
+    parts: (H, W) int16 index into the subject's bodies (-1 = not the subject), or None. A skinned
+    subject (simbench.skin_render) also gives triangles: (H, W) int32 face of its mesh seen at each
+    subject pixel (-1 elsewhere), and vertices: (V, 3) its mesh's world vertices this frame."""
 
     rgb: np.ndarray
     depth: np.ndarray
     parts: np.ndarray | None
+    triangles: np.ndarray | None = None
+    vertices: np.ndarray | None = None
 
 
 class _SampleCountRenderer(pyrender.renderer.Renderer):
@@ -193,6 +197,15 @@ def _material(texture: np.ndarray, *, roughness: float, emissive: float = 0.0,
         emissiveFactor=np.full(3, emissive))
 
 
+def shared_materials(textures: list[np.ndarray], roughness: float) -> dict[int, pyrender.MetallicRoughnessMaterial]:
+    """One material per distinct texture array (by identity), so a garment is uploaded once."""
+    out: dict[int, pyrender.MetallicRoughnessMaterial] = {}
+    for tex in textures:
+        if id(tex) not in out:
+            out[id(tex)] = _material(tex, roughness=roughness)
+    return out
+
+
 def _mesh(geometry, material: pyrender.MetallicRoughnessMaterial) -> pyrender.Mesh:
     pos, nrm, uv, faces = geometry
     prim = pyrender.Primitive(positions=pos.astype(np.float32), normals=nrm.astype(np.float32),
@@ -282,15 +295,14 @@ class SceneRenderer:
             for n in self.clutter_nodes:
                 n.mesh.is_visible = False
 
-        roughness = 0.3 if lighting.specular else 0.85
+        self._add_subject(body_semi_axes, body_textures, 0.3 if lighting.specular else 0.85)
+
+    def _add_subject(self, body_semi_axes: np.ndarray, body_textures: list[np.ndarray], roughness: float) -> None:
         # Bodies that wear the same garment share one material (one GL texture upload).
-        materials: dict[int, pyrender.MetallicRoughnessMaterial] = {}
+        materials = shared_materials(body_textures, roughness)
         self.body_nodes = []
         for axes, tex in zip(np.asarray(body_semi_axes, float), body_textures):
-            if id(tex) not in materials:
-                materials[id(tex)] = _material(tex, roughness=roughness)
-            mat = materials[id(tex)]
-            self.body_nodes.append(self.scene.add(_mesh(ellipsoid_mesh(axes), mat), pose=np.eye(4)))
+            self.body_nodes.append(self.scene.add(_mesh(ellipsoid_mesh(axes), materials[id(tex)]), pose=np.eye(4)))
         self._seg_map = {n: (i + 1, 0, 0) for i, n in enumerate(self.body_nodes)}
         self._seg_map.update({n: (0, 0, 0) for n in self.clutter_nodes})
 
@@ -303,13 +315,7 @@ class SceneRenderer:
     def render(self, geom_pos: np.ndarray, geom_rot: np.ndarray, *, parts: bool = False) -> FrameRender:
         """Render the subject at this pose: RGB and depth, plus the part map if `parts`."""
         self._pose_bodies(geom_pos, geom_rot)
-        rgb, depth = self.renderer.render(self.scene, self.flags)
-        subject = None
-        if self._background is not None:
-            bg_rgb, bg_depth = self._background
-            subject = (depth > 0) & ((bg_depth == 0) | (depth < bg_depth))
-            rgb = np.where(subject[..., None], rgb, bg_rgb)
-            depth = np.where(subject, depth, bg_depth)
+        rgb, depth, subject = self._render_composited()
         part_map = None
         if parts:
             seg, _ = self.renderer.render(self.scene, pyrender.RenderFlags.SEG, self._seg_map)
@@ -317,6 +323,18 @@ class SceneRenderer:
             if subject is not None:
                 part_map[~subject] = -1
         return FrameRender(rgb, depth, part_map)
+
+    def _render_composited(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(rgb, depth, subject mask or None): the posed subject rendered, z-composited over the
+        cached clutter layer when there is one (the mask then says which pixels the subject won)."""
+        rgb, depth = self.renderer.render(self.scene, self.flags)
+        subject = None
+        if self._background is not None:
+            bg_rgb, bg_depth = self._background
+            subject = (depth > 0) & ((bg_depth == 0) | (depth < bg_depth))
+            rgb = np.where(subject[..., None], rgb, bg_rgb)
+            depth = np.where(subject, depth, bg_depth)
+        return rgb, depth, subject
 
 
 # --- ground-truth visibility ---------------------------------------------------------------------

@@ -30,6 +30,9 @@ from tracker.tomlfile import read_toml
 from tracker.skeleton import SKELETONS, Proportions, keypoint_offsets, skeleton
 
 TEXTURES = ("plain", "stripes", "loose-plaid")
+# How the subject's surface is made: rigid flesh ellipsoids (the tracker's own model family) or one
+# skinned, watertight mesh around the skeleton (simbench.skin_mesh).
+BODY_SURFACES = ("geoms", "skinned")
 # Real photographs shipped inside scikit-image (no download); grey ones are tinted when used.
 PHOTOS = ("astronaut", "coffee", "rocket", "chelsea", "motorcycle", "brick", "grass", "gravel",
           "camera", "coins", "page", "text")
@@ -89,8 +92,8 @@ class CameraSpec:
 class SubjectSpec:
     """Who is tracked: body model, stature range (metres), symmetric length / flesh variation
     (fractions, e.g. 0.05 = +-5 %), clothing texture, loose clothing (girth inflation of clothed
-    flesh, fraction), facing yaw (degrees, 0 = facing +x) and position: (x, y) of the pelvis (or
-    arm8's torso) on the floor, metres."""
+    flesh, fraction), facing yaw (degrees, 0 = facing +x), position: (x, y) of the pelvis (or
+    arm8's torso) on the floor, metres, and body: the surface rendered (one of BODY_SURFACES)."""
 
     model: str
     stature_range: tuple[float, float]
@@ -100,6 +103,7 @@ class SubjectSpec:
     loose_clothing: float
     facing_deg: float
     position: tuple[float, float]
+    body: str = "geoms"
 
 
 @dataclass(frozen=True)
@@ -332,6 +336,7 @@ def _subject(s: _Section) -> SubjectSpec:
     loose = s.number("loose_clothing", 0.0, 0.0, MAX_LOOSE_CLOTHING)
     facing = s.number("facing_deg", 0.0, -360.0, 360.0)
     position = s.vector("position", [0.0, 0.0], 2, -20.0, 20.0)
+    body = s.choice("body", "geoms", BODY_SURFACES)
     if "root_tz" not in skeleton(model).dof_names:
         # A fixed-torso model (arm8) stands where its skeleton puts it, facing +x.
         if facing != 0.0:
@@ -339,7 +344,7 @@ def _subject(s: _Section) -> SubjectSpec:
         if position != (0.0, 0.0):
             raise s._err("position", f"[0, 0] for {model} (its torso is fixed)", list(position))
     s.done()
-    return SubjectSpec(model, stature, length, flesh, texture, loose, facing, position)
+    return SubjectSpec(model, stature, length, flesh, texture, loose, facing, position, body)
 
 
 def _motion(entries: Any, source: str, model: str, duration_s: float) -> tuple[MotionEntry, ...]:

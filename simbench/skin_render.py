@@ -1,0 +1,128 @@
+"""Rendering the skinned subject: one deforming mesh instead of rigid flesh ellipsoids.
+
+`SkinnedSceneRenderer` is simbench.render's SceneRenderer (camera, lights, clutter, composited
+background) whose subject is a SkinMesh: one pyrender primitive per garment texture, whose vertex
+buffer is rewritten in place each frame with the dual-quaternion-skinned positions and their
+normals (pyrender keeps no API for that: the buffer is the primitive's first, interleaved position,
+normal, uv, as pyrender lays it out). The part map is the dominant body of the triangle each
+subject pixel shows (simbench.skin_raster), and the frame also carries that triangle map and the
+world vertices, from which the generator computes the exact flow (simbench.gt_flow.skinned_flow).
+
+`mesh_joint_visibility` is the ground-truth visibility rule of simbench.render.joint_visibility
+for a mesh: what lies in front of a joint along its ray are the mesh crossings there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyrender
+from OpenGL import GL
+
+from simbench.render import FrameRender, SceneRenderer, shared_materials
+from simbench.skin_mesh import SkinMesh
+from simbench.skin_raster import rasterize, ray_crossings, triangles_on_mask
+from simbench.skinning import deform, vertex_normals
+
+# A pixel is the subject's (full renders, no cached clutter layer) where the rasterised mesh is
+# within this depth of the rendered depth.
+_DEPTH_MATCH_M = 0.005
+
+
+class _Group:
+    """The faces of one garment texture: their render vertices and a pyrender primitive."""
+
+    def __init__(self, mesh: SkinMesh, faces: np.ndarray, material):
+        used, local = np.unique(mesh.render_faces[faces], return_inverse=True)
+        self.source = mesh.render_vertex[used]                  # mesh vertex of each primitive vertex
+        self.uv = mesh.render_uv[used].astype(np.float32)
+        pos = mesh.vertices[self.source]
+        self.primitive = pyrender.Primitive(
+            positions=pos.astype(np.float32), normals=np.tile(np.float32([0, 0, 1]), (len(pos), 1)),
+            texcoord_0=self.uv, indices=local.reshape(-1, 3).astype(np.uint32), material=material)
+
+    def update(self, vertices: np.ndarray, normals: np.ndarray) -> None:
+        p, n = vertices[self.source].astype(np.float32), normals[self.source].astype(np.float32)
+        prim = self.primitive
+        prim.positions, prim.normals = p, n
+        if prim._vaid is not None:                           # already uploaded: rewrite its buffer
+            data = np.ascontiguousarray(np.hstack([p, n, self.uv]))
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, prim._buffers[0])
+            GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+
+
+class SkinnedSceneRenderer(SceneRenderer):
+    """SceneRenderer of a skinned subject: `mesh` with part textures `body_textures` (one per
+    skeleton body; a face wears its part's texture). `render` takes the flesh-geom poses, as the
+    ellipsoid renderer does, and skins the mesh by them."""
+
+    def __init__(self, camera, mesh: SkinMesh, body_textures: list[np.ndarray], clutter, lighting, light_target,
+                 **kwargs):
+        self.mesh = mesh
+        super().__init__(camera, np.zeros((0, 3)), body_textures, clutter, lighting, light_target, **kwargs)
+
+    def _add_subject(self, _semi_axes, body_textures: list[np.ndarray], roughness: float) -> None:
+        materials = shared_materials(body_textures, roughness)
+        tex_of_face = np.array([list(materials).index(id(body_textures[p])) for p in range(len(body_textures))])[
+            self.mesh.face_part]
+        self.groups = [_Group(self.mesh, np.flatnonzero(tex_of_face == g), m)
+                       for g, m in enumerate(materials.values())]
+        self.body_nodes = [self.scene.add(pyrender.Mesh([g.primitive]), pose=np.eye(4)) for g in self.groups]
+
+    def render(self, geom_pos: np.ndarray, geom_rot: np.ndarray, *, parts: bool = False) -> FrameRender:
+        """Render the subject skinned to these flesh-geom poses; parts also gives the triangle map."""
+        vertices = deform(self.mesh, geom_pos, geom_rot)
+        normals = vertex_normals(vertices, self.mesh.faces)
+        self.renderer._platform.make_current()
+        try:
+            for g in self.groups:
+                g.update(vertices, normals)
+        finally:
+            self.renderer._platform.make_uncurrent()
+        rgb, depth, subject = self._render_composited()
+        if not parts:
+            return FrameRender(rgb, depth, None, None, vertices)
+        cam = self.camera
+        tri, zbuf = rasterize(cam.world_to_cam(vertices), self.mesh.faces, cam.K, cam.image_size, 1e-3)
+        if subject is None:
+            subject = (tri >= 0) & (depth > 0) & (np.abs(zbuf - depth) < _DEPTH_MATCH_M)
+        tri = triangles_on_mask(tri, subject)
+        part_map = np.where(tri >= 0, self.mesh.face_part[np.maximum(tri, 0)], -1).astype(np.int16)
+        return FrameRender(rgb, depth, part_map, tri, vertices)
+
+
+def mesh_joint_visibility(depth: np.ndarray, K: np.ndarray, joints_cam: np.ndarray, vertices_cam: np.ndarray,
+                          faces: np.ndarray, face_part: np.ndarray, allowed_front: np.ndarray,
+                          tol: float = 0.01) -> np.ndarray:
+    """(J,) bool: simbench.render.joint_visibility's rule with the skinned mesh as the flesh.
+
+    Along each joint's ray the mesh is crossed at sorted depths. The surface is closed and the
+    camera outside it, so the joint is inside the flesh when an odd number of crossings lie before
+    it; then the last of them is the skin enclosing the joint, which hides nothing if its face
+    belongs to a body in `allowed_front` (J, B). Any other crossing more than `tol` in front hides
+    the joint (self-occlusion), and so does a non-subject surface in the depth buffer nearer than
+    both the joint and the subject's first crossing, at all four pixels around its projection.
+    """
+    h, w = depth.shape
+    z = joints_cam[:, 2]
+    in_front = z > 1e-6
+    dirs = joints_cam / np.where(in_front, z, 1.0)[:, None]
+    uv = dirs @ K.T
+    inside = in_front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    u0 = np.clip(np.floor(uv[:, 0]).astype(int), 0, w - 2)
+    v0 = np.clip(np.floor(uv[:, 1]).astype(int), 0, h - 2)
+    quad = np.stack([depth[v0, u0], depth[v0, u0 + 1], depth[v0 + 1, u0], depth[v0 + 1, u0 + 1]], axis=1)
+    d = np.where(inside, np.where(np.any(quad == 0, axis=1), 0.0, quad.max(axis=1)), 0.0)
+    cross_z, cross_f = ray_crossings(dirs, vertices_cam, faces)
+    self_ok = np.ones(len(z), bool)
+    for j in range(len(z)):
+        before = np.flatnonzero(cross_z[j] < z[j])
+        blockers = before
+        if before.size % 2 == 1:                      # inside the flesh: the last crossing encloses it
+            last = before[-1]
+            if allowed_front[j, face_part[cross_f[j, last]]]:
+                blockers = before[:-1]
+        self_ok[j] = not np.any(cross_z[j, blockers] < z[j] - tol)
+    subject_front = cross_z[:, 0]
+    other_in_front = (d > 0) & (d < np.minimum(z, subject_front) - tol)
+    return inside & self_ok & ~other_in_front
