@@ -95,11 +95,18 @@ def triangles_on_mask(tri: np.ndarray, mask: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True, nogil=True)
 def _crossings(dirs, v, faces, depth, face) -> None:
     eps = 1e-12
+    # Each vertex's ray direction (x / z, y / z): a face can hold a ray only if the ray's direction
+    # lies inside the box of its vertices' directions (all vertices are in front of the camera).
+    nx = v[:, 0] / v[:, 2]
+    ny = v[:, 1] / v[:, 2]
     for j in range(dirs.shape[0]):
         n = 0
         dx, dy, dz = dirs[j, 0], dirs[j, 1], dirs[j, 2]
         for f in range(faces.shape[0]):
             a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+            if (dx < min(nx[a], min(nx[b], nx[c])) or dx > max(nx[a], max(nx[b], nx[c]))
+                    or dy < min(ny[a], min(ny[b], ny[c])) or dy > max(ny[a], max(ny[b], ny[c]))):
+                continue
             e1x, e1y, e1z = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
             e2x, e2y, e2z = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
             hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
@@ -124,7 +131,7 @@ def _crossings(dirs, v, faces, depth, face) -> None:
 def ray_crossings(dirs: np.ndarray, vertices_cam: np.ndarray, faces: np.ndarray,
                   max_crossings: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Where camera rays cross the mesh. dirs (J, 3) with z = 1 (a point at depth s is s * dir);
-    vertices_cam (V, 3); faces (F, 3). Returns (depth (J, N), face (J, N)) sorted by depth, padded
+    vertices_cam (V, 3), every one in front of the camera (z > 0); faces (F, 3). Returns (depth (J, N), face (J, N)) sorted by depth, padded
     with inf / -1, N = max_crossings."""
     depth = np.full((len(dirs), max_crossings), np.inf)
     face = np.full((len(dirs), max_crossings), -1, np.int64)
