@@ -428,3 +428,20 @@ def _frame(seq_dir, t):
     import cv2
 
     return cv2.imread(str(seq_dir / "frames" / f"{t:06d}.png")).astype(np.float32)
+
+
+@pytest.mark.render
+def test_the_trackers_true_model_covers_the_geoms_subject_but_not_the_skinned_one(sequences):
+    """simbench bench subject's model IoU: the tracker's superquadric model of the true
+    proportions at the true pose matches the geoms subject's mask (its own model family: IoU > 0.97)
+    and misses the skinned one's by more (IoU at least 0.05 lower)."""
+    from simbench.benchmarks.subject import model_iou
+    from simbench.sequence import load_ground_truth
+    from tracker.body_model import BodyModel
+
+    ious = {}
+    for name in ("ci-arm", "ci-arm-skinned"):
+        model = BodyModel(skeleton("arm8"), load_ground_truth(sequences[name]).proportions())
+        ious[name] = model_iou(sequences[name], model, stride=4)
+    assert ious["ci-arm"] > 0.97, ious
+    assert ious["ci-arm-skinned"] < ious["ci-arm"] - 0.05, ious

@@ -25,6 +25,7 @@ TARGETS: dict[str, str] = {
     "fit": "simbench.benchmarks.fit",
     "flow": "simbench.benchmarks.flow",
     "generate": "simbench.benchmarks.generate",
+    "subject": "simbench.benchmarks.subject",
     "track": "simbench.benchmarks.track",
     "tracker": "simbench.benchmarks.tracker",
 }

@@ -4,7 +4,9 @@ End to end (`simbench.generate.generate`: subject, motion, clutter, rendering, g
 PNG writing) against the bare pyrender render time of the same scene in the same run: one full
 pyrender render (subject + clutter, every frame) per frame, the obvious renderer. Also the
 generator's own render step (the subject z-composited over a once-rendered clutter layer) so the
-report shows where the time goes. Each timing is repeated and the median taken; the first
+report shows where the time goes. The scene's skinned twin (body-pivot-clutter-skinned, the same
+subject, motion, camera and clutter with one skinned mesh: simbench.skin_mesh) is timed end to end
+in the same runs, against the geoms scene. Each timing is repeated and the median taken; the first
 generate of the process (GL context creation, shader compilation) is a warm-up and not timed.
 Wall time and process CPU time are both reported: on a shared machine only the latter is stable.
 """
@@ -22,9 +24,11 @@ import numpy as np
 from simbench.generate import build_renderer, generate, plan_sequence
 from simbench.scenes import load_scene
 
-DESCRIPTION = "generator frames/s end to end vs. bare pyrender render time (body-pivot-clutter, 640x480)"
+DESCRIPTION = ("generator frames/s end to end vs. bare pyrender render time, geoms and skinned subject "
+               "(body-pivot-clutter, 640x480)")
 RESULTS_FILE = "results/bench_generate.md"
 SCENE, SEED = "body-pivot-clutter", 3
+SKINNED_SCENE = f"{SCENE}-skinned"
 
 
 def _timed(fn) -> tuple[float, float]:
@@ -40,27 +44,31 @@ def _render_loop(renderer, plan) -> None:
 
 
 def run(repeats: int = 3) -> str:
-    scene = load_scene(SCENE)
+    scene, skinned = load_scene(SCENE), load_scene(SKINNED_SCENE)
     T = scene.sequence.num_frames
     w, h = scene.sequence.image_size
-    e2e, bare, ours = [], [], []
+    e2e, bare, ours, e2e_skin = [], [], [], []
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
         out = Path(tmp) / "seq"
         generate(scene, out, SEED, force=True, progress=False)  # warm-up
+        generate(skinned, out, SEED, force=True, progress=False)  # warm-up of the skinned path's kernels
         for _ in range(repeats):
             e2e.append(_timed(lambda: generate(scene, out, SEED, force=True, progress=False)))
+            e2e_skin.append(_timed(lambda: generate(skinned, out, SEED, force=True, progress=False)))
             plan = plan_sequence(scene, SEED)
             full = build_renderer(plan, composite=False)
             bare.append(_timed(lambda: _render_loop(full, plan)))
             renderer = build_renderer(plan)
             ours.append(_timed(lambda: _render_loop(renderer, plan)))
-    (e2e_s, e2e_c), (bare_s, bare_c), (ours_s, ours_c) = (np.median(np.array(v), axis=0) for v in (e2e, bare, ours))
+    (e2e_s, e2e_c), (bare_s, bare_c), (ours_s, ours_c), (skin_s, skin_c) = (
+        np.median(np.array(v), axis=0) for v in (e2e, bare, ours, e2e_skin))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     info = renderer.info
     rows = [
         ("end to end (generate)", e2e_s, e2e_c),
         ("bare pyrender render, full scene per frame", bare_s, bare_c),
         ("generator render step (subject over cached clutter)", ours_s, ours_c),
+        (f"end to end, skinned twin (`{SKINNED_SCENE}`)", skin_s, skin_c),
     ]
     lines = [
         f"# simbench bench generate",
@@ -78,6 +86,9 @@ def run(repeats: int = 3) -> str:
         f"Ratio end-to-end / bare render: **{e2e_s / bare_s:.2f}** (target <= 1.5); "
         f"end-to-end frames/s: **{T / e2e_s:.1f}** (target >= 20). End to end over the generator's own "
         f"render step: {e2e_s / ours_s:.2f} (the cost of set-up, ground truth, noise and PNG writing).",
+        f"Skinned subject: **{T / skin_s:.1f}** frames/s end to end (target >= 20), "
+        f"{skin_s / e2e_s:.2f} x the geoms scene's wall time and {skin_c / e2e_c:.2f} x its CPU time "
+        "(mesh set-up, skinning, triangle rasterisation for parts and flow, mesh visibility included).",
         "CPU ms / frame counts every thread of the process (llvmpipe's and the PNG writers'): it does "
         "not depend on what else the machine runs, while wall times do (see the load average).",
         "",
