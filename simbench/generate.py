@@ -28,6 +28,7 @@ from simbench import textures
 from simbench.atomic import staging_dir
 from simbench.bodies import load_model
 from simbench.clutter import Prop, SweptVolume, layout_clutter, swept_volume
+from simbench.garment import Garment, garment_shell, sway
 from simbench.gt_flow import pixel_rays, skinned_flow, true_flow
 from simbench.motions import MotionError, MotionSegment, synthesize
 from simbench.render import SceneRenderer, joint_visibility
@@ -36,11 +37,12 @@ from simbench.scenes import load_scene
 from simbench.seeding import rng
 from simbench.skin_mesh import SkinMesh, bind_qpos, build_skin_mesh, draw_build
 from simbench.skin_render import SkinnedSceneRenderer, mesh_joint_visibility
+from simbench.skinning import deform, vertex_normals
 from simbench.sequence import GroundTruth, SequenceWriter, init_json, meta_json, subject_ground_truth
 from simbench.subject import draw_proportions
 from tracker.camera import Camera, look_at, project_cam
 from tracker.errors import InputError
-from tracker.skeleton import Proportions, SkeletonSpec, skeleton
+from tracker.skeleton import Proportions, SkeletonSpec, body_geometry, skeleton
 
 _BACKGROUND_GREY = (70, 70, 70)
 
@@ -61,7 +63,9 @@ class SequencePlan:
 
     qpos: (T, nq); model: the subject's MuJoCo model; semi_axes: (B, 3) metres; body_textures: B images (shared per garment);
     volume: space the subject sweeps; clutter: props in the world; skin: the skinned surface
-    when the scene's subject is `body = "skinned"`, else None (flesh ellipsoids are rendered).
+    when the scene's subject is `body = "skinned"`, else None (flesh ellipsoids are rendered);
+    garment: its loose garment when the scene asks (`garment = "loose"`), and garment_track
+    (T, G, 3): the garment's swaying world vertices in every frame.
     """
 
     scene: SceneSpec
@@ -77,6 +81,8 @@ class SequencePlan:
     clutter: tuple[Prop, ...]
     body_textures: tuple[np.ndarray, ...]
     skin: SkinMesh | None = None
+    garment: Garment | None = None
+    garment_track: np.ndarray | None = None
 
 
 class _Poser:
@@ -126,15 +132,25 @@ def _check_view(scene: SceneSpec, camera: Camera, joints_world: np.ndarray, seed
         raise InputError(scene.source, "camera.position", f"{why} (seed {seed}, frame 0)")
 
 
-def skin_mesh(spec: SkeletonSpec, model: mujoco.MjModel, rng_build: np.random.Generator) -> SkinMesh:
-    """The skinned surface of the subject `model`, meshed in the bind pose, with a Build drawn from `rng_build`."""
+def skin_mesh(spec: SkeletonSpec, model: mujoco.MjModel, rng_build: np.random.Generator,
+              semi_axes: np.ndarray | None = None) -> SkinMesh:
+    """The skinned surface of the subject `model`, meshed in the bind pose, with a Build drawn
+    from `rng_build`; semi_axes (B, 3): the flesh to wrap (default: the model's flesh geoms)."""
     data = mujoco.MjData(model)
     data.qpos[:] = bind_qpos(spec)
     mujoco.mj_kinematics(model, data)
     geoms = [model.geom(f"{b.name}_flesh").id for b in spec.bodies]
     bodies = [model.body(b.name).id for b in spec.bodies]
+    semi_axes = model.geom_size[geoms] if semi_axes is None else semi_axes
     return build_skin_mesh(spec, data.geom_xpos[geoms], data.geom_xmat[geoms].reshape(-1, 3, 3),
-                           model.geom_size[geoms], data.xpos[bodies], draw_build(rng_build))
+                           semi_axes, data.xpos[bodies], draw_build(rng_build))
+
+
+def _garment_track(garment: Garment, kin: Kinematics, fps: float) -> np.ndarray:
+    """(T, G, 3) the garment skinned to every frame, then swayed (simbench.garment.sway)."""
+    targets = np.stack([deform(garment.mesh, p, r) for p, r in zip(kin.geom_pos, kin.geom_rot)])
+    normals = np.stack([vertex_normals(v, garment.mesh.faces) for v in targets])
+    return sway(targets, normals, garment.offsets, fps)
 
 
 def plan_sequence(scene: SceneSpec, seed: int) -> SequencePlan:
@@ -165,10 +181,22 @@ def plan_sequence(scene: SceneSpec, seed: int) -> SequencePlan:
     garments = textures.clothing(sub.texture, rng(seed, "subject", "texture"))
     body_textures = tuple(garments[textures.GARMENT_OF_GROUP[b.group]] for b in spec.bodies)
     semi_axes = model.geom_size[poser.geoms].copy()
-    # The build has its own sub-stream: a geoms scene and its skinned twin draw the same subject.
-    skin = skin_mesh(spec, model, rng(seed, "subject", "build")) if sub.body == "skinned" else None
+    skin = garment = track = None
+    if sub.body == "skinned":
+        flesh = None
+        if sub.garment == "loose":
+            # The garment, not the flesh, is loose: the same draws without the girth inflation.
+            bare = draw_proportions(rng(seed, "subject"), stature_range=sub.stature_range,
+                                    length_variation=sub.length_variation, flesh_variation=sub.flesh_variation)
+            geo = body_geometry(spec, bare)
+            flesh = np.array([geo[b.name].flesh_semi_axes for b in spec.bodies])
+        # The build has its own sub-stream: a geoms scene and its skinned twin draw the same subject.
+        skin = skin_mesh(spec, model, rng(seed, "subject", "build"), flesh)
+        if flesh is not None:
+            garment = garment_shell(spec, skin, flesh, vertex_normals(skin.vertices, skin.faces), sub.loose_clothing)
+            track = _garment_track(garment, kin, seq.fps)
     return SequencePlan(scene, seed, spec, props, qpos, model, kin, semi_axes, camera, volume, clutter, body_textures,
-                        skin)
+                        skin, garment, track)
 
 
 def build_renderer(plan: SequencePlan, *, composite: bool = True) -> SceneRenderer:
@@ -177,10 +205,13 @@ def build_renderer(plan: SequencePlan, *, composite: bool = True) -> SceneRender
     scene = plan.scene
     target = np.array([*plan.volume.center_xy, 0.55 * plan.volume.top])
     bg = (0, 0, 0) if scene.clutter.background == "black" else _BACKGROUND_GREY
-    kind, subject = (SceneRenderer, plan.semi_axes) if plan.skin is None else (SkinnedSceneRenderer, plan.skin)
-    return kind(plan.camera, subject, list(plan.body_textures), plan.clutter, scene.lighting,
-                target, multisample=scene.render.multisample, znear=scene.camera.znear,
-                zfar=scene.camera.zfar, background_rgb=bg, composite=composite)
+    kw = dict(multisample=scene.render.multisample, znear=scene.camera.znear, zfar=scene.camera.zfar,
+              background_rgb=bg, composite=composite)
+    if plan.skin is None:
+        return SceneRenderer(plan.camera, plan.semi_axes, list(plan.body_textures), plan.clutter, scene.lighting,
+                             target, **kw)
+    return SkinnedSceneRenderer(plan.camera, plan.skin, list(plan.body_textures), plan.clutter, scene.lighting,
+                                target, garment=None if plan.garment is None else plan.garment.mesh, **kw)
 
 
 def allowed_front(spec: SkeletonSpec) -> np.ndarray:
@@ -199,7 +230,9 @@ def _render(renderer: SceneRenderer, plan: SequencePlan, poser: _Poser, t: int, 
     """(rgb, FrameRender) of frame t; rgb is averaged over the shutter when the scene asks for
     motion blur (sub-frame poses interpolated in qpos), depth and parts are those at time t."""
     noise = plan.scene.noise
-    frame = renderer.render(plan.kin.geom_pos[t], plan.kin.geom_rot[t], parts=parts)
+    track = plan.garment_track
+    cloth = {} if track is None else {"garment": track[t]}
+    frame = renderer.render(plan.kin.geom_pos[t], plan.kin.geom_rot[t], parts=parts, **cloth)
     if noise.motion_blur <= 0:
         return frame.rgb, frame
     T = plan.qpos.shape[0]
@@ -210,7 +243,9 @@ def _render(renderer: SceneRenderer, plan: SequencePlan, poser: _Poser, t: int, 
         w = x - i
         q = plan.qpos[i] if T == 1 else (1 - w) * plan.qpos[i] + w * plan.qpos[i + 1]
         _, gp, gr = poser(q)
-        acc += renderer.render(gp, gr).rgb
+        if track is not None:
+            cloth = {"garment": track[i] if T == 1 else (1 - w) * track[i] + w * track[i + 1]}
+        acc += renderer.render(gp, gr, **cloth).rgb
     return np.clip(np.rint(acc / noise.blur_samples), 0, 255).astype(np.uint8), frame
 
 
@@ -271,13 +306,13 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
                                                   front)
                 else:
                     visible[t] = mesh_joint_visibility(frame.depth, cam.K, joints_cam[t], cam.world_to_cam(frame.vertices),
-                                                       skin.faces, skin.face_part, front)
+                                                       renderer.faces, renderer.face_part, front, renderer.closed_faces)
                 noise = _PixelNoise(scene.noise.sigma, seed, t) if scene.noise.sigma > 0 else None
                 writer.write_frame(t, rgb, depth=frame.depth, parts=frame.parts, postprocess=noise)
                 if want_flow and skin is not None and t > 0:
                     # The skinned surface's flow of frame t-1's pixels to t needs both frames' vertices.
                     writer.write_flow(t, lambda tri=prev.triangles, a=prev.vertices, b=frame.vertices: skinned_flow(
-                        tri, cam.K, cam.world_to_cam(a), cam.world_to_cam(b), skin.faces, rays))
+                        tri, cam.K, cam.world_to_cam(a), cam.world_to_cam(b), renderer.faces, rays))
                 prev = frame
                 if want_flow and skin is None and t + 1 < T:
                     # The flow of frame t's pixels to t + 1 (flow/ file t + 1), computed in a writer

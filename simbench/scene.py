@@ -33,6 +33,8 @@ TEXTURES = ("plain", "stripes", "loose-plaid")
 # How the subject's surface is made: rigid flesh ellipsoids (the tracker's own model family) or one
 # skinned, watertight mesh around the skeleton (simbench.skin_mesh).
 BODY_SURFACES = ("geoms", "skinned")
+# A skinned subject may wear a loose garment layer over its shirt and trousers (simbench.garment).
+GARMENTS = ("none", "loose")
 # Real photographs shipped inside scikit-image (no download); grey ones are tinted when used.
 PHOTOS = ("astronaut", "coffee", "rocket", "chelsea", "motorcycle", "brick", "grass", "gravel",
           "camera", "coins", "page", "text")
@@ -93,7 +95,9 @@ class SubjectSpec:
     """Who is tracked: body model, stature range (metres), symmetric length / flesh variation
     (fractions, e.g. 0.05 = +-5 %), clothing texture, loose clothing (girth inflation of clothed
     flesh, fraction), facing yaw (degrees, 0 = facing +x), position: (x, y) of the pelvis (or
-    arm8's torso) on the floor, metres, and body: the surface rendered (one of BODY_SURFACES)."""
+    arm8's torso) on the floor, metres, body: the surface rendered (one of BODY_SURFACES), and
+    garment: a loose cloth layer over a skinned body (GARMENTS; 'loose' inflates by loose_clothing
+    as a swaying shell instead of inflating the flesh)."""
 
     model: str
     stature_range: tuple[float, float]
@@ -104,6 +108,7 @@ class SubjectSpec:
     facing_deg: float
     position: tuple[float, float]
     body: str = "geoms"
+    garment: str = "none"
 
 
 @dataclass(frozen=True)
@@ -337,6 +342,11 @@ def _subject(s: _Section) -> SubjectSpec:
     facing = s.number("facing_deg", 0.0, -360.0, 360.0)
     position = s.vector("position", [0.0, 0.0], 2, -20.0, 20.0)
     body = s.choice("body", "geoms", BODY_SURFACES)
+    garment = s.choice("garment", "none", GARMENTS)
+    if garment != "none" and body != "skinned":
+        raise s._err("garment", 'none unless body = "skinned" (the geoms subject inflates its flesh instead)', garment)
+    if garment != "none" and loose == 0.0:
+        raise s._err("garment", "none when loose_clothing is 0 (it sets the garment's looseness)", garment)
     if "root_tz" not in skeleton(model).dof_names:
         # A fixed-torso model (arm8) stands where its skeleton puts it, facing +x.
         if facing != 0.0:
@@ -344,7 +354,7 @@ def _subject(s: _Section) -> SubjectSpec:
         if position != (0.0, 0.0):
             raise s._err("position", f"[0, 0] for {model} (its torso is fixed)", list(position))
     s.done()
-    return SubjectSpec(model, stature, length, flesh, texture, loose, facing, position, body)
+    return SubjectSpec(model, stature, length, flesh, texture, loose, facing, position, body, garment)
 
 
 def _motion(entries: Any, source: str, model: str, duration_s: float) -> tuple[MotionEntry, ...]:

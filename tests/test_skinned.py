@@ -269,12 +269,50 @@ def test_body_key_defaults_to_geoms_and_rejects_other_values(tmp_path):
 
 @pytest.mark.parametrize("name", ["ci-arm", "ci-body", "arm-clutter", "body-pivot-clutter", "body-complex-dark"])
 def test_each_skinned_twin_is_its_scene_with_a_skinned_body(name):
+    """The twin changes the body only; loose clothing becomes a loose garment."""
     assert f"{name}-skinned" in scene_names()
     geoms, twin = load_scene(name), load_scene(f"{name}-skinned")
     assert twin.subject.body == "skinned"
+    assert twin.subject.garment == ("loose" if geoms.subject.loose_clothing > 0 else "none")
     same = lambda s: dataclasses.replace(s, name="", description="", source="",  # noqa: E731
-                                         subject=dataclasses.replace(s.subject, body="geoms"))
+                                         subject=dataclasses.replace(s.subject, body="geoms", garment="none"))
     assert same(geoms) == same(twin)
+
+
+def test_garment_key_needs_a_skinned_body_and_loose_clothing(tmp_path):
+    text = scene_path("ci-body-skinned").read_text()
+    for old, new, why in [('body = "skinned"', 'body = "geoms"', 'none unless body = "skinned"'),
+                          ("loose_clothing = 0.15", "loose_clothing = 0.0", "none when loose_clothing is 0"),
+                          ('garment = "loose"', 'garment = "cape"', "one of none, loose, got 'cape'")]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text.replace(old, new))
+        with pytest.raises(InputError, match=r"bad\.toml: subject\.garment: " + why.replace("(", r"\(")):
+            load_scene(bad)
+
+
+def test_garment_shell_lies_outside_the_skin_and_sways_within_its_bounds():
+    """ci-body-skinned seed 1: the shell's rest offsets are the loose fraction of the girth (a few
+    cm on the torso, none under half a millimetre); over the sequence every garment vertex stays
+    within SWAY_M of its skinned target and never sinks more than INWARD_FRACTION of its offset
+    inwards, and it does lag (moves by more than 5 mm from the target somewhere)."""
+    from simbench.garment import INWARD_FRACTION, SWAY_M
+    from simbench.generate import plan_sequence
+    from simbench.skinning import vertex_normals
+
+    scene = load_scene("ci-body-skinned")
+    scene = dataclasses.replace(scene, sequence=dataclasses.replace(scene.sequence, duration_s=20 / scene.sequence.fps))
+    plan = plan_sequence(scene, 1)
+    g = plan.garment
+    assert g.offsets.min() > 0.0005 and 0.01 < g.offsets.max() < 0.05
+    lag = []
+    for t in range(plan.qpos.shape[0]):
+        target = deform(g.mesh, plan.kin.geom_pos[t], plan.kin.geom_rot[t])
+        d = plan.garment_track[t] - target
+        n = vertex_normals(target, g.mesh.faces)
+        assert np.all(np.linalg.norm(d, axis=1) <= SWAY_M + 1e-9)
+        assert np.all(np.einsum("gi,gi->g", d, n) >= -INWARD_FRACTION * g.offsets - 1e-9)
+        lag.append(np.linalg.norm(d, axis=1).max())
+    assert max(lag) > 0.005 and lag[0] == 0.0
 
 
 # --- on generated sequences (GL) ----------------------------------------------------------------
@@ -329,7 +367,8 @@ def test_part_maps_cover_the_mask_and_every_visible_body(sequences, name):
 
 
 class _SkinTruth:
-    """The skinned vertices of a generated sequence, re-derived from gt.npz's qpos and the scene."""
+    """The skinned vertices of a generated sequence (body, then garment), re-derived from gt.npz's
+    qpos and the scene's plan (the garment's swaying track)."""
 
     def __init__(self, name, seq_dir):
         from simbench.generate import plan_sequence
@@ -337,29 +376,50 @@ class _SkinTruth:
         from tracker.sequence_input import load_sequence_input
 
         self.seq, self.gt = load_sequence_input(seq_dir), load_ground_truth(seq_dir)
-        plan = plan_sequence(load_scene(name), 1)
-        self.mesh, self.cam = plan.skin, self.seq.camera
+        scene = load_scene(name)
+        scene = dataclasses.replace(scene, sequence=dataclasses.replace(scene.sequence, duration_s=FRAMES / scene.sequence.fps))
+        self.plan = plan_sequence(scene, 1)
+        self.cam = self.seq.camera
         self.subject = _Subject.__new__(_Subject)
-        self.subject.spec, self.subject.model = plan.spec, plan.model
-        self.subject.data = mujoco.MjData(plan.model)
-        self.subject.geoms = [plan.model.geom(f"{b.name}_flesh").id for b in plan.spec.bodies]
-        self.subject.mesh = plan.skin
+        self.subject.spec, self.subject.model = self.plan.spec, self.plan.model
+        self.subject.data = mujoco.MjData(self.plan.model)
+        self.subject.geoms = [self.plan.model.geom(f"{b.name}_flesh").id for b in self.plan.spec.bodies]
+        self.subject.mesh = self.plan.skin
+
+    def candidates(self) -> np.ndarray:
+        """(V + G,) bool: vertices that can be seen: the garment's and the skin it does not cover
+        (a few tenths of a millimetre can separate the two at a hem, less than the depth check)."""
+        skin, garment = self.plan.skin, self.plan.garment
+        out = np.ones(len(skin.vertices) + (0 if garment is None else len(garment.mesh.vertices)), bool)
+        if garment is not None:
+            from simbench.garment import _CLOTH
+            from simbench.textures import GARMENT_OF_GROUP
+
+            clothed = np.array([GARMENT_OF_GROUP[b.group] in _CLOTH for b in self.plan.spec.bodies])
+            out[np.unique(skin.faces[clothed[skin.face_part]])] = False
+        return out
 
     def vertices_cam(self, t):
-        return self.cam.world_to_cam(self.subject.deformed(self.gt.qpos[t]))
+        v = self.subject.deformed(self.gt.qpos[t])
+        if self.plan.garment_track is not None:
+            v = np.concatenate([v, self.plan.garment_track[t]])
+        return self.cam.world_to_cam(v)
 
 
 @pytest.mark.render
 @pytest.mark.parametrize("name", ["ci-arm-skinned", "ci-body-skinned"])
 def test_flow_at_visible_vertices_is_their_skinned_motion(sequences, name):
-    """Each mesh vertex seen at frame t-1 (the depth map at all four pixels around its projection
-    within 3 mm of its depth) moves, by the flow sampled there, to its projection at t: median
-    error < 0.02 px, each < 0.1 px + 2 % of its motion (bilinear sampling across a face edge)."""
+    """Each mesh vertex (body or garment) seen at frame t-1 (the depth map at all four pixels
+    around its projection within 3 mm of its depth) moves, by the flow sampled there, to its
+    projection at t: median error < 0.02 px; each skin vertex < 0.1 px + 2 % of its motion
+    (bilinear sampling across a face edge), each garment vertex < 0.3 px (the swaying cloth's
+    motion, clipped per vertex, varies faster across a pixel than bilinear sampling follows)."""
     from simbench.sequence import load_flow
 
     truth = _SkinTruth(name, sequences[name])
     K = truth.cam.K
-    errs, motions = [], []
+    n_skin = len(truth.plan.skin.vertices)
+    errs, motions, cloth = [], [], []
     for t in range(1, FRAMES):
         flow = load_flow(sequences[name], t)
         _, parts, depth = _maps(sequences[name], t - 1)
@@ -367,7 +427,7 @@ def test_flow_at_visible_vertices_is_their_skinned_motion(sequences, name):
         uv0, uv1 = project_cam(K, v0), project_cam(K, v1)
         h, w = depth.shape
         x0, y0 = np.floor(uv0[:, 0]).astype(int), np.floor(uv0[:, 1]).astype(int)
-        inside = (x0 >= 0) & (y0 >= 0) & (x0 < w - 1) & (y0 < h - 1)
+        inside = (x0 >= 0) & (y0 >= 0) & (x0 < w - 1) & (y0 < h - 1) & truth.candidates()
         x0, y0, k = x0[inside], y0[inside], np.flatnonzero(inside)
         quad = np.stack([depth[y0, x0], depth[y0, x0 + 1], depth[y0 + 1, x0], depth[y0 + 1, x0 + 1]], 1)
         seen = np.all(np.abs(quad - v0[k, 2:3]) < 0.003, axis=1) & np.all(
@@ -379,10 +439,14 @@ def test_flow_at_visible_vertices_is_their_skinned_motion(sequences, name):
         motion = uv1[k] - uv0[k]
         errs.append(np.linalg.norm(f - motion, axis=1))
         motions.append(np.linalg.norm(motion, axis=1))
-    errs, motions = np.concatenate(errs), np.concatenate(motions)
+        cloth.append(k >= n_skin)
+    errs, motions, cloth = np.concatenate(errs), np.concatenate(motions), np.concatenate(cloth)
     assert errs.size > 500 and np.sum(motions > 0.5) > 200
     assert np.median(errs) < 0.02, np.median(errs)
-    assert np.all(errs < 0.1 + 0.02 * motions), np.max(errs - 0.02 * motions)
+    skin = ~cloth
+    assert skin.sum() > 100 and np.all(errs[skin] < 0.1 + 0.02 * motions[skin]), np.max(errs[skin] - 0.02 * motions[skin])
+    assert np.all(errs[cloth] < 0.3), errs[cloth].max()
+    assert cloth.any() == (name == "ci-body-skinned")
 
 
 @pytest.mark.render
