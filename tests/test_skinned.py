@@ -93,11 +93,12 @@ def _segments_cross_triangles(p0, p1, a, b, c, eps=1e-9):
 
 
 def _self_crossings(v, f) -> tuple[int, int]:
-    """(pairs examined, edge-face crossings) over every pair of faces near enough to touch
-    (centroids within twice the longest edge) that shares no vertex."""
+    """(pairs examined, edge-face crossings) over every pair of faces near enough to touch (their
+    centroids closer than twice the largest centroid-to-corner distance) that shares no vertex."""
     tri = v[f]
-    longest = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2))
-    pairs = cKDTree(tri.mean(axis=1)).query_pairs(2 * longest, output_type="ndarray")
+    centroid = tri.mean(axis=1)
+    reach = np.max(np.linalg.norm(tri - centroid[:, None], axis=2))
+    pairs = cKDTree(centroid).query_pairs(2 * reach, output_type="ndarray")
     shared = (f[pairs[:, 0], :, None] == f[pairs[:, 1], None, :]).any(axis=(1, 2))
     pairs = pairs[~shared]
     hits = 0
