@@ -241,6 +241,46 @@ def test_rasteriser_and_ray_crossings_match_direct_geometry():
     assert np.all(np.isinf(depth[1]))
 
 
+def _sphere(center, r, part):
+    """A closed marching-cubes sphere (vertices, faces, face parts), counter-clockwise outside."""
+    from skimage import measure
+
+    g = np.linspace(-1.3 * r, 1.3 * r, 24)
+    x, y, z = np.meshgrid(g, g, g, indexing="ij")
+    v, f, _, _ = measure.marching_cubes(np.sqrt(x ** 2 + y ** 2 + z ** 2) - r, 0.0, spacing=(g[1] - g[0],) * 3)
+    return v + g[0] + np.asarray(center, float), f, np.full(len(f), part)
+
+
+def test_mesh_visibility_rule_self_occlusion_own_flesh_garment_and_clutter():
+    """Two closed spheres (parts 0 at 3 m, 1 in front of it at 2 m) and an open patch of part 1
+    (a garment) in front of a third joint: a joint inside its own flesh is seen, one behind
+    another part is not, a garment of a part not allowed in front hides, an allowed one does not,
+    and a nearer non-subject surface in the depth buffer hides."""
+    from simbench.skin_render import mesh_joint_visibility
+
+    K = intrinsics_from_fovy(np.radians(45), (160, 120))
+    a, b = _sphere([0, 0, 3.0], 0.1, 0), _sphere([0, 0, 2.0], 0.1, 1)
+    patch = np.array([[0.4, -0.1, 2.8], [0.6, -0.1, 2.8], [0.6, 0.1, 2.8], [0.4, 0.1, 2.8]])
+    c = _sphere([0.5, 0, 3.0], 0.1, 0)
+    body = [a, b, c]
+    verts = np.concatenate([m[0] for m in body] + [patch])
+    offs = np.cumsum([0] + [len(m[0]) for m in body])
+    faces = np.concatenate([m[1] + o for m, o in zip(body, offs)] + [np.array([[0, 1, 2], [0, 2, 3]]) + offs[-1]])
+    parts = np.concatenate([m[2] for m in body] + [np.array([1, 1])])
+    closed = sum(len(m[1]) for m in body)                  # the spheres; the patch is open
+    joints = np.array([[0.0, 0.0, 3.0], [0.0, 0.0, 2.0], [0.5, 0.01, 3.0]])
+    own = np.array([[True, False], [False, True], [True, False]])
+    depth = np.full((120, 160), 5.0, np.float32)          # a wall far behind
+    vis = mesh_joint_visibility(depth, K, joints, verts, faces, parts, own, closed)
+    assert vis.tolist() == [False, True, False]
+    allowed = own.copy()
+    allowed[2, 1] = True                                    # the garment's part may lie in front
+    assert mesh_joint_visibility(depth, K, joints, verts, faces, parts, allowed, closed).tolist() == [False, True, True]
+    near = depth.copy()
+    near[:, :] = 1.0                                        # clutter in front of everything
+    assert not mesh_joint_visibility(near, K, joints, verts, faces, parts, allowed, closed).any()
+
+
 def test_skinned_flow_carries_each_pixel_with_its_face():
     """A square at 2 m moved and tilted: each pixel's ray point, mapped by its barycentric
     coordinates, lands where the flow says (reference through the affine map of each face)."""
