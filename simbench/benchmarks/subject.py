@@ -96,18 +96,16 @@ def _models(seq_dir: Path, seed: int):
     """(true model, fitted model): the standard-shape model of gt.npz's proportions, and the one
     the tracker's initialization fits to the clicks (css settings, tracker seed `seed`, as
     simbench.track_output.run_variant draws it)."""
-    from simbench.seeding import rng
     from simbench.sequence import load_ground_truth
+    from simbench.track_output import image_problem
     from tracker.body_model import BodyModel
-    from tracker.problem import ImageTrackingProblem
     from tracker.sequence_input import load_sequence_input
     from tracker.skeleton import skeleton
     from tracker.variants import load_variant
 
     seq = load_sequence_input(seq_dir)
     true = BodyModel(skeleton(seq.body_model), load_ground_truth(seq_dir).proportions())
-    problem = ImageTrackingProblem(seq, load_variant("css").objective, rng=rng(seed, "tracker", "initialization"),
-                                   prefetch=False)
+    problem = image_problem(seq, load_variant("css").objective, seed=seed, prefetch=False)
     return true, problem.model
 
 
