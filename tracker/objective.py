@@ -33,7 +33,6 @@ import numpy as np
 
 from tracker.body_model import BodyModel
 from tracker.camera import Camera
-from tracker.errors import InputError
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.kinematics import forward_kinematics_into
@@ -42,36 +41,33 @@ from tracker.likelihood import (Associations, CostBreakdown, NodeState, Observat
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.optimizer import OptimizeResult, Status, minimize
 from tracker.robust import POTENTIALS, make_potential
+from tracker.settings import Settings, setting
 from tracker.visibility import visibility
 
 
-def _setting(default, doc: str, *, min=None, max=None, choices=None):
-    return dataclasses.field(default=default, metadata={"doc": doc, "min": min, "max": max, "choices": choices})
-
-
 @dataclass(frozen=True)
-class ObjectiveConfig:
+class ObjectiveConfig(Settings):
     """Everything that defines a frame objective (a variant's [objective] table)."""
 
-    potential: str = _setting("lorentzian", "robust potential of the observation term", choices=tuple(POTENTIALS))
-    sigma: float = _setting(4.0, "inlier scale of the potential, pixels at reference_width_px", min=1e-3)
-    nu: float = _setting(1.0, "outlier weight nu (back-facing cost; rho'(0) = nu / sigma^2)", min=1e-9)
-    k_occ: float = _setting(1.2, "occluded-node cost, in units of nu (> 1)", min=1.0)
-    k_unmeasured: float = _setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
+    potential: str = setting("lorentzian", "robust potential of the observation term", choices=tuple(POTENTIALS))
+    sigma: float = setting(4.0, "inlier scale of the potential, pixels at reference_width_px", min=1e-3)
+    nu: float = setting(1.0, "outlier weight nu (back-facing cost; rho'(0) = nu / sigma^2)", min=1e-9)
+    k_occ: float = setting(1.2, "occluded-node cost, in units of nu (> 1)", min=1.0)
+    k_unmeasured: float = setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
                                    "no valid flow), in units of nu", min=0.0)
-    flow_sigma: float = _setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
-    search_window_px: int = _setting(15, "half-length of the edge search along contour normals, pixels at "
+    flow_sigma: float = setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
+    search_window_px: int = setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
-    reference_width_px: int = _setting(640, "image width at which sigma and search_window_px are given; they "
+    reference_width_px: int = setting(640, "image width at which sigma and search_window_px are given; they "
                                        "scale with the frame's width (0: use them as they are)", min=0)
-    k_motion: float = _setting(0.3, "edge weight W = 1 - k S_p (motion-boundary emphasis)", min=0.0, max=1.0)
-    edge_threshold: float = _setting(0.3, "minimum edge energy of a match", min=0.0, max=1.0)
-    orientation_tol_deg: float = _setting(45.0, "largest angle between a match's gradient and the contour normal",
+    k_motion: float = setting(0.3, "edge weight W = 1 - k S_p (motion-boundary emphasis)", min=0.0, max=1.0)
+    edge_threshold: float = setting(0.3, "minimum edge energy of a match", min=0.0, max=1.0)
+    orientation_tol_deg: float = setting(45.0, "largest angle between a match's gradient and the contour normal",
                                           min=0.0, max=90.0)
-    contour_cos: float = _setting(0.2, "|cos(normal, ray)| below which a visible node is on the contour",
+    contour_cos: float = setting(0.2, "|cos(normal, ray)| below which a visible node is on the contour",
                                   min=0.0, max=1.0)
-    second_order_hessian: bool = _setting(False, "clamped rho' + 2 s rho'' weights instead of IRLS rho'")
-    use_flow: bool = _setting(True, "a motion term for visible interior nodes (motion_term says which)")
+    second_order_hessian: bool = setting(False, "clamped rho' + 2 s rho'' weights instead of IRLS rho'")
+    use_flow: bool = setting(True, "a motion term for visible interior nodes (motion_term says which)")
     # Which motion term is the default was decided end to end. Started on the truth (bench drift's
     # protocol: robust-single-limits, true subject, 16 frames, sequence seeds 0-5; mean MPJPE
     # ci-arm / ci-body) the brightness term helps: flow 146 / 75 mm, photometric 154 / 82,
@@ -80,25 +76,16 @@ class ObjectiveConfig:
     # (32). The striped and plaid clothes give brightness periodic minima a stripe apart, which a
     # model started a few pixels off (the fitted proportions are not the subject's) locks onto;
     # the dense flow is biased short (bench flow: 0.46-0.98 of the true motion) but has one basin.
-    motion_term: str = _setting("flow", "how the motion from the previous pose is measured: 'flow' "
+    motion_term: str = setting("flow", "how the motion from the previous pose is measured: 'flow' "
                                 "(eq. 9's dense flow residuals), 'photometric' (brightness constancy of the model's "
                                 "nodes) or both, summed per node", choices=("flow", "photometric", "flow+photometric"))
-    photometric_sigma: float = _setting(16.0, "inlier scale of the brightness residuals, grey levels", min=1e-3)
-    use_limits: bool = _setting(True, "joint limits as hard box constraints")
-    use_interpenetration: bool = _setting(True, "non-interpenetration prior between body parts")
-    interpenetration_weight: float = _setting(1.0, "weight of the interpenetration prior", min=0.0)
-    use_stabiliser: bool = _setting(True, "sticky prior on the hard-to-observe DOFs (spine, clavicles)")
-    stabiliser_weight: float = _setting(0.01, "weight of each stabilised DOF's Lorentzian", min=0.0)
-    stabiliser_sigma: float = _setting(0.1, "width of the stabiliser's sticky core, radians", min=1e-6)
-
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            value, meta = getattr(self, f.name), f.metadata
-            choices, lo, hi = meta["choices"], meta["min"], meta["max"]
-            if choices is not None and value not in choices:
-                raise InputError("objective config", f.name, f"one of {', '.join(choices)}; got {value!r}")
-            if (lo is not None and not value >= lo) or (hi is not None and not value <= hi):
-                raise InputError("objective config", f.name, f"a value in [{lo}, {hi}], got {value!r}")
+    photometric_sigma: float = setting(16.0, "inlier scale of the brightness residuals, grey levels", min=1e-3)
+    use_limits: bool = setting(True, "joint limits as hard box constraints")
+    use_interpenetration: bool = setting(True, "non-interpenetration prior between body parts")
+    interpenetration_weight: float = setting(1.0, "weight of the interpenetration prior", min=0.0)
+    use_stabiliser: bool = setting(True, "sticky prior on the hard-to-observe DOFs (spine, clavicles)")
+    stabiliser_weight: float = setting(0.01, "weight of each stabilised DOF's Lorentzian", min=0.0)
+    stabiliser_sigma: float = setting(0.1, "width of the stabiliser's sticky core, radians", min=1e-6)
 
     @property
     def motion_terms(self) -> tuple[str, ...]:

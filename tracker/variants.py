@@ -109,47 +109,18 @@ def load_variant(name: str, overrides: Mapping | None = None, *, overrides_sourc
 
 
 def _build(cls, values: Mapping, source, table: str, start=None):
-    """`start` (or the defaults of `cls`) with `values` validated and applied."""
+    """`start` (or the defaults of `cls`) with `values` applied; the settings class checks them
+    (tracker.settings), and an error names the key as `table.key` in `source`."""
     if not isinstance(values, Mapping):
         raise InputError(source, table, "a table of keys")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    current = start if start is not None else cls()
-    changes = {}
-    for key, value in values.items():
+    fields = [f.name for f in dataclasses.fields(cls)]
+    for key in values:
         if key not in fields:
             raise InputError(source, f"{table}.{key}", f"one of {', '.join(fields)}")
-        changes[key] = _check(value, getattr(current, key), fields[key].metadata, source, f"{table}.{key}")
     try:
-        return dataclasses.replace(current, **changes)
-    except (TypeError, ValueError) as exc:
-        raise InputError(source, table, str(exc)) from None
-
-
-def _check(value, default, meta: Mapping, source, where: str):
-    """`value` if it has the default's type and lies within the field's declared range or choices."""
-    if isinstance(default, bool):
-        ok, kind = isinstance(value, bool), "true or false"
-    elif isinstance(default, int):
-        ok, kind = isinstance(value, int) and not isinstance(value, bool), "an integer"
-    elif isinstance(default, float):
-        ok, kind = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
-        value = float(value) if ok else value
-    elif isinstance(default, str):
-        ok, kind = isinstance(value, str), "a string"
-    elif isinstance(default, tuple):
-        ok, kind = isinstance(value, list), "an array"
-        value = tuple(value) if ok else value
-    else:
-        ok, kind = True, ""
-    if not ok:
-        raise InputError(source, where, f"{kind}, got {value!r}")
-    choices, lo, hi = meta.get("choices"), meta.get("min"), meta.get("max")
-    if choices is not None and value not in choices:
-        raise InputError(source, where, f"one of {', '.join(map(str, choices))}; got {value!r}")
-    if lo is not None and value < lo or hi is not None and value > hi:
-        rng = f"[{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
-        raise InputError(source, where, f"a value in {rng}, got {value!r}")
-    return value
+        return dataclasses.replace(start if start is not None else cls(), **values)
+    except InputError as exc:
+        raise InputError(source, f"{table}.{exc.field}", exc.allowed) from None
 
 
 def build_tracker(config: VariantConfig, problem: TrackingProblem, rng: np.random.Generator) -> Tracker:

@@ -12,13 +12,12 @@ Budget semantics are the same for every algorithm: at most `evals_per_frame` obj
 per frame (a local optimization counts the evaluations it reports; a particle weight counts one), and
 at most `evals_per_optimization` for any single local optimization.
 
-Settings dataclasses declare their allowed values in field metadata (`setting(...)`), which the
-variant registry uses to validate TOML files.
+Settings dataclasses declare their allowed values in field metadata (tracker.settings.setting) and
+check them at construction (tracker.settings.Settings).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -29,15 +28,11 @@ import numpy as np
 from tracker.mixture import GaussianMixture
 from tracker.optimizer import Objective
 from tracker.problem import LocalOptimum, TrackingProblem
-
-
-def setting(default, doc: str, *, min=None, max=None, choices=None):
-    """A settings field: its default, a one-line meaning, and its allowed range or choices."""
-    return dataclasses.field(default=default, metadata={"doc": doc, "min": min, "max": max, "choices": choices})
+from tracker.settings import Settings, setting
 
 
 @dataclass(frozen=True)
-class BudgetConfig:
+class BudgetConfig(Settings):
     """Objective evaluations allowed per frame and per local optimization."""
 
     evals_per_frame: int = setting(1500, "objective evaluations per frame, all work included", min=1)
@@ -45,7 +40,7 @@ class BudgetConfig:
 
 
 @dataclass(frozen=True)
-class DynamicsConfig:
+class DynamicsConfig(Settings):
     """The dynamical prior p(x_t | x_{t-1}).
 
     'diffusion' is the paper's trivial driftless diffusion: x_t = x_{t-1} + w. 'constant_velocity'

@@ -52,7 +52,8 @@ from tracker.optimizer import Objective
 from tracker.problem import TrackingProblem
 from tracker.sampling import Draw, ProposalKind, draw_proposals, project_to_bounds
 from tracker.search import kinematic_jumps
-from tracker.search.base import (BudgetConfig, DynamicsConfig, SearchOutcome, Tracker, per_dof, setting)
+from tracker.search.base import BudgetConfig, DynamicsConfig, SearchOutcome, Tracker, per_dof
+from tracker.settings import Settings, setting
 
 
 MODE_WEIGHTS = ("posterior", "likelihood", "fig6")
@@ -60,7 +61,7 @@ MOTION_ANCHORS = ("mode", "estimate")
 
 
 @dataclass(frozen=True)
-class MixtureSearchConfig:
+class MixtureSearchConfig(Settings):
     """Settings shared by every sample-and-optimize mixture tracker."""
 
     samples: int = setting(24, "proposal samples per frame (N), each locally optimized", min=1)

@@ -16,7 +16,8 @@ import numpy as np
 
 from tracker.mixture import GaussianMixture
 from tracker.sampling import Draw, choose_components, gaussian_noise, project_to_bounds
-from tracker.search.base import per_dof, setting
+from tracker.search.base import per_dof
+from tracker.settings import setting
 from tracker.search.css import MixtureSearchConfig, MixtureSearchTracker
 
 

@@ -23,13 +23,14 @@ import numpy as np
 from tracker.mixture import GaussianMixture, log_weights_normalize, normalize_weights
 from tracker.optimizer import Objective
 from tracker.sampling import gaussian_noise, project_to_bounds
-from tracker.search.base import SearchOutcome, Tracker, setting
+from tracker.search.base import SearchOutcome, Tracker
+from tracker.settings import Settings, setting
 
 _ESTIMATES = ("mean", "map")
 
 
 @dataclass(frozen=True)
-class CondensationConfig:
+class CondensationConfig(Settings):
     """Bootstrap particle filter; particles per frame = the budget's evals_per_frame."""
 
     noise_inflation: float = setting(2.0, "dynamics noise standard deviation multiplier", min=0.0)
@@ -39,7 +40,7 @@ class CondensationConfig:
 
 
 @dataclass(frozen=True)
-class APFConfig:
+class APFConfig(Settings):
     """Annealed particle filter; particles per layer = evals_per_frame // layers."""
 
     layers: int = setting(5, "annealing layers per frame (L)", min=1)

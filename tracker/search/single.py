@@ -15,11 +15,12 @@ import numpy as np
 from tracker.mixture import GaussianMixture, regularize_covariance
 from tracker.optimizer import Objective
 from tracker.sampling import project_to_bounds
-from tracker.search.base import SearchOutcome, Tracker, per_dof, setting
+from tracker.search.base import SearchOutcome, Tracker, per_dof
+from tracker.settings import Settings, setting
 
 
 @dataclass(frozen=True)
-class SingleConfig:
+class SingleConfig(Settings):
     """Settings of the single-hypothesis tracker."""
 
     temperature: float = setting(1.0, "T: cost = T * negative log likelihood (reported covariance T H^-1)",
