@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The test command: set up, run every test tier (unit, render, slow), then the CI accuracy suite
-# (suites/ci.toml) and its gates (gates/ci.toml). Extra arguments go to pytest and skip the suite,
-# e.g. `bash scripts/test.sh -m "not slow"` for the fast tiers only.
+# (the built-in suite ci: simbench/data/suites/ci.toml) and its gates (simbench/data/gates/ci.toml).
+# Extra arguments go to pytest and skip the suite, e.g. `bash scripts/test.sh -m "not slow"` for the fast tiers only.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -11,6 +11,6 @@ if [ $# -eq 0 ]; then
   # A fresh folder each time: the runner resumes finished jobs, which must not survive a code change.
   results=$(mktemp -d)
   trap 'rm -rf "$results"' EXIT
-  .venv/bin/simbench run suites/ci.toml --results "$results" --sequences "$results/sequences" --workers 2
-  .venv/bin/simbench gate "$results/ci" --gates gates/ci.toml --all
+  .venv/bin/simbench run ci --results "$results" --sequences "$results/sequences" --workers 2
+  .venv/bin/simbench gate "$results/ci" --gates ci --all
 fi

@@ -18,6 +18,7 @@ import pytest
 
 import simbench.cli as cli
 from simbench.atomic import staging_dir
+from simbench.data import builtin_path
 from simbench.evaluation import EvalConfig
 from simbench.runner import JobFns, JobStatus, Outcome, is_finished, run_suite
 from simbench.suite import load_suite
@@ -199,11 +200,8 @@ def test_ray_executor_matches_local(tmp_path):
             assert json.loads((a / "metrics.json").read_text()) == json.loads((b / "metrics.json").read_text())
 
 
-REPO = Path(__file__).resolve().parents[1]
-
-
 def test_shipped_suites_name_registered_scenes_and_variants():
-    ci, paper = (load_suite(REPO / "suites" / f"{n}.toml") for n in ("ci", "paper"))
+    ci, paper = (load_suite(builtin_path("suites", n)) for n in ("ci", "paper"))
     assert ci.name == "ci" and "ci-arm" in ci.scenes and "css" in ci.variants
     assert len(paper.jobs()) == len(paper.scenes) * len(paper.seeds) * len(paper.variants)
 

@@ -3,7 +3,7 @@
 A target is a module `simbench.benchmarks.<name>` that defines
 
     DESCRIPTION: str       one line, printed by `simbench bench` before it measures
-    RESULTS_FILE: str      where its report goes, relative to the repository root
+    RESULTS_FILE: str      where its report goes, relative to the working directory
                            (e.g. "results/bench_generate.md")
     run(repeats: int) -> str
                            measure (each timing repeated `repeats` times, medians reported) and

@@ -1,9 +1,9 @@
 """`simbench bench ci-spread`: how much the CI suite's gated metrics move across CPUs, beside how much
-they move across seeds -> results/ci_spread.md. The gates (gates/ci.toml) are set from it.
+they move across seeds -> results/ci_spread.md. The gates (simbench/data/gates/ci.toml) are set from it.
 
 Tracks are bit-identical for a seed on one machine but not across CPUs: numba compiles for the host
 CPU and OpenCV dispatches on CPU features, and the tracker's outcome per seed is chaotic, so a last
-bit can move a seed's track by many millimetres. Without another machine, the CI suite (suites/ci.toml)
+bit can move a seed's track by many millimetres. Without another machine, the CI suite (simbench/data/suites/ci.toml)
 is run under emulated other CPUs, each in fresh processes with an empty numba cache:
 
 - native: as on this machine;
@@ -15,7 +15,7 @@ is run under emulated other CPUs, each in fresh processes with an empty numba ca
 Reported per gated (scene, variant, metric): the mean and standard deviation over the suite's seeds
 of each setting, the standard error of the mean, and the largest shift of the mean between settings.
 A gate holds on other machines when its threshold lies beyond every setting's mean by a margin of
-at least three standard errors (thresholds and their numbers are written in gates/ci.toml).
+at least three standard errors (thresholds and their numbers are written in simbench/data/gates/ci.toml).
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ import numpy as np
 
 DESCRIPTION = "CI suite's gated metrics across emulated CPUs (numba targets, OpenCV unoptimized) and seeds"
 RESULTS_FILE = "results/ci_spread.md"
-SUITE = "suites/ci.toml"
-GATES = "gates/ci.toml"
+SUITE = "ci"   # built-in names (simbench.data)
+GATES = "ci"
 # Per setting: the environment it sets, and whether OpenCV's optimized paths are switched off.
 SETTINGS: dict[str, tuple[dict[str, str], bool]] = {
     "native": ({}, False),
@@ -114,5 +114,6 @@ def report(values: dict[str, dict[tuple[str, str, str], np.ndarray]]) -> str:
 def run(repeats: int) -> str:
     """`repeats` is unused: each setting is one full run of the suite (the metrics are not timings)."""
     del repeats
-    root = Path(__file__).resolve().parents[2]
-    return report(measure(root, root / SUITE, root / GATES))
+    from simbench.data import builtin_path
+
+    return report(measure(Path.cwd(), builtin_path("suites", SUITE), builtin_path("gates", GATES)))

@@ -1,4 +1,4 @@
-"""`simbench bench TARGET`: run a benchmark, print its table and write it under results/."""
+"""`simbench bench TARGET`: run a benchmark, print its table and write it under ./results/."""
 
 from __future__ import annotations
 
@@ -14,12 +14,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "target's results file (or --out).")
     p.add_argument("target", choices=sorted(TARGETS), help="what to measure")
     p.add_argument("--repeats", type=int, default=3, help="timing repeats; medians are reported (default 3)")
-    p.add_argument("--out", default=None, help="where to write the table (default: the target's results file)")
+    p.add_argument("--out", default=None, help="where to write the table (default: the target's results file under ./results/)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    import simbench
     from simbench.atomic import write_bytes
     from simbench.benchmarks import load_target
     from tracker.errors import InputError
@@ -30,7 +29,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"bench {args.target}: {target.DESCRIPTION}", flush=True)
     report = target.run(args.repeats)
     print(report)
-    out = Path(args.out) if args.out else Path(simbench.__file__).resolve().parents[1] / target.RESULTS_FILE
+    # Relative to the working directory: never into the installed package's folder.
+    out = Path(args.out) if args.out else Path(target.RESULTS_FILE)
     write_bytes(out, report.encode("utf-8"))
     print(f"wrote {out}")
     return 0

@@ -15,7 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Run SUITE's unfinished jobs (resumably), the flip-injection trials and the "
                                    "interpenetration measurements the claims need, then decide each claim of "
                                    "the paper and write RESULTS/paper-claims.md.")
-    p.add_argument("--suite", default="suites/paper.toml", help="suite TOML file (default: suites/paper.toml)")
+    p.add_argument("--suite", default="paper",
+                   help="built-in suite name or suite TOML file (default: paper, the built-in paper suite)")
     p.add_argument("--results", default="results", help="results root (default: results)")
     p.add_argument("--sequences", default="runs/sequences",
                    help="cache of generated sequences, shared by suites (default: runs/sequences)")
@@ -37,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from simbench.claims_report import REPORT_FILE, write_claims_report
     from simbench.claims_study import flip_jobs, measure_penetrations, run_flip_trials
     from simbench.runner import Outcome, run_suite
+    from simbench.data import resolve
     from simbench.suite import load_suite
 
     if args.workers is not None and args.workers < 1:
@@ -44,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     executor = "ray" if args.address else args.executor
     if executor == "ray" and not args.report_only and importlib.util.find_spec("ray") is None:
         raise InputError("--executor", "ray", "needs Ray installed: pip install 'simbench[ray]'")
-    suite = load_suite(args.suite)
+    suite = load_suite(resolve("suites", args.suite, "--suite"))
     root = Path(args.results) / suite.name
     failures = 0
     if not args.report_only:

@@ -11,16 +11,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Check the jobs of RESULTS_DIR (results/<suite>/) against the thresholds "
                                    "of a gates file. Prints the failing rows and exits 1; exits 0 if all pass.")
     p.add_argument("results_dir", help="results/<suite>/ folder written by `simbench run`")
-    p.add_argument("--gates", required=True, help="gates TOML file (e.g. gates/ci.toml)")
+    p.add_argument("--gates", required=True, help="built-in gates name (e.g. ci) or gates TOML file")
     p.add_argument("--all", action="store_true", help="print passing checks too")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from simbench.data import resolve
     from simbench.gate import check_gates, format_check, load_gates
     from simbench.runner import load_results, read_suite_record
 
-    rules = load_gates(args.gates)
+    rules = load_gates(resolve("gates", args.gates, "--gates"))
     rows = load_results(args.results_dir)
     checks = check_gates(rules, rows, read_suite_record(args.results_dir))
     failing = [c for c in checks if not c.passed]

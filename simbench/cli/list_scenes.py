@@ -6,7 +6,7 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("list", help="list the built-in scenes", description="List the built-in scenes (scenes/*.toml).")
+    p = sub.add_parser("list", help="list the built-in scenes", description="List the built-in scenes (simbench/data/scenes/*.toml).")
     p.set_defaults(func=run)
 
 

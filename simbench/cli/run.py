@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Run every unfinished job of a suite into RESULTS/<suite>/. "
                                    "Finished jobs are skipped; failed jobs are retried. One run at a "
                                    "time per results folder (a second exits 2 naming the holder's pid).")
-    p.add_argument("suite", help="suite TOML file (e.g. suites/ci.toml)")
+    p.add_argument("suite", help="built-in suite name (ci, demo, paper, paper-core) or suite TOML file")
     p.add_argument("--results", default="results", help="results root (default: results)")
     p.add_argument("--sequences", default="runs/sequences",
                    help="cache of generated sequences, shared by suites (default: runs/sequences)")
@@ -27,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simbench.runner import Outcome, run_suite
+    from simbench.data import resolve
     from simbench.suite import load_suite
 
     if args.workers is not None and args.workers < 1:
@@ -34,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     executor = "ray" if args.address else args.executor
     if executor == "ray" and importlib.util.find_spec("ray") is None:
         raise InputError("--executor", "ray", "needs Ray installed: pip install 'simbench[ray]'")
-    suite = load_suite(args.suite)
+    suite = load_suite(resolve("suites", args.suite, "suite"))
 
     def progress(res, n, total):
         rec = res.record
