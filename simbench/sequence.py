@@ -22,6 +22,7 @@ mostly the static background; the box halves the writer's compression time).
 from __future__ import annotations
 
 import io
+import math
 import zipfile
 import zlib
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -262,13 +263,16 @@ def meta_json(*, scene: str, seed: int, fps: float, num_frames: int, image_size:
     }
 
 
-def init_json(*, body_model: str, joint_names, joints_2d: np.ndarray, click_noise_px: float) -> dict:
-    """init.json's object: the user's first-frame clicks, joints_2d (J, 2) pixels."""
-    return {
-        "schema_version": SCHEMA_VERSION, "body_model": body_model, "frame": 0,
-        "joint_names": list(joint_names), "joints_2d": np.asarray(joints_2d, float).tolist(),
-        "click_noise_px": float(click_noise_px),
-    }
+def init_json(*, body_model: str, joint_names, joints_2d: np.ndarray, click_noise_px: float | None) -> dict:
+    """init.json's object: the user's first-frame clicks, joints_2d (J, 2) pixels; a NaN row (a joint
+    not clicked) is written [null, null], unobserved; click_noise_px None: not stated (key left out)."""
+    rows = [[float(x), float(y)] if math.isfinite(x) and math.isfinite(y) else [None, None]
+            for x, y in np.asarray(joints_2d, float)]
+    doc = {"schema_version": SCHEMA_VERSION, "body_model": body_model, "frame": 0,
+           "joint_names": list(joint_names), "joints_2d": rows}
+    if click_noise_px is not None:
+        doc["click_noise_px"] = float(click_noise_px)
+    return doc
 
 
 def _imwrite(path: Path, img: np.ndarray, params: tuple[int, ...]) -> None:

@@ -46,6 +46,13 @@ def test_a_valid_folder_reads_back(tmp_path):
     assert seq.frame(1).shape == (H, W, 3) and seq.frame(1).dtype == np.uint8
 
 
+def test_unobserved_clicks_read_back_as_nan_rows(tmp_path):
+    def unclick(i):
+        i["joints_2d"][-1] = [None, None]
+    seq = load_sequence_input(_write_sequence(tmp_path / "s", init_edit=unclick))
+    assert np.isnan(seq.init.joints_2d[-1]).all() and np.isfinite(seq.init.joints_2d[:-1]).all()
+
+
 def _not_rotation(m):
     m["T_cam_world"][0][0] = 2.0
 
@@ -69,7 +76,13 @@ def _drop_joint(i):
     ({"meta_edit": _nan_K}, "meta.json: K: finite numbers"),
     ({"meta_edit": lambda m: m.update(image_size=[0, H])}, "meta.json: image_size: [W, H] with positive"),
     ({"meta_edit": lambda m: m.update(body_model="body99")}, "meta.json: body_model: one of body34"),
-    ({"init_edit": _drop_joint}, "init.json: joint_names: all joints of arm8; missing r_hand_tip"),
+    ({"init_edit": _drop_joint}, "init.json: joint_names: all joints of arm8 (spine, neck, r_shoulder, r_elbow, "
+                                 "r_wrist, r_hand_tip; [null, null] in joints_2d for one not observed); "
+                                 "missing r_hand_tip"),
+    ({"init_edit": lambda i: i["joints_2d"].__setitem__(0, [None, 3.0])},
+     "init.json: joints_2d: finite numbers, or [null, null] for an unobserved joint"),
+    ({"init_edit": lambda i: i.update(joints_2d=[[None, None]] * (len(i["joints_2d"]) - 2) + i["joints_2d"][-2:])},
+     "init.json: joints_2d: at least 3 observed joints, got 2"),
     ({"init_edit": lambda i: i.update(joints_2d=[[1.0, 2.0]])}, "init.json: joints_2d: shape"),
     ({"init_edit": lambda i: i.update(schema_version=7)}, "init.json: schema_version: 1, got 7"),
 ])

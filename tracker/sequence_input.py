@@ -10,8 +10,9 @@ truncated) are checked up front.
 meta.json: schema_version, scene, seed, fps, num_frames, image_size [W, H], K (3x3),
 T_cam_world (4x4), body_model, joint_names (J), dof_names, limbs ([[parent, child], ...]),
 renderer {backend, gl_vendor, gl_renderer}, simbench_version.
-init.json: schema_version, body_model, frame (0), joint_names (J), joints_2d (J x 2 pixels),
-click_noise_px.
+init.json: schema_version, body_model, frame (0), joint_names (J), joints_2d (J x 2 pixels; [null,
+null] for a joint not observed, which the click term skips; the pelvis, where the model has one, and
+at least MIN_CLICKS joints observed), click_noise_px (optional).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ MIN_FRAMES = 2          # a track needs a frame to start from and one to follow
 MAX_FPS = 10_000.0
 # Clicks may lie off the image (a joint out of frame), but not more than this many image sizes out.
 CLICK_MARGIN = 1.0
+REQUIRED_CLICKS = ("pelvis",)   # where the model has it: the root is placed on its viewing ray
+MIN_CLICKS = 3
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"
 _PNG_COLOUR = {0: "grey", 2: "RGB", 3: "palette", 4: "grey + alpha", 6: "RGBA"}
@@ -47,7 +50,7 @@ def frame_name(t: int) -> str:
 
 @dataclass(frozen=True)
 class InitClicks:
-    """The user's initialization: 2D joint positions in frame 0. joints_2d: (J, 2) pixels.
+    """The user's initialization: 2D joint positions in frame 0. joints_2d: (J, 2) pixels, NaN rows unobserved.
     click_noise_px: the stated standard deviation of the clicks (pixels), None when not stated."""
 
     body_model: str
@@ -201,6 +204,29 @@ def _check_clicks(j2d: np.ndarray, names: tuple[str, ...], image_size: tuple[int
                                             f"image, got {names[i]} at ({j2d[i, 0]:.4g}, {j2d[i, 1]:.4g})")
 
 
+def _clicks(data: dict, path: Path, names: tuple[str, ...]) -> np.ndarray:
+    """joints_2d as (J, 2) pixels, NaN rows for the unobserved joints ([null, null] in the file)."""
+    rows = _get(data, path, "joints_2d")
+    if isinstance(rows, list) and len(rows) == len(names):
+        rows = [[np.nan, np.nan] if r == [None, None] else r for r in rows]
+    try:
+        j2d = np.asarray(rows, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(path, "joints_2d", f"[x, y] pixels or [null, null] (unobserved) per joint, "
+                                            f"shape ({len(names)}, 2)") from None
+    if j2d.shape != (len(names), 2):
+        raise InputError(path, "joints_2d", f"shape ({len(names)}, 2), got {j2d.shape}")
+    observed = np.isfinite(j2d).all(axis=1)
+    if not np.all(observed | np.isnan(j2d).all(axis=1)) or np.isinf(j2d).any():
+        raise InputError(path, "joints_2d", "finite numbers, or [null, null] for an unobserved joint")
+    for joint in REQUIRED_CLICKS:
+        if joint in names and not observed[names.index(joint)]:
+            raise InputError(path, "joints_2d", f"{joint} observed (the body is placed on its viewing ray)")
+    if observed.sum() < MIN_CLICKS:
+        raise InputError(path, "joints_2d", f"at least {MIN_CLICKS} observed joints, got {int(observed.sum())}")
+    return j2d
+
+
 def read_init(root: Path, body_model: str, joint_names: tuple[str, ...],
               image_size: tuple[int, int] | None = None) -> InitClicks:
     path = root / INIT_FILE
@@ -211,8 +237,10 @@ def read_init(root: Path, body_model: str, joint_names: tuple[str, ...],
     names = _names(data, path, "joint_names")
     missing = [n for n in joint_names if n not in names]
     if missing:
-        raise InputError(path, "joint_names", f"all joints of {body_model}; missing {', '.join(missing)}")
-    j2d = _array(data, path, "joints_2d", (len(names), 2))
+        raise InputError(path, "joint_names", f"all joints of {body_model} ({', '.join(joint_names)}; "
+                                              f"[null, null] in joints_2d for one not observed); "
+                                              f"missing {', '.join(missing)}")
+    j2d = _clicks(data, path, names)
     if image_size is not None:
         _check_clicks(j2d, names, image_size, path)
     order = [names.index(n) for n in joint_names]

@@ -15,7 +15,8 @@ from pathlib import Path
 from tracker.errors import InputError
 
 # Subcommand modules, in the order `simbench --help` lists them.
-COMMANDS = ("list_scenes", "generate", "preview", "eval", "run", "report", "gate", "minima", "track", "variants", "bench", "claims")
+COMMANDS = ("list_scenes", "generate", "import_footage", "preview", "eval", "export", "run", "report", "gate",
+            "minima", "track", "variants", "bench", "claims")
 
 
 def check_output_file(path: str | Path, flag: str) -> Path:
