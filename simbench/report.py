@@ -21,9 +21,10 @@ import numpy as np
 from simbench.atomic import write_bytes
 from simbench.evaluation import METRICS, METRICS_FILE, read_metrics
 from simbench.runner import TRACK_FILE, JobStatus, ResultRow, load_results
+from simbench.skeleton_drawing import edge_rgb, skeleton_edges
 from tracker.camera import project_cam
 from tracker.sequence_input import FRAMES_DIR, frame_name, read_meta
-from tracker.skeleton import SkeletonSpec, skeleton
+from tracker.skeleton import skeleton
 
 # Metrics shown in summary.md, in this order (all of METRICS go to summary.csv).
 HEADLINE = ("mpjpe_mm", "mpjpe_root_mm", "pa_mpjpe_mm", "pck3d_auc", "reproj_px", "flip_rate",
@@ -39,24 +40,6 @@ class ReportFiles:
     summary_md: Path
     plots: tuple[Path, ...]
     skipped: tuple[str, ...]
-
-
-def skeleton_edges(spec: SkeletonSpec) -> tuple[tuple[int, int], ...]:
-    """Joint-index pairs to draw a skeleton: each body's first keypoint joins that of its nearest
-    ancestor with keypoints; further keypoints of a body join its first one."""
-    first: dict[str, int] = {}
-    edges = []
-    for i, k in enumerate(spec.keypoints):
-        if k.body in first:
-            edges.append((first[k.body], i))
-            continue
-        first[k.body] = i
-        parent = spec.body(k.body).parent
-        while parent is not None and parent not in first:
-            parent = spec.body(parent).parent
-        if parent is not None:
-            edges.append((first[parent], i))
-    return tuple(edges)
 
 
 def mean_sd(values: Sequence[float | None]) -> tuple[float, float, int]:
@@ -165,7 +148,8 @@ def plot_flip_timeline(scene: str, rows: Sequence[ResultRow]) -> bytes:
 
 
 def plot_frame_strip(scene: str, rows: Sequence[ResultRow]) -> bytes:
-    """Rows: variants; columns: evenly spaced frames, GT skeleton (white) under the track's (colour)."""
+    """Rows: variants; columns: evenly spaced frames, GT skeleton (white) under the track's, each limb in
+    its side's colour (simbench.skeleton_drawing)."""
     import cv2
     from matplotlib.figure import Figure
 
@@ -175,6 +159,7 @@ def plot_frame_strip(scene: str, rows: Sequence[ResultRow]) -> bytes:
     meta = read_meta(seq)
     K = np.asarray(meta["K"], float)
     edges = skeleton_edges(skeleton(meta["body_model"]))
+    names = tuple(meta["joint_names"])
     gt2d = load_ground_truth(seq).joints_2d
     ts = np.unique(np.linspace(0, meta["num_frames"] - 1, STRIP_FRAMES).round().astype(int))
     fig = Figure(figsize=(2.4 * len(ts), 2.0 * len(rows) + 0.4), layout="constrained")
@@ -187,16 +172,18 @@ def plot_frame_strip(scene: str, rows: Sequence[ResultRow]) -> bytes:
             img = cv2.imread(str(seq / FRAMES_DIR / frame_name(int(t))), cv2.IMREAD_COLOR)
             ax.imshow(img[..., ::-1])
             for a, b in edges:
-                ax.plot(gt2d[t, [a, b], 0], gt2d[t, [a, b], 1], color="white", lw=2.5, alpha=0.7)
-                ax.plot(pred[t, [a, b], 0], pred[t, [a, b], 1], color="#ff7f00", lw=1.5)
-            ax.scatter(pred[t, :, 0], pred[t, :, 1], s=6, color="#377eb8", zorder=3)
+                rgb = np.array(edge_rgb(names, a, b)) / 255.0
+                ax.plot(gt2d[t, [a, b], 0], gt2d[t, [a, b], 1], color="white", lw=3.0, alpha=0.7)
+                ax.plot(gt2d[t, [a, b], 0], gt2d[t, [a, b], 1], color=rgb, lw=1.0, alpha=0.6, ls=":")
+                ax.plot(pred[t, [a, b], 0], pred[t, [a, b], 1], color=rgb, lw=1.6)
+            ax.scatter(pred[t, :, 0], pred[t, :, 1], s=6, color="black", zorder=3)
             ax.set_xticks([])
             ax.set_yticks([])
             if i == 0:
                 ax.set_title(f"frame {t}", fontsize=8)
             if j == 0:
                 ax.set_ylabel(r.variant, fontsize=8)
-    fig.suptitle(f"{scene} seed {rows[0].seed}: best mode (orange) over ground truth (white)", fontsize=9)
+    fig.suptitle(f"{scene} seed {rows[0].seed}: best mode (solid; left blue, right orange) over ground truth (white, dotted)", fontsize=9)
     return _png(fig)
 
 

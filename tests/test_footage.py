@@ -146,3 +146,20 @@ def test_exported_video_and_coco_import_tracks_like_the_generated_folder(tmp_pat
         errors.append(evaluate(gen, track).metrics["mpjpe_root_mm"])   # imp's camera frame is gen's
     # Measured 70.9 (generated folder) against 75.1 mm (imported): COCO has no head top, spine or toes.
     assert abs(errors[0] - errors[1]) < 10.0, errors
+    # Looking at the track of the imported footage, which has no ground truth.
+    assert not (imp / "gt.npz").exists()
+    assert cli.main(["preview", str(imp), "--track", str(tmp_path / "imp.npz"), "--tiles", "2"]) == 0
+    sheet = cv2.imread(str(imp / "preview" / "imp_contact_sheet.png"))
+    assert sheet is not None and sheet.shape[1] == 4 * 320   # the contact sheet: rows of four tiles
+    assert (imp / "preview" / "imp.mp4").stat().st_size > 1000
+    assert cli.main(["preview", str(imp)]) == 2          # nothing to draw: no gt.npz, no --track
+
+
+def test_left_and_right_limbs_are_drawn_in_different_colours():
+    from simbench.preview import draw_skeleton
+    from simbench.skeleton_drawing import LEFT_RGB, RIGHT_RGB
+
+    names = ("pelvis", "l_hip", "r_hip")
+    img = draw_skeleton(np.zeros((100, 100, 3), np.uint8), np.array([[50.0, 50], [50, 10], [50, 90]]), None,
+                        names, ((0, 1), (0, 2)), width=3)
+    assert tuple(img[25, 50]) == LEFT_RGB and tuple(img[75, 50]) == RIGHT_RGB

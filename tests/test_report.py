@@ -9,7 +9,8 @@ import pytest
 
 import simbench.cli as cli
 from simbench.evaluation import METRICS
-from simbench.report import mean_sd, skeleton_edges, write_report
+from simbench.report import mean_sd, write_report
+from simbench.skeleton_drawing import skeleton_edges
 from simbench.runner import run_suite
 from test_runner import FAKES, load, write_suite
 from tracker.skeleton import SKELETONS
