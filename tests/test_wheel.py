@@ -79,6 +79,15 @@ def test_the_wheel_alone_lists_generates_tracks_and_scores(fresh_env):
     _run([simbench, "eval", "seq", "css.npz", "--json", "css.json"], work, env)
     metrics = json.loads((work / "css.json").read_text())["metrics"]
     assert metrics["mpjpe_root_mm"] is not None and metrics["mpjpe_root_mm"] > 0
+    # The own-footage path: import (a PNG folder plus COCO keypoints), track, preview --track, export.
+    _run([simbench, "export", "seq", "--format", "coco", "--out", "seq.coco.json"], work, env)
+    _run([simbench, "import", "seq/frames", "--keypoints", "seq.coco.json", "--out", "own", "--model", "arm8",
+          "--fovy-deg", "45"], work, env)
+    _run([simbench, "track", "own", "--config", "small.toml", "--out", "own/css.npz", "--no-progress"], work, env)
+    _run([simbench, "preview", "own", "--track", "own/css.npz", "--tiles", "2"], work, env)
+    _run([simbench, "export", "own", "--track", "own/css.npz", "--format", "bvh", "--out", "own/css.bvh"], work, env)
+    assert (work / "own" / "preview" / "css_contact_sheet.png").is_file()
+    assert (work / "own" / "css.bvh").read_text().startswith("HIERARCHY")
     # The built-in suites and gates resolve by name from the installed package.
     jobs = _run([str(bin_dir / "python"), "-c",
                  "from simbench.data import resolve; from simbench.gate import load_gates; "
