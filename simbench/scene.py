@@ -347,7 +347,10 @@ def _motion(entries: Any, source: str, model: str, duration_s: float) -> tuple[M
         raise InputError(source, "motion", "one or more [[motion]] tables")
     out = []
     for i, e in enumerate(entries):
-        s = _Section(e, source, f"motion[{i}]")
+        if isinstance(e, dict) and e.get("kind", "primitive") != "primitive":
+            out.append(_recorded_motion(e, source, model, duration_s, i))
+            continue
+        s = _Section({k: v for k, v in e.items() if k != "kind"} if isinstance(e, dict) else e, source, f"motion[{i}]")
         name = s.text("name", _REQUIRED)
         start = s.number("start_s", 0.0, 0.0, duration_s)
         dur = s.number("duration_s", duration_s - start, 0.0, 600.0, lo_open=True)
@@ -373,6 +376,19 @@ def _motion(entries: Any, source: str, model: str, duration_s: float) -> tuple[M
             raise s._err("duration_s", f"a segment ending by sequence.duration_s ({duration_s:g} s)", dur)
         out.append(MotionEntry(name, start, dur, resolved))
     return tuple(out)
+
+
+def _recorded_motion(e: dict, source: str, model: str, duration_s: float, i: int) -> MotionEntry:
+    """A [[motion]] of kind "bvh" (simbench.motions.bvh_source): a motion capture clip."""
+    from simbench.motions.bvh_source import parse_entry
+
+    if e.get("kind") != "bvh":
+        raise InputError(source, f"motion[{i}].kind", f"'primitive' (the default) or 'bvh', got {e.get('kind')!r}")
+    try:
+        start, dur, params = parse_entry(e, source, model, duration_s)
+    except MotionError as exc:
+        raise InputError(source, f"motion[{i}].{exc.field}", exc.allowed) from None
+    return MotionEntry("bvh", start, dur, params)
 
 
 def _clutter(s: _Section) -> ClutterSpec:

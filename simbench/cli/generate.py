@@ -44,6 +44,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(scene.source or args.scene, "sequence.duration_s",
                          f"at least {MIN_FRAMES} frames (duration_s * fps >= {MIN_FRAMES - 0.5:g}), "
                          f"got {scene.sequence.num_frames}")
+    for i, m in enumerate(scene.motion):
+        if m.name == "bvh":   # a motion capture clip: say how much of it the joint limits cut
+            from simbench.motions.bvh_source import clamp_summary
+            print(f"motion[{i}] bvh {clamp_summary(m.params, scene.subject.model)}")
     out = generate(scene, out, args.seed, force=args.force, progress=not args.quiet)
     print(f"wrote {out}")
     return 0

@@ -9,7 +9,8 @@ switches feet) and root_tx/ty keep the supporting feet from sliding (squats move
 kicks shift it over the standing foot).
 
 Additive primitives (idle sway) are simply added on top, so a whole-sequence `stand` does not
-dilute the motions over it.
+dilute the motions over it. A primitive that keeps its root path (a BVH clip with root = "keep")
+sets root_tx/ty itself where it is active, after the grounding; one with no ramp is not faded.
 
 The neutral pose stands upright, elbows slightly bent, arms abducted just enough for the
 subject's forearms and hands to clear the hips with ARM_CLEARANCE_M (more for loose clothing).
@@ -25,7 +26,7 @@ import numpy as np
 from simbench.bodies import load_model
 from simbench.motions.envelope import envelope
 from simbench.motions.params import MotionContext, MotionError, MotionSegment
-from simbench.motions.primitives import PRIMITIVES
+from simbench.motions.primitives import SOURCES
 from tracker.skeleton import Proportions, SkeletonSpec
 
 LIMIT_MARGIN_RAD = 0.03
@@ -89,9 +90,9 @@ def _is_number(x) -> bool:
 
 
 def _check_segment(spec: SkeletonSpec, seg: MotionSegment):
-    prim = PRIMITIVES.get(seg.name)
+    prim = SOURCES.get(seg.name)
     if prim is None:
-        raise MotionError("name", f"one of {', '.join(PRIMITIVES)}, got {seg.name!r}")
+        raise MotionError("name", f"one of {', '.join(SOURCES)}, got {seg.name!r}")
     if spec.name not in prim.models:
         raise MotionError("name", f"{seg.name!r} supports body models {', '.join(prim.models)}, not {spec.name!r}")
     if not (_is_number(seg.start_s) and seg.start_s >= 0):
@@ -138,6 +139,7 @@ def synthesize(
     t = np.arange(int(num_frames)) / float(fps)
     shape = (t.size, spec.ndof)
     add_sum, joint_sum, weight_sum = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    keep_sum, keep_weight = np.zeros(shape), np.zeros(shape)  # root paths kept past the grounding
 
     seg_rngs = rng.spawn(len(segments)) if segments else []
     for seg, (prim, params), seg_rng in zip(segments, checked, seg_rngs):
@@ -145,13 +147,21 @@ def synthesize(
         tau = np.clip(t - seg.start_s, 0.0, seg.duration_s)
         offsets = prim.fn(ctx, tau, params, seg_rng)
         ramp = min(prim.ramp_s, prim.max_ramp_fraction * seg.duration_s)
-        w = envelope(t, seg.start_s, seg.duration_s, ramp)
-        w_root = envelope(t, seg.start_s, seg.duration_s, ramp, hold_after=True) if prim.persistent else w
+        if ramp > 0:
+            w = envelope(t, seg.start_s, seg.duration_s, ramp)
+            w_root = envelope(t, seg.start_s, seg.duration_s, ramp, hold_after=True) if prim.persistent else w
+        else:  # no fades (a recording): on for the segment's frames, from its first
+            on = t >= seg.start_s - 1e-9
+            w = (on & (t <= seg.start_s + seg.duration_s + 1e-9)).astype(float)
+            w_root = on.astype(float) if prim.persistent else w
         for name, off in offsets.items():
             i = index.get(name)
             if i is None:  # e.g. clavicles on body30, spine on arm8
                 continue
-            if name.startswith("root_"):
+            if prim.keeps_root_xy and name in ("root_tx", "root_ty"):
+                keep_sum[:, i] += w * off
+                keep_weight[:, i] += w
+            elif name.startswith("root_"):
                 add_sum[:, i] += w_root * off
             elif prim.additive:
                 add_sum[:, i] += w * off
@@ -165,6 +175,10 @@ def synthesize(
     qpos = np.clip(qpos, lo + LIMIT_MARGIN_RAD, hi - LIMIT_MARGIN_RAD)
     if _has_root(spec):
         qpos = ground(spec, model, qpos, fps, origin_xy, rest)
+        for k, name in enumerate(("root_tx", "root_ty")):
+            i, w = index[name], np.minimum(1.0, keep_weight[:, index[name]])
+            kept = origin_xy[k] + keep_sum[:, i] / np.maximum(1.0, keep_weight[:, i])
+            qpos[:, i] = (1.0 - w) * qpos[:, i] + w * kept
     return qpos
 
 

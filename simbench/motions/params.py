@@ -90,7 +90,9 @@ class Primitive:
     compositor fades them in and out over `ramp_s` (at most `max_ramp_fraction` of the segment).
     `persistent` primitives keep their final root offset after the segment ends (a net turn).
     `additive` primitives (idle sway) are layered on top of the others instead of cross-fading
-    with them. `models` are the skeleton names it supports."""
+    with them. `models` are the skeleton names it supports. `validate`, where given, checks
+    parameters that are not ParamSpecs instead (simbench.motions.bvh_source's file and joint map);
+    `keeps_root_xy` primitives set root_tx/ty themselves (after the grounding); ramp_s = 0: no fades."""
 
     name: str
     doc: str
@@ -101,9 +103,13 @@ class Primitive:
     max_ramp_fraction: float = 0.3
     persistent: bool = False
     additive: bool = False
+    validate: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None
+    keeps_root_xy: bool = False
 
     def resolve(self, params: Mapping[str, Any] | None) -> Mapping[str, Any]:
         """Defaults filled in and every value checked; MotionError on an unknown or bad parameter."""
+        if self.validate is not None:   # parameters that are no ParamSpec (a file, a table)
+            return self.validate(dict(params or {}))
         params = dict(params or {})
         unknown = sorted(set(params) - set(self.params))
         if unknown:

@@ -22,6 +22,7 @@ from typing import Mapping
 
 import numpy as np
 
+from simbench.motions.bvh_source import BVH_PRIMITIVE
 from simbench.motions.envelope import minimum_jerk, smooth_pulse
 from simbench.motions.params import MotionContext, ParamSpec, Primitive
 
@@ -315,3 +316,5 @@ PRIMITIVE_LIST: tuple[Primitive, ...] = (
 )
 
 PRIMITIVES: Mapping[str, Primitive] = MappingProxyType({p.name: p for p in PRIMITIVE_LIST})
+SOURCES: Mapping[str, Primitive] = MappingProxyType({**PRIMITIVES, BVH_PRIMITIVE.name: BVH_PRIMITIVE})
+"""Everything a segment may name: the scripted primitives and recordings (a BVH clip)."""
