@@ -79,7 +79,8 @@ class Outcome(str, enum.Enum):
 
 
 def real_generate(scene: str, out_dir: Path, seed: int) -> None:
-    """Generate the sequence of built-in `scene` and `seed` into `out_dir` (atomically)."""
+    """Generate the sequence of `scene` (a built-in name or a scene file) and `seed` into `out_dir`
+    (atomically)."""
     from simbench.generate import generate
     from simbench.scenes import load_scene
     generate(load_scene(scene), out_dir, seed, force=False, progress=False)
@@ -112,7 +113,7 @@ def _canonical(x):
 
 
 def real_scene_hash(scene: str) -> str:
-    """sha256 of built-in `scene`'s resolved spec (its TOML with every default filled in; not
+    """sha256 of `scene`'s resolved spec (a built-in name or a scene file) (its TOML with every default filled in; not
     where the file lies, so a moved checkout keeps its cache)."""
     from simbench.scenes import load_scene
     spec = _canonical(load_scene(scene))
@@ -248,6 +249,8 @@ def _record(task: _Task, status: JobStatus, started: str, timings: dict, error: 
         "schema_version": SCHEMA_VERSION,
         "suite": task.suite,
         "scene": task.job.scene,
+        "scene_key": task.job.scene_key,
+        "scene_file": task.job.source or None,
         "seed": task.job.seed,
         "variant": task.job.variant,
         "status": status.value,
@@ -298,9 +301,10 @@ def run_job(task: _Task) -> dict:
         return write_failure(task, exc, started, traceback.format_exc())
 
 
-def cache_record(fns: JobFns, scene: str, seed: int) -> dict:
-    """What a cached sequence of (scene, seed) must carry in cache.json to be reused."""
-    return {"schema_version": CACHE_SCHEMA_VERSION, "scene": scene, "seed": seed,
+def cache_record(fns: JobFns, scene: str, seed: int, name: str | None = None) -> dict:
+    """What a cached sequence of (scene, seed) must carry in cache.json to be reused; `scene` is
+    what loads it (a built-in name or a scene file), `name` the scene's name (default `scene`)."""
+    return {"schema_version": CACHE_SCHEMA_VERSION, "scene": name or scene, "seed": seed,
             "scene_spec_sha256": fns.scene_hash(scene), "generator_version": package_version("simbench")}
 
 
@@ -605,7 +609,7 @@ def _run_locked(suite: SuiteSpec, root: Path, sequences: Path, executor: str, wo
             on_result(res, len(out), len(jobs))
 
     def task(job: Job, generate_s: float | None = None) -> _Task:
-        return _Task(suite.name, job, root / job.key, sequence_dir(sequences, job.scene, job.seed),
+        return _Task(suite.name, job, root / job.key, sequence_dir(sequences, job.scene_key, job.seed),
                      dict(suite.overrides.get(job.variant, {})), suite.eval, fns, generate_s)
 
     def failed(t: _Task, exc: BaseException) -> None:
@@ -618,15 +622,15 @@ def _run_locked(suite: SuiteSpec, root: Path, sequences: Path, executor: str, wo
         if is_finished(root / job.key):
             report(JobResult(job, Outcome.SKIPPED, read_job(root / job.key)))
         else:
-            todo.setdefault((job.scene, job.seed), []).append(job)
+            todo.setdefault((job.scene_ref, job.seed), []).append(job)
 
     pool = _LocalPool(workers) if executor == "local" else _RayPool(workers, address)
     handles: dict[Any, tuple[str, Any]] = {}
     interrupted = True
     try:
         for (scene, seed), pair_jobs in todo.items():
-            seq = sequence_dir(sequences, scene, seed)
-            record = cache_record(fns, scene, seed)
+            seq = sequence_dir(sequences, pair_jobs[0].scene_key, seed)
+            record = cache_record(fns, scene, seed, pair_jobs[0].scene)
             if cache_matches(seq, record):
                 for job in pair_jobs:
                     handles[pool.submit(run_job, task(job))] = ("track", task(job))

@@ -3,7 +3,9 @@
     schema_version = 1
     name = "ci"                       # optional, defaults to the file's stem: results/<name>/
     description = "..."
-    scenes = ["ci-arm"]               # built-in scene names (simbench list)
+    scenes = ["ci-arm", "my.toml"]    # built-in scene names (simbench list) or scene files (.toml,
+                                      # relative to this suite file): such a scene's results and
+                                      # sequences are keyed by its name and its spec's hash
     seeds = [0, 1]
     variants = ["css", "ss"]          # tracker variants (tracker.variants); "css+oracle-flow": an
                                       # oracle run of css (simbench.oracle, diagnostics)
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from types import MappingProxyType
 from typing import Callable, Collection, Mapping
@@ -37,16 +39,32 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 @dataclass(frozen=True)
 class Job:
-    """One benchmark job: track `variant` on the sequence generated from (`scene`, `seed`)."""
+    """One benchmark job: track `variant` on the sequence generated from (`scene`, `seed`).
+
+    A scene from a file has its `source` (absolute path) and `spec_hash` (runner.real_scene_hash);
+    a built-in scene has neither."""
 
     scene: str
     seed: int
     variant: str
+    source: str = ""
+    spec_hash: str = ""
+
+    @property
+    def scene_key(self) -> str:
+        """The scene's folder name: <name>, or <name>@<first 12 of the spec hash> for a scene file,
+        so an edited file never resumes the results of its old spec."""
+        return f"{self.scene}@{self.spec_hash[:12]}" if self.spec_hash else self.scene
+
+    @property
+    def scene_ref(self) -> str:
+        """What loads the scene: its file, or its built-in name."""
+        return self.source or self.scene
 
     @property
     def key(self) -> str:
-        """Its results folder relative to the suite's: <scene>/seed-<n>/<variant>."""
-        return f"{self.scene}/seed-{self.seed}/{self.variant}"
+        """Its results folder relative to the suite's: <scene key>/seed-<n>/<variant>."""
+        return f"{self.scene_key}/seed-{self.seed}/{self.variant}"
 
 
 @dataclass(frozen=True)
@@ -61,10 +79,38 @@ class SuiteSpec:
     variants: tuple[str, ...]
     eval: EvalConfig
     overrides: Mapping[str, Mapping]
+    scene_files: Mapping[str, tuple[str, str]] = field(default_factory=lambda: MappingProxyType({}))
+    """Scenes given as files: name -> (absolute path, spec hash)."""
 
     def jobs(self) -> tuple[Job, ...]:
         """Every (scene, seed, variant) job, scenes outermost."""
-        return tuple(Job(sc, sd, v) for sc in self.scenes for sd in self.seeds for v in self.variants)
+        return tuple(Job(sc, sd, v, *self.scene_files.get(sc, ("", "")))
+                     for sc in self.scenes for sd in self.seeds for v in self.variants)
+
+
+def _scene_files(data: dict, path: Path) -> tuple[list, dict[str, tuple[str, str]]]:
+    """The suite's scene list with scene files replaced by their names, and those files' (path, hash)."""
+    from simbench.runner import real_scene_hash
+    from simbench.scenes import load_scene
+
+    value = data.get("scenes")
+    if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
+        raise InputError(path, "scenes", "a non-empty list of built-in scene names or .toml scene files")
+    names, files = [], {}
+    for v in value:
+        if not v.endswith(".toml"):
+            names.append(v)
+            continue
+        file = (path.parent / v).resolve()
+        try:
+            spec = load_scene(file)
+        except InputError as exc:
+            raise InputError(path, "scenes", f"scene files that load; {v}: {exc}") from None
+        if spec.name in files:
+            raise InputError(path, "scenes", f"scene files with different names (file stems); {spec.name} twice")
+        names.append(spec.name)
+        files[spec.name] = (str(file), real_scene_hash(str(file)))
+    return names, files
 
 
 def _names(data: dict, path: Path, key: str, known: Collection[str]) -> tuple[str, ...]:
@@ -135,7 +181,9 @@ def load_suite(path: str | Path, *, scenes: Collection[str] | None = None,
     description = data.get("description", "")
     if not isinstance(description, str):
         raise InputError(path, "description", "a string")
-    scene_list = _names(data, path, "scenes", _registry_scenes() if scenes is None else scenes)
+    scene_entries, scene_files = _scene_files(data, path)
+    known_scenes = set(_registry_scenes() if scenes is None else scenes) | set(scene_files)
+    scene_list = _names({"scenes": scene_entries}, path, "scenes", known_scenes)
     variant_list = _names(data, path, "variants", _registry_variants() if variants is None else variants)
     seeds = data.get("seeds")
     if not (isinstance(seeds, list) and seeds and all(isinstance(s, int) and not isinstance(s, bool)
@@ -158,4 +206,5 @@ def load_suite(path: str | Path, *, scenes: Collection[str] | None = None,
             raise InputError(path, f"overrides.{v}.{exc.field}", exc.allowed) from None
     return SuiteSpec(name, path, description, scene_list, tuple(seeds), variant_list,
                      _eval_config(data.get("eval", {}), path),
-                     MappingProxyType({v: MappingProxyType(dict(t)) for v, t in overrides.items()}))
+                     MappingProxyType({v: MappingProxyType(dict(t)) for v, t in overrides.items()}),
+                     MappingProxyType(scene_files))

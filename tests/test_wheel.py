@@ -31,6 +31,24 @@ def _run(cmd: list[str], cwd: Path, env: dict) -> str:
     return done.stdout
 
 
+def _share_numba_cache(fresh_site: Path) -> None:
+    """Let the installed copy reuse the checkout's numba compile cache (half a minute of compiling
+    otherwise): numba keys a cached function by its source file's mtime and size, so each installed
+    module that is byte-identical to the checkout's gets the checkout's mtime and cache files. The
+    code that runs is still the wheel's; a module that differs compiles afresh."""
+    for package in ("tracker", "simbench"):
+        for src in (REPO / package).rglob("*.py"):
+            installed = fresh_site / src.relative_to(REPO)
+            cache = src.parent / "__pycache__"
+            if not (installed.is_file() and cache.is_dir()) or installed.read_bytes() != src.read_bytes():
+                continue
+            stat = src.stat()
+            os.utime(installed, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+            for f in cache.glob(f"{src.stem}.*.nb[ic]"):
+                (installed.parent / "__pycache__").mkdir(exist_ok=True)
+                shutil.copy2(f, installed.parent / "__pycache__" / f.name)
+
+
 @pytest.fixture(scope="module")
 def fresh_env(tmp_path_factory):
     """(bin folder, environment variables, working directory) of a fresh venv with the wheel installed."""
@@ -49,6 +67,7 @@ def fresh_env(tmp_path_factory):
     fresh_site = Path(_run([str(venv / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                            root, {"PATH": os.environ.get("PATH", "")}).strip())
     (fresh_site / "_project_deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    _share_numba_cache(fresh_site)
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["PYOPENGL_PLATFORM"] = "egl"
     work = root / "work"
@@ -68,7 +87,7 @@ def test_the_wheel_alone_lists_generates_tracks_and_scores(fresh_env):
         assert Path(path).is_relative_to(fresh_site), path   # the wheel's copy, not the checkout
     simbench = str(bin_dir / "simbench")
     listed = _run([simbench, "list"], work, env)
-    assert all(name in listed for name in ("ci-arm", "ci-body", "arm-clutter"))
+    assert all(name in listed for name in ("ci-arm", "ci-body", "arm-clutter", "bvh-pivot"))  # bvh: its clip ships
     # A built-in scene by name (package data), shortened to four frames through a copy.
     scene_text = (Path(where[2]) / "ci-arm.toml").read_text()
     (work / "tiny.toml").write_text(scene_text.replace(*TINY_SCENE_EDIT))
@@ -88,6 +107,11 @@ def test_the_wheel_alone_lists_generates_tracks_and_scores(fresh_env):
     _run([simbench, "export", "own", "--track", "own/css.npz", "--format", "bvh", "--out", "own/css.bvh"], work, env)
     assert (work / "own" / "preview" / "css_contact_sheet.png").is_file()
     assert (work / "own" / "css.bvh").read_text().startswith("HIERARCHY")
+    # simbench run on a suite that lists the scene file (relative to the suite file).
+    (work / "own.toml").write_text('schema_version = 1\nscenes = ["tiny.toml"]\nseeds = [0]\nvariants = ["css"]\n'
+                                   '[overrides.css.budget]\nevals_per_frame = 40\nevals_per_optimization = 10\n')
+    _run([simbench, "run", "own.toml", "--results", "results", "--sequences", "seqs", "--workers", "1"], work, env)
+    assert len(list((work / "results" / "own").glob("tiny@*/seed-0/css/metrics.json"))) == 1
     # The built-in suites and gates resolve by name from the installed package.
     jobs = _run([str(bin_dir / "python"), "-c",
                  "from simbench.data import resolve; from simbench.gate import load_gates; "
