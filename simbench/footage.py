@@ -87,19 +87,17 @@ def _image_files(folder: Path) -> list[Path]:
 
 
 def _read_image(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)  # grey and RGBA become 3-channel BGR
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)  # grey, RGBA and 16-bit become 8-bit 3-channel BGR
     if img is None:
         raise InputError(path, "frame", "a readable JPG or PNG image")
-    if img.dtype != np.uint8:
-        img = cv2.convertScaleAbs(img, alpha=255.0 / 65535.0)
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 def iter_frames(source: Path, max_frames: int | None):
-    """(first frame's name or None, fps or None, generator of (H, W, 3) uint8 RGB frames)."""
+    """(the video's fps or None, generator of (H, W, 3) uint8 RGB frames)."""
     if source.is_dir():
         files = _image_files(source)[:max_frames]
-        return files[0].name, None, (_read_image(p) for p in files)
+        return None, (_read_image(p) for p in files)
     if not source.is_file():
         raise InputError(source, "source", "an existing video file or a folder of JPG/PNG images")
     cap = cv2.VideoCapture(str(source))
@@ -118,7 +116,7 @@ def iter_frames(source: Path, max_frames: int | None):
                 yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         finally:
             cap.release()
-    return None, (fps if fps and math.isfinite(fps) and fps > 0 else None), frames()
+    return (fps if fps and math.isfinite(fps) and fps > 0 else None), frames()
 
 
 # --- keypoints -----------------------------------------------------------------------------------
@@ -266,7 +264,7 @@ def import_footage(source: str | Path, keypoints: str | Path, out: str | Path, *
                                               "the tracker places the body on its viewing ray")
     if observed.sum() < 3:
         raise InputError(keypoints, "joints", f"at least 3 observed joints of {body_model}, got {int(observed.sum())}")
-    _, video_fps, frames = iter_frames(source, max_frames)
+    video_fps, frames = iter_frames(source, max_frames)
     fps = fps or video_fps or DEFAULT_FPS
     with staging_dir(out, force=force) as tmp:
         size = None
