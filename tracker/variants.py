@@ -98,7 +98,7 @@ def load_variant(name: str, overrides: Mapping | None = None, *, overrides_sourc
             raise InputError(overrides_source, key, f"one of the tables {', '.join(TABLES)}")
         if not isinstance(value, Mapping):
             raise InputError(overrides_source, key, "a table of keys")
-    search_cls = ALGORITHMS[algorithm][0]
+    search_cls = ALGORITHMS[algorithm].settings
     classes = {"objective": ObjectiveConfig, "search": search_cls, "dynamics": DynamicsConfig,
                "budget": BudgetConfig}
     resolved = {}
@@ -125,5 +125,5 @@ def _build(cls, values: Mapping, source, table: str, start=None):
 
 def build_tracker(config: VariantConfig, problem: TrackingProblem, rng: np.random.Generator) -> Tracker:
     """The variant's tracker over `problem` (the problem must have been built with config.objective)."""
-    tracker_cls = ALGORITHMS[config.algorithm][1]
+    tracker_cls = ALGORITHMS[config.algorithm].tracker
     return tracker_cls(problem, config.search, config.dynamics, config.budget, rng)
