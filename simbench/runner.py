@@ -32,7 +32,6 @@ import contextlib
 import dataclasses
 import datetime as dt
 import enum
-import hashlib
 import json
 import multiprocessing
 import multiprocessing.connection
@@ -51,6 +50,7 @@ from typing import Any, Callable, Mapping
 
 from simbench.atomic import staging_dir, write_json
 from simbench.evaluation import METRICS_FILE, EvalConfig, evaluate, read_metrics, write_metrics
+from simbench.scene_hash import scene_spec_hash
 from simbench.suite import Job, SuiteSpec
 from tracker.errors import InputError
 
@@ -92,36 +92,6 @@ def real_track(seq_dir: Path, variant: str, out_path: Path, seed: int, overrides
     track_to_file(seq_dir, variant, out_path, seed=seed, overrides=dict(overrides) or None, progress=False)
 
 
-def _canonical(x):
-    """A JSON-able, order-stable image of a spec value (dataclasses, mappings, sequences, arrays)."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {"__type__": type(x).__name__,
-                **{f.name: _canonical(getattr(x, f.name)) for f in dataclasses.fields(x)}}
-    if isinstance(x, Mapping):
-        return {str(k): _canonical(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
-    if isinstance(x, (set, frozenset)):
-        return sorted((_canonical(v) for v in x), key=repr)
-    if isinstance(x, (list, tuple)):
-        return [_canonical(v) for v in x]
-    if hasattr(x, "tolist"):  # numpy arrays and scalars
-        return _canonical(x.tolist())
-    if isinstance(x, enum.Enum):
-        return _canonical(x.value)
-    if x is None or isinstance(x, (bool, int, float, str)):
-        return x
-    return repr(x) if not isinstance(x, Path) else str(x)
-
-
-def real_scene_hash(scene: str) -> str:
-    """sha256 of `scene`'s resolved spec (a built-in name or a scene file) (its TOML with every default filled in; not
-    where the file lies, so a moved checkout keeps its cache)."""
-    from simbench.scenes import load_scene
-    spec = _canonical(load_scene(scene))
-    spec.pop("source", None)
-    text = json.dumps(spec, sort_keys=True, allow_nan=True)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 @dataclass(frozen=True)
 class JobFns:
     """The steps a job runs; module-level functions so that they pickle to workers.
@@ -133,7 +103,7 @@ class JobFns:
 
     generate: Callable[[str, Path, int], None] = real_generate
     track: Callable[[Path, str, Path, int, Mapping], None] = real_track
-    scene_hash: Callable[[str], str] = real_scene_hash
+    scene_hash: Callable[[str], str] = scene_spec_hash
 
 
 @dataclass(frozen=True)

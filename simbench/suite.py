@@ -41,7 +41,7 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 class Job:
     """One benchmark job: track `variant` on the sequence generated from (`scene`, `seed`).
 
-    A scene from a file has its `source` (absolute path) and `spec_hash` (runner.real_scene_hash);
+    A scene from a file has its `source` (absolute path) and `spec_hash` (simbench.scene_hash.scene_spec_hash);
     a built-in scene has neither."""
 
     scene: str
@@ -90,7 +90,7 @@ class SuiteSpec:
 
 def _scene_files(data: dict, path: Path) -> tuple[list, dict[str, tuple[str, str]]]:
     """The suite's scene list with scene files replaced by their names, and those files' (path, hash)."""
-    from simbench.runner import real_scene_hash
+    from simbench.scene_hash import scene_spec_hash
     from simbench.scenes import load_scene
 
     value = data.get("scenes")
@@ -109,7 +109,7 @@ def _scene_files(data: dict, path: Path) -> tuple[list, dict[str, tuple[str, str
         if spec.name in files:
             raise InputError(path, "scenes", f"scene files with different names (file stems); {spec.name} twice")
         names.append(spec.name)
-        files[spec.name] = (str(file), real_scene_hash(str(file)))
+        files[spec.name] = (str(file), scene_spec_hash(str(file)))
     return names, files
 
 

@@ -452,13 +452,13 @@ def test_a_cached_sequence_that_does_not_match_is_regenerated(tmp_path, monkeypa
     assert not [p for p in (seqs / "toy-arm").iterdir() if p.name.startswith(".")]
 
 
-def test_real_scene_hash_is_stable_across_processes_and_follows_the_spec(tmp_path):
-    from simbench.runner import real_scene_hash
+def test_scene_spec_hash_is_stable_across_processes_and_follows_the_spec(tmp_path):
+    from simbench.scene_hash import scene_spec_hash
     from simbench.scenes import scene_path
-    here = real_scene_hash("ci-arm")
-    there = subprocess.run([sys.executable, "-c", "from simbench.runner import real_scene_hash as h; "
+    here = scene_spec_hash("ci-arm")
+    there = subprocess.run([sys.executable, "-c", "from simbench.scene_hash import scene_spec_hash as h; "
                             "print(h('ci-arm'))"], capture_output=True, text=True, check=True).stdout.strip()
-    assert here == there and here != real_scene_hash("ci-body")
+    assert here == there and here != scene_spec_hash("ci-body")
     text = scene_path("ci-arm").read_text()
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
@@ -468,4 +468,4 @@ def test_real_scene_hash_is_stable_across_processes_and_follows_the_spec(tmp_pat
     spaced.write_text(text + "\n")                       # a byte change that means nothing
     assert "\nfps = 25\n" in text
     edited.write_text(text.replace("\nfps = 25\n", "\nfps = 24\n", 1))
-    assert real_scene_hash(str(same)) == real_scene_hash(str(spaced)) != real_scene_hash(str(edited))
+    assert scene_spec_hash(str(same)) == scene_spec_hash(str(spaced)) != scene_spec_hash(str(edited))

@@ -10,7 +10,8 @@ import pytest
 
 from simbench.atomic import staging_dir
 from simbench.data import builtin_path
-from simbench.runner import JobFns, Outcome, real_scene_hash, run_suite
+from simbench.runner import JobFns, Outcome, run_suite
+from simbench.scene_hash import scene_spec_hash
 from simbench.suite import load_suite
 from test_evaluation import make_sequence
 from test_runner import fake_track
@@ -23,7 +24,7 @@ def name_generate(scene: str, out_dir: Path, seed: int) -> None:
         make_sequence(tmp, T=8, seed=seed, scene=Path(scene).stem if scene.endswith(".toml") else scene)
 
 
-FNS = JobFns(generate=name_generate, track=fake_track, scene_hash=real_scene_hash)
+FNS = JobFns(generate=name_generate, track=fake_track, scene_hash=scene_spec_hash)
 
 
 def _suite(tmp_path: Path, scenes: list[str]) -> Path:
@@ -44,7 +45,7 @@ def test_a_scene_file_is_named_by_its_stem_and_keyed_by_its_spec(tmp_path):
     builtin, own = suite.jobs()
     scene_file = tmp_path / "suites" / "scenes" / "mine.toml"
     assert builtin.key == "ci-arm/seed-0/good" and builtin.scene_ref == "ci-arm"
-    assert own.source == str(scene_file.resolve()) and own.spec_hash == real_scene_hash(str(scene_file))
+    assert own.source == str(scene_file.resolve()) and own.spec_hash == scene_spec_hash(str(scene_file))
     assert own.key == f"mine@{own.spec_hash[:12]}/seed-0/good"
 
 
