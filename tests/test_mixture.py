@@ -1,11 +1,11 @@
-"""Mixture operations of Figure 6: Bhattacharyya distance, matching, reweighting, pruning, merging."""
+"""Mixture operations of Figure 6: Bhattacharyya distance, matching, reweighting, pruning (order + take, as css.py does it), merging."""
 
 import numpy as np
 import pytest
 from scipy import integrate, stats
 
 from tracker.mixture import (GaussianMixture, bhattacharyya_distance, bhattacharyya_table, distinct_indices,
-                             log_density, match_to_prior, prune, regularize_covariance, reweight_by_prior,
+                             log_density, match_to_prior, regularize_covariance, reweight_by_prior,
                              weights_from_costs)
 from tracker.sampling import ProposalKind, draw_proposals, regular_offsets, spherical_radius
 
@@ -76,15 +76,16 @@ def test_matched_prior_mode_is_discarded_then_pool_refills():
     assert match_to_prior(new, prior, mean_factor=1.0).tolist() == [0, 1, 0]
 
 
-def test_prune_keeps_the_k_best():
+def test_order_then_take_keeps_the_k_best_renormalised():
+    # Figure 6 step 4 as css.py does it: mixture.take(mixture.order()[:K]).
     rng = np.random.default_rng(3)
     w = rng.random(9)
     mix = _mix(rng.normal(size=(9, 2)), np.ones(9), w / w.sum())
-    out = prune(mix, 4)
+    out = mix.take(mix.order()[:4])
     best = np.argsort(-w)[:4]
     np.testing.assert_allclose(out.means, mix.means[best])
     np.testing.assert_allclose(out.weights, w[best] / w[best].sum())
-    assert prune(mix, 20).size == 9
+    assert mix.take(mix.order()[:20]).size == 9
 
 
 def test_distinct_indices_merges_converged_duplicates_keeping_lowest_cost():

@@ -208,11 +208,6 @@ def reweight_by_prior(new: GaussianMixture, prior: GaussianMixture, *, mean_fact
     return GaussianMixture(new.means, new.covs, w), match
 
 
-def prune(mixture: GaussianMixture, k: int) -> GaussianMixture:
-    """Figure 6 step 4: keep the k modes of highest weight (in decreasing order), renormalised."""
-    return mixture.take(mixture.order()[:k])
-
-
 def near_any(x: np.ndarray, points: np.ndarray, tol: np.ndarray) -> bool:
     """Whether optimizer end point `x` (D,) is the same minimum as any row of `points` (M, D, M >= 0):
     every |x - point| within `tol` (D,)."""
