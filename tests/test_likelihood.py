@@ -1,5 +1,5 @@
 """Observation likelihood: edge association, eq. 5 constants, flow targets, and the fused kernel's
-gradient and Gauss-Newton Hessian against finite differences and a plain numpy implementation."""
+gradient and Gauss-Newton Hessian against finite differences and a plain numpy implementation (likelihood_reference.py)."""
 
 from dataclasses import replace
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import skimage.data
 
-from simbench.benchmarks.tracker import reference_observation
+from likelihood_reference import reference_observation
 from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.features import FeatureExtractor
