@@ -7,7 +7,7 @@ import pytest
 
 from tracker.errors import InputError
 from tracker.search import ALGORITHMS
-from tracker.variants import VARIANTS_DIR, build_tracker, load_variant, read_toml, variant_names
+from tracker.variants import TABLES, VARIANTS_DIR, build_tracker, load_variant, read_toml, variant_names
 
 PAPER_VARIANTS = {"gaussian-single", "robust-single", "robust-single-limits", "condensation", "apf", "mht", "ss",
                   "css-nolimits", "css-nosi", "css", "css-kj"}
@@ -31,16 +31,27 @@ def test_variant_loads_and_round_trips_to_json(name):
                 assert d[table][key] == value, (table, key)
 
 
-def test_ablations_differ_from_css_only_where_they_say():
-    css = load_variant("css")
-    assert css.objective.use_limits and css.objective.use_interpenetration
-    assert css.search.scale == 8.0 and css.search.proposal == "gaussian" and not css.search.kinematic_jumps
-    assert not load_variant("css-nolimits").objective.use_limits
-    assert not load_variant("css-nosi").objective.use_interpenetration
-    assert load_variant("ss").search.proposal == "spherical"
-    assert load_variant("css-kj").search.kinematic_jumps
-    assert load_variant("gaussian-single").objective.potential == "gaussian"
-    assert load_variant("mht").dynamics.model == "constant_velocity"
+def _flat(v) -> dict:
+    return {f"{table}.{key}": value for table in TABLES for key, value in v.to_dict()[table].items()}
+
+
+# Each ablation of section 7 changes one factor of its base variant: the keys named here and no other
+# (a setting tuned in the base but not copied into the ablation would make the comparison unfair).
+ABLATIONS = [
+    ("css", "css-nolimits", {"objective.use_limits"}),
+    ("css", "css-nosi", {"objective.use_interpenetration"}),
+    ("css", "ss", {"search.proposal"}),
+    ("css", "css-kj", {"search.kinematic_jumps"}),
+    ("css", "css-fig6", {"search.mode_weights"}),
+    ("robust-single", "gaussian-single", {"objective.potential"}),
+    ("robust-single", "robust-single-limits", {"objective.use_limits"}),
+]
+
+
+@pytest.mark.parametrize("base, ablation, factor", ABLATIONS)
+def test_ablations_differ_from_their_base_only_where_they_say(base, ablation, factor):
+    a, b = _flat(load_variant(base)), _flat(load_variant(ablation))
+    assert {k for k in a if a[k] != b[k]} == factor
 
 
 def test_overrides_replace_single_keys():
@@ -66,6 +77,31 @@ def test_bad_overrides_are_input_errors(overrides, field, allowed):
         load_variant("css", overrides, overrides_source="my.toml")
     assert err.value.source == "my.toml" and err.value.field == field
     assert allowed in err.value.allowed
+
+
+@pytest.mark.parametrize("text, field, allowed", [
+    ('algoritm = "css"\n', "algoritm", "one of description, algorithm, objective"),
+    ('description = "d"\nalgorithm = "cs"\n', "algorithm", "one of "),
+    ('algorithm = "css"\n', "description", "a one-line string"),
+    ('description = "d"\nalgorithm = "css"\n[search]\nscale = -1.0\n', "search.scale", "a value in"),
+    ('description = "d"\nalgorithm = "single"\n[search]\nscale = 8.0\n', "search.scale", "one of "),
+    ('description = "d"\nalgorithm = "css"\nsearch = 3\n', "search", "a table of keys"),
+])
+def test_a_bad_variant_file_is_an_input_error_naming_file_and_key(tmp_path, monkeypatch, text, field, allowed):
+    monkeypatch.setattr("tracker.variants.VARIANTS_DIR", tmp_path)
+    (tmp_path / "mine.toml").write_text(text)
+    with pytest.raises(InputError) as err:
+        load_variant("mine")
+    assert (err.value.source, err.value.field) == (str(tmp_path / "mine.toml"), field)
+    assert allowed in err.value.allowed
+    assert str(err.value) == f"{tmp_path / 'mine.toml'}: {field}: {err.value.allowed}"
+
+
+def test_overrides_apply_after_the_file_and_are_checked_as_strictly():
+    # An override may undo what the variant file sets, and is validated like the file.
+    assert load_variant("css-nolimits", {"objective": {"use_limits": True}}).objective.use_limits
+    with pytest.raises(InputError, match="my.toml: budget.evals_per_frame"):
+        load_variant("css", {"budget": {"evals_per_frame": -5}}, overrides_source="my.toml")
 
 
 def test_unknown_variant_lists_the_choices():
