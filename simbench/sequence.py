@@ -2,8 +2,8 @@
 
 `SequenceWriter` writes frames (and masks/, depth/, parts/, flow/ where a scene asks) through a small
 thread pool, so PNG encoding overlaps rendering; meta.json, init.json and gt.npz go through
-simbench.atomic. The keys of meta.json and init.json are exactly those tracker.sequence_input
-documents and reads back. gt.npz is for the evaluator only (the tracker never opens it);
+simbench.atomic. Their keys are those of docs/design.md ('Sequence folder'); tracker.sequence_input
+reads meta.json and init.json back. gt.npz is for the evaluator only (the tracker never opens it);
 `load_ground_truth` reads it with allow_pickle=False and checks every array's shape.
 
 On-disk encodings: frames/ RGB PNG; masks/ 8-bit PNG, 255 = subject; depth/ 16-bit PNG of camera

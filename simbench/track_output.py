@@ -1,12 +1,10 @@
-"""Running a tracker variant on a sequence folder and writing its track.npz (DESIGN.md, 'Tracker output').
+"""Running a tracker variant on a sequence folder and writing its track.npz (docs/design.md, 'track.npz',
+lists the arrays).
 
-The tracker returns typed results (tracker.search.base.TrackResult); this module owns the file:
-joints_cam (T, J, 3) of the point estimate (the best mode; a particle filter's weighted mean),
-modes_x (T, K, D), modes_cov (T, K, D, D), modes_w (T, K), modes_joints_cam (T, K, J, 3), cost (T, K)
-— NaN-padded past each frame's live modes, K the most modes any frame had — frame_time_s (T,),
-cost_evals (T,), variant and config (the resolved variant as a JSON string), schema_version. Metres,
-camera frame, joints in meta.json order. The file is written atomically. Randomness: the 'tracker'
-stream of the run's seed.
+The tracker returns typed results (tracker.search.base.TrackResult); this module owns the file: each
+frame's point estimate and modes, NaN-padded past each frame's live modes to the most modes any
+frame had, the per-frame statistics and the resolved variant. The file is written atomically.
+Randomness: the 'tracker' stream of the run's seed.
 """
 
 from __future__ import annotations

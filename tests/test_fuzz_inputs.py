@@ -5,7 +5,8 @@ meta.json and init.json (`simbench track`, `simbench eval`) and track.npz (`simb
 generated as mutations of a valid document: values replaced by wrong types, NaN / Infinity,
 huge or negative numbers, keys deleted or added, containers swapped; raw text truncated or given
 non-UTF-8 bytes; NPZ arrays recast to other dtypes and shapes. Each is run through
-`simbench.cli.main` in process, and every outcome must be the DESIGN.md contract: exit 0, or exit 2
+`simbench.cli.main` in process, and every outcome must be the error contract of docs/design.md
+('Conventions'): exit 0, or exit 2
 with exactly one non-empty line on stderr (naming the file) and no traceback; and nothing left
 behind on failure (the folder tree byte for byte as before), only the expected file on success.
 

@@ -1,18 +1,14 @@
 """What the tracker may read of a sequence folder: frames, meta.json's camera and init.json.
 
-This module is the reading half of the sequence-folder contract (DESIGN.md); simbench's writer
-produces exactly these keys. It never opens gt.npz: the tracker sees what a user with their own
-footage would have. Every problem is reported as an InputError naming the file and the field,
-and `load_sequence_input` finds them all before the first frame is tracked: besides the JSON files,
-every frame's PNG header (signature, 8-bit RGB, meta.json's image size) and its end (IEND: not
-truncated) are checked up front.
+This module is the reading half of the sequence-folder contract (docs/design.md, 'Sequence folder',
+lists the keys of meta.json and init.json); simbench's writer produces exactly those keys. It never
+opens gt.npz: the tracker sees what a user with their own footage would have. Every problem is
+reported as an InputError naming the file and the field, and `load_sequence_input` finds them all
+before the first frame is tracked: besides the JSON files, every frame's PNG header (signature,
+8-bit RGB, meta.json's image size) and its end (IEND: not truncated) are checked up front.
 
-meta.json: schema_version, scene, seed, fps, num_frames, image_size [W, H], K (3x3),
-T_cam_world (4x4), body_model, joint_names (J), dof_names, limbs ([[parent, child], ...]),
-renderer {backend, gl_vendor, gl_renderer}, simbench_version.
-init.json: schema_version, body_model, frame (0), joint_names (J), joints_2d (J x 2 pixels; [null,
-null] for a joint not observed, which the click term skips; the pelvis, where the model has one, and
-at least MIN_CLICKS joints observed), click_noise_px (optional).
+init.json's joints_2d must observe the pelvis, where the model has one (REQUIRED_CLICKS), and at
+least MIN_CLICKS joints; an unobserved joint ([null, null]) is skipped by the click term.
 """
 
 from __future__ import annotations
