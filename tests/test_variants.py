@@ -35,7 +35,7 @@ def _flat(v) -> dict:
     return {f"{table}.{key}": value for table in TABLES for key, value in v.to_dict()[table].items()}
 
 
-# Each ablation of section 7 changes one factor of its base variant: the keys named here and no other
+# Each ablation (sections 6-7) changes one factor of its base variant: the keys named here and no other
 # (a setting tuned in the base but not copied into the ablation would make the comparison unfair).
 ABLATIONS = [
     ("css", "css-nolimits", {"objective.use_limits"}),
