@@ -24,6 +24,7 @@ TARGETS: dict[str, str] = {
     "init": "simbench.benchmarks.init",
     "fit": "simbench.benchmarks.fit",
     "flow": "simbench.benchmarks.flow",
+    "flow-oracle": "simbench.benchmarks.flow_oracle",
     "generate": "simbench.benchmarks.generate",
     "subject": "simbench.benchmarks.subject",
     "track": "simbench.benchmarks.track",

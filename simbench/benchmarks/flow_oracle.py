@@ -1,0 +1,161 @@
+"""`simbench bench flow-oracle`: how much of css's error is the flow, and which part of the flow.
+
+css is started at the true pose of frame 0 (bench accuracy's truth protocol: the body model fitted
+to the clicks, the initialization's covariance, tracker seed = sequence seed, 300 evaluations per
+frame) and tracks every frame of the CI scenes, sequence seeds 0-5, once per row:
+
+- measured: the variant as users run it (DIS flow, its forward-backward outlier mask);
+- oracle: the generator's true image motion (simbench.oracle, as `css+oracle-flow`);
+- oracle, shortened: the true motion times SHORT_FACTOR, about the median measured / true of the
+  DIS flow on the moving nodes of ci-arm (results/bench_flow.md): the cost of a flow that is short;
+- oracle, measured outliers: the true motion with the measured flow's outlier mask (no motion
+  measurement where DIS has none): the cost of the missing coverage;
+- measured where valid, oracle elsewhere: DIS where it passes its own checks, the truth where it
+  does not: the cost of the measured values themselves.
+
+Every row but the first is an oracle run (it reads flow/ of the sequence), labelled as such. Cells:
+mean ± SD over the seeds of the root-aligned MPJPE (mm) and the tracked fraction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import os
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+DESCRIPTION = "css from the truth with the measured flow, the true flow, and the true flow degraded one way at a time"
+RESULTS_FILE = "results/flow_oracle.md"
+SCENES = ("ci-arm", "ci-body")
+SEEDS = (0, 1, 2, 3, 4, 5)
+VARIANT = "css"
+SHORT_FACTOR = 0.6
+MEASURED = "measured"
+
+
+def true_flow(true: np.ndarray, measured_flow: np.ndarray, measured_outlier: np.ndarray):
+    """The true motion as it is: (flow (H, W, 2), outlier (H, W)), outliers where it is undefined."""
+    bad = ~np.isfinite(true).all(axis=2)
+    return np.where(bad[..., None], np.float32(0), true).astype(np.float32), bad
+
+
+def shortened(true, measured_flow, measured_outlier):
+    flow, bad = true_flow(true, measured_flow, measured_outlier)
+    return flow * np.float32(SHORT_FACTOR), bad
+
+
+def with_measured_outliers(true, measured_flow, measured_outlier):
+    flow, bad = true_flow(true, measured_flow, measured_outlier)
+    return flow, bad | measured_outlier
+
+
+def measured_where_valid(true, measured_flow, measured_outlier):
+    flow, bad = true_flow(true, measured_flow, measured_outlier)
+    return np.where(measured_outlier[..., None], flow, measured_flow).astype(np.float32), bad & measured_outlier
+
+
+# Row label -> how the oracle's flow is made from (true flow, measured flow, measured outliers).
+ROWS: dict[str, Callable | None] = {
+    MEASURED: None,
+    "oracle": true_flow,
+    f"oracle, shortened (x{SHORT_FACTOR})": shortened,
+    "oracle, measured outliers": with_measured_outliers,
+    "measured where valid, oracle elsewhere": measured_where_valid,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class MixedFlowOracle:
+    """A tracker.feature_stream.FeatureOracle stand-in whose flow mixes the true motion `true(t)`
+    (H, W, 2, NaN where undefined) with the measured one by `mix` (one of ROWS' functions)."""
+
+    true: Callable[[int], np.ndarray]
+    mix: Callable
+
+    def apply(self, t: int, features):
+        if not features.has_flow:
+            return features
+        flow, outlier = self.mix(np.asarray(self.true(t), np.float32), features.flow, features.flow_outlier)
+        return dataclasses.replace(features, flow=flow, flow_outlier=outlier)
+
+
+def _job(args) -> tuple:
+    """One (scene, seed, row) run from the truth; returns its root-aligned MPJPE and tracked fraction."""
+    scene, seed, row, seq_dir, out_dir = args
+    from simbench.atomic import write_npz
+    from simbench.evaluation import evaluate
+    from simbench.seeding import rng
+    from simbench.sequence import load_flow, load_ground_truth
+    from simbench.track_output import image_problem, track_arrays
+    from tracker.problem import InitialState
+    from tracker.sequence_input import load_sequence_input
+    from tracker.variants import build_tracker, load_variant
+
+    config = load_variant(VARIANT)
+    mix = ROWS[row]
+    oracle = None if mix is None else MixedFlowOracle(lambda t: load_flow(seq_dir, t), mix)
+    problem = image_problem(load_sequence_input(seq_dir), config.objective, seed=seed, oracle=oracle)
+    start = InitialState(load_ground_truth(seq_dir).qpos[0], problem.initial_state().cov)
+    result = build_tracker(config, problem.with_initial_state(start), rng(seed, "tracker")).run()
+    path = Path(out_dir) / f"{scene}-{seed}-{list(ROWS).index(row)}.npz"
+    write_npz(path, **track_arrays(result, config, () if mix is None else ("flow",)))
+    m = evaluate(seq_dir, path).metrics
+    return scene, row, m["mpjpe_root_mm"], m["tracked_frac"]
+
+
+def _cell(values: list) -> str:
+    v = np.asarray(values, float)
+    digits = 0 if np.nanmax(np.abs(v)) > 10 else 2
+    return f"{np.nanmean(v):.{digits}f} ± {np.nanstd(v, ddof=1):.{digits}f}"
+
+
+def study(scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), *, workers: int = 2) -> dict:
+    """{(scene, row): [(mpjpe_root_mm, tracked_frac) per seed]}."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from simbench.generate import generate
+    from simbench.scenes import load_scene
+
+    with tempfile.TemporaryDirectory(prefix="bench-flow-oracle-") as tmp:
+        jobs = []
+        for scene in scenes:
+            for seed in seeds:
+                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
+                jobs += [(scene, seed, row, seq, tmp) for row in rows]
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            done = list(pool.map(_job, jobs))
+    table: dict = {}
+    for scene, row, mpjpe, tracked in done:
+        table.setdefault((scene, row), []).append((mpjpe, tracked))
+    return table
+
+
+def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS)) -> str:
+    lines = [
+        "# css and the flow: measured, true, and true degraded one way at a time",
+        "",
+        f"Command: `simbench bench flow-oracle`. {VARIANT} started at the true pose of frame 0 (bench accuracy's "
+        f"truth protocol), scenes {', '.join(scenes)}, sequence seeds {seeds[0]}-{seeds[-1]}, tracker seed = sequence "
+        "seed. Every row but `measured` is an oracle run (the generator's true image motion, flow/). "
+        f"Shortened: the true motion times {SHORT_FACTOR}; measured outliers: no motion measurement where the "
+        "measured flow fails its own checks; measured where valid: DIS's values where they pass those checks, "
+        "the truth elsewhere. Cells: mean ± SD over the seeds; MPJPE root-aligned, mm.",
+        "",
+        "| scene | flow | MPJPE mm | tracked |",
+        "|---|---|---:|---:|",
+    ]
+    for scene in scenes:
+        for row in rows:
+            cells = table[scene, row]
+            lines.append(f"| {scene} | {row} | {_cell([c[0] for c in cells])} | {_cell([c[1] for c in cells])} |")
+    return "\n".join(lines) + "\n"
+
+
+def run(repeats: int = 3) -> str:
+    """`repeats` is unused: the sequence seeds are the repeats (the metrics are not timings)."""
+    del repeats
+    return report(study())

@@ -1,0 +1,59 @@
+"""simbench.benchmarks.flow_oracle: the degraded oracle flows it feeds the tracker."""
+
+import dataclasses
+
+import numpy as np
+
+from simbench.benchmarks import TARGETS, load_target
+from simbench.benchmarks import flow_oracle as fo
+
+NAN = np.nan
+TRUE = np.array([[[1.0, 2.0], [NAN, NAN]], [[4.0, 0.0], [0.0, -2.0]]], np.float32)   # (2, 2, 2)
+MEASURED = np.array([[[0.5, 1.0], [3.0, 3.0]], [[9.0, 9.0], [0.0, -1.0]]], np.float32)
+OUTLIER = np.array([[False, False], [True, False]])
+
+
+def test_registered():
+    target = load_target("flow-oracle")
+    assert TARGETS["flow-oracle"] == target.__name__ and target.RESULTS_FILE == "results/flow_oracle.md"
+
+
+def test_true_flow_marks_undefined_pixels():
+    flow, bad = fo.true_flow(TRUE, MEASURED, OUTLIER)
+    assert bad.tolist() == [[False, True], [False, False]]
+    assert flow[0, 1].tolist() == [0.0, 0.0] and flow[1, 0].tolist() == [4.0, 0.0]
+
+
+def test_shortened_scales_the_true_motion():
+    flow, bad = fo.shortened(TRUE, MEASURED, OUTLIER)
+    assert np.allclose(flow[0, 0], [fo.SHORT_FACTOR, 2 * fo.SHORT_FACTOR]) and bad[0, 1]
+
+
+def test_measured_outliers_join_the_undefined_ones():
+    flow, bad = fo.with_measured_outliers(TRUE, MEASURED, OUTLIER)
+    assert bad.tolist() == [[False, True], [True, False]] and flow[1, 0].tolist() == [4.0, 0.0]
+
+
+def test_measured_where_valid_takes_the_truth_only_where_the_measurement_failed():
+    flow, bad = fo.measured_where_valid(TRUE, MEASURED, OUTLIER)
+    assert flow[0, 0].tolist() == [0.5, 1.0]          # measured, valid
+    assert flow[1, 0].tolist() == [4.0, 0.0]          # measured failed: the truth
+    assert flow[0, 1].tolist() == [3.0, 3.0]          # truth undefined, measurement valid
+    assert not bad.any()
+
+
+def test_the_oracle_leaves_a_first_frame_alone():
+    @dataclasses.dataclass(frozen=True)
+    class Features:
+        flow: object = None
+        flow_outlier: object = None
+
+        @property
+        def has_flow(self):
+            return self.flow is not None
+
+    oracle = fo.MixedFlowOracle(lambda t: TRUE, fo.shortened)
+    first = Features()
+    assert oracle.apply(0, first) is first
+    later = oracle.apply(1, Features(MEASURED, OUTLIER))
+    assert np.allclose(later.flow[0, 0], [fo.SHORT_FACTOR, 2 * fo.SHORT_FACTOR])
