@@ -30,6 +30,7 @@ from simbench.atomic import write_json
 from simbench.evaluation import METRICS_FILE, read_metrics
 from simbench.posecheck import INTERPENETRATION_TOL_M
 from simbench.runner import JobStatus, ResultRow, load_results
+from simbench.stats import Stat, clearly_lower
 from tracker.errors import InputError
 from tracker.sequence_input import read_meta
 
@@ -62,58 +63,6 @@ class CheckStatus(str, enum.Enum):
     PASS = "pass"
     FAIL = "fail"
     NOT_RUN = "not run"
-
-
-@dataclass(frozen=True)
-class Stat:
-    """A quantity over seeds (or limbs): mean, sample SD (NaN for n < 2), min, max, count; the
-    values it was computed from (None/NaN dropped)."""
-
-    values: tuple[float, ...]
-
-    @staticmethod
-    def of(values: Sequence[float | None]) -> "Stat":
-        return Stat(tuple(float(v) for v in values if v is not None and math.isfinite(v)))
-
-    @property
-    def n(self) -> int:
-        return len(self.values)
-
-    @property
-    def mean(self) -> float:
-        return float(np.mean(self.values)) if self.values else float("nan")
-
-    @property
-    def sd(self) -> float:
-        return float(np.std(self.values, ddof=1)) if self.n > 1 else float("nan")
-
-    @property
-    def lo(self) -> float:
-        return min(self.values) if self.values else float("nan")
-
-    @property
-    def hi(self) -> float:
-        return max(self.values) if self.values else float("nan")
-
-    def text(self, digits: int = 3) -> str:
-        """'mean ± sd [min, max] (n=..)', or 'n/a'."""
-        if not self.values:
-            return "n/a"
-        f = lambda x: f"{0.0 if abs(x) < 1e-12 else x:.{digits}g}"
-        if self.n == 1:
-            return f"{f(self.mean)} (n=1)"
-        return f"{f(self.mean)} ± {f(self.sd)} [{f(self.lo)}, {f(self.hi)}] (n={self.n})"
-
-
-def clearly_lower(a: Stat, b: Stat) -> bool:
-    """a's mean below b's by more than one standard error of the difference (plain '<' when
-    either has a single value, where no spread is known). False when either is empty."""
-    if not a.values or not b.values:
-        return False
-    gap = b.mean - a.mean
-    if a.n < 2 or b.n < 2:
-        return gap > 0
-    return gap > math.sqrt(a.sd**2 / a.n + b.sd**2 / b.n)
 
 
 @dataclass(frozen=True)

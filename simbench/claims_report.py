@@ -16,8 +16,9 @@ import numpy as np
 
 from simbench.atomic import write_bytes
 from simbench.claims import (CLAIMS, EARLY_FRACTION, SAME_BUDGET_SLACK, TURN_ERROR_RATIO, WHOLE_TRACKED_FRAC,
-                             Claim, Stat, StudyResults, Verdict, VerdictStatus)
+                             Claim, StudyResults, Verdict, VerdictStatus)
 from simbench.posecheck import INTERPENETRATION_TOL_M
+from simbench.stats import Stat
 from simbench.suite import SuiteSpec
 
 PAPER = ("C. Sminchisescu and B. Triggs, \"Estimating Articulated Human Motion With Covariance Scaled "

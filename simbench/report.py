@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -22,6 +21,7 @@ from simbench.atomic import write_bytes
 from simbench.evaluation import METRICS, METRICS_FILE, read_metrics
 from simbench.runner import TRACK_FILE, JobStatus, ResultRow, load_results
 from simbench.skeleton_drawing import edge_rgb, skeleton_edges
+from simbench.stats import Stat
 from tracker.camera import project_cam
 from tracker.sequence_input import FRAMES_DIR, frame_name, read_meta
 from tracker.skeleton import skeleton
@@ -42,25 +42,17 @@ class ReportFiles:
     skipped: tuple[str, ...]
 
 
-def mean_sd(values: Sequence[float | None]) -> tuple[float, float, int]:
-    """(mean, sample standard deviation, count) of the defined values; NaN where undefined."""
-    v = np.array([x for x in values if x is not None and math.isfinite(x)], float)
-    if v.size == 0:
-        return float("nan"), float("nan"), 0
-    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else float("nan"), int(v.size)
-
-
 def _num(x: float, digits: int) -> str:
     # Round-off residue (1e-15 mm of a perfect track) reads as 0.
     return f"{0.0 if abs(x) < 1e-9 else x:.{digits}g}"
 
 
 def _cell(values: Sequence[float | None], n_failed: int) -> str:
-    m, sd, n = mean_sd(values)
+    s = Stat.of(values)
     failed = f", {n_failed} failed" if n_failed else ""
-    if n == 0:
+    if s.n == 0:
         return f"n/a{failed}"
-    return (f"{_num(m, 4)} ± {_num(sd, 2)} ({n}{failed})" if n > 1 else f"{_num(m, 4)} (1{failed})")
+    return (f"{_num(s.mean, 4)} ± {_num(s.sd, 2)} ({s.n}{failed})" if s.n > 1 else f"{_num(s.mean, 4)} (1{failed})")
 
 
 def summary_csv(rows: Sequence[ResultRow]) -> str:

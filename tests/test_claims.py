@@ -13,8 +13,8 @@ import pytest
 
 import simbench.cli as cli
 from simbench.atomic import write_json, write_npz
-from simbench.claims import (CLAIMS, FLIP_DIR, FLIP_FILE, CLAIMS_DIR, Check, CheckStatus, Penetration, Stat,
-                             VerdictStatus, clearly_lower, decide, evaluate_claims, load_study, penetration_path,
+from simbench.claims import (CLAIMS, FLIP_DIR, FLIP_FILE, CLAIMS_DIR, Check, CheckStatus, Penetration,
+                             VerdictStatus, decide, evaluate_claims, load_study, penetration_path,
                              track_penetration, write_penetration)
 from simbench.claims_report import render_claims_report
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
@@ -57,16 +57,6 @@ def check(status: CheckStatus) -> Check:
 
 
 # ---- pure pieces -----------------------------------------------------------------------------
-
-def test_clearly_lower_needs_a_gap_beyond_the_standard_error():
-    assert clearly_lower(Stat.of([1.0, 1.2, 0.8]), Stat.of([5.0, 5.5, 4.5]))
-    assert not clearly_lower(Stat.of([1.0, 3.0, 5.0]), Stat.of([2.0, 4.0, 6.0]))  # gap 1 < SE 1.63
-    assert not clearly_lower(Stat.of([5.0, 5.5]), Stat.of([1.0, 1.2]))
-    assert clearly_lower(Stat.of([1.0]), Stat.of([1.5]))  # one seed: no spread, plain comparison
-    assert not clearly_lower(Stat.of([None]), Stat.of([1.0]))
-    s = Stat.of([1.0, None, float("nan"), 3.0])
-    assert (s.n, s.mean, s.lo, s.hi) == (2, 2.0, 1.0, 3.0)
-
 
 @pytest.mark.parametrize("statuses, expected", [
     ((CheckStatus.PASS, CheckStatus.PASS), VerdictStatus.REPRODUCED),

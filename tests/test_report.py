@@ -9,7 +9,7 @@ import pytest
 
 import simbench.cli as cli
 from simbench.evaluation import METRICS
-from simbench.report import mean_sd, write_report
+from simbench.report import write_report
 from simbench.skeleton_drawing import skeleton_edges
 from simbench.runner import run_suite
 from test_runner import FAKES, load, write_suite
@@ -38,12 +38,6 @@ def test_skeleton_edges_form_the_tree():
     named = {(names[a], names[b]) for a, b in skeleton_edges(SKELETONS["body34"])}
     assert {("pelvis", "spine"), ("spine", "l_shoulder"), ("l_ankle", "l_toe"), ("pelvis", "r_hip"),
             ("neck", "head_top")} <= named
-
-
-def test_mean_sd():
-    m, sd, n = mean_sd([1.0, None, 3.0, float("nan")])
-    assert (m, n) == (2.0, 2) and sd == pytest.approx(np.sqrt(2.0))
-    assert mean_sd([None])[2] == 0
 
 
 def test_report_tables_and_plots(results, tmp_path, capsys):

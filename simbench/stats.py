@@ -1,0 +1,62 @@
+"""A quantity over seeds (or limbs, or trials): its defined values and their summary, one helper
+for every table and claim (simbench.report, simbench.claims, simbench.claims_report)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Stat:
+    """Mean, sample SD (NaN for n < 2), min, max and count of the values it was made from (None
+    and NaN dropped: an undefined metric is no value, not a zero)."""
+
+    values: tuple[float, ...]
+
+    @staticmethod
+    def of(values: Sequence[float | None]) -> "Stat":
+        return Stat(tuple(float(v) for v in values if v is not None and math.isfinite(v)))
+
+    @property
+    def n(self) -> int:
+        return len(self.values)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.values)) if self.values else float("nan")
+
+    @property
+    def sd(self) -> float:
+        return float(np.std(self.values, ddof=1)) if self.n > 1 else float("nan")
+
+    @property
+    def lo(self) -> float:
+        return min(self.values) if self.values else float("nan")
+
+    @property
+    def hi(self) -> float:
+        return max(self.values) if self.values else float("nan")
+
+    def text(self, digits: int = 3) -> str:
+        """'mean ± sd [min, max] (n=..)', or 'n/a'."""
+        if not self.values:
+            return "n/a"
+        f = lambda x: f"{0.0 if abs(x) < 1e-12 else x:.{digits}g}"
+        if self.n == 1:
+            return f"{f(self.mean)} (n=1)"
+        return f"{f(self.mean)} ± {f(self.sd)} [{f(self.lo)}, {f(self.hi)}] (n={self.n})"
+
+
+def clearly_lower(a: Stat, b: Stat) -> bool:
+    """a's mean below b's by more than one standard error of the difference (plain '<' when
+    either has a single value, where no spread is known). False when either is empty."""
+    if not a.values or not b.values:
+        return False
+    gap = b.mean - a.mean
+    if a.n < 2 or b.n < 2:
+        return gap > 0
+    return gap > math.sqrt(a.sd**2 / a.n + b.sd**2 / b.n)
