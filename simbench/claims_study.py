@@ -5,7 +5,7 @@ under results/<suite>/claims/ so that the job folders stay as the runner wrote t
 - flip-injection trials (simbench.flip_injection.run_flip_trial) for each claim with a FlipSpec,
   one folder per (scene, seed, variant), written through a staging folder (complete or absent);
   a finished trial is skipped on a rerun;
-- self-interpenetration measurements of the tracked modes (simbench.claims.track_penetration),
+- self-interpenetration measurements of the tracked modes (simbench.interpenetration.track_penetration),
   cached per job and redone only when the job was rerun.
 """
 
@@ -18,8 +18,10 @@ from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 from simbench.atomic import staging_dir
-from simbench.claims import (CLAIMS, CLAIMS_DIR, FLIP_DIR, FLIP_FILE, Claim, penetration_path, read_penetration,
-                             track_penetration, write_penetration)
+from simbench.claims import CLAIMS, Claim
+from simbench.flip_injection import FLIP_FILE, run_flip_trial
+from simbench.interpenetration import read_penetration, track_penetration, write_penetration
+from simbench.layout import flip_dir, penetration_path
 from simbench.evaluation import EvalConfig
 from simbench.runner import TRACK_FILE, JobStatus, load_results, real_generate, sequence_dir
 from simbench.suite import SuiteSpec
@@ -53,10 +55,6 @@ class FlipRun:
     error: str | None
 
 
-def flip_dir(suite_root: Path, scene: str, seed: int, variant: str) -> Path:
-    return Path(suite_root) / CLAIMS_DIR / FLIP_DIR / scene / f"seed-{seed}" / variant
-
-
 def flip_jobs(suite: SuiteSpec, suite_root: Path, sequences: Path, claims: Sequence[Claim] = CLAIMS
               ) -> tuple[FlipJob, ...]:
     """The trials the claims ask for: each FlipSpec's variants on the suite's first seeds."""
@@ -72,8 +70,6 @@ def flip_jobs(suite: SuiteSpec, suite_root: Path, sequences: Path, claims: Seque
 
 def run_flip_job(job: FlipJob) -> None:
     """Worker body: one trial into a staging folder that becomes job.out_dir on success."""
-    from simbench.flip_injection import run_flip_trial
-
     with staging_dir(job.out_dir, force=True) as tmp:
         run_flip_trial(job.seq_dir, job.variant, job.limbs, tmp, seed=job.seed, overrides=dict(job.overrides) or None,
                        eval_config=job.eval)

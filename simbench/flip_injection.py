@@ -29,6 +29,7 @@ from simbench.seeding import rng as seeded_rng
 from tracker.errors import InputError
 
 SCHEMA_VERSION = 1
+FLIP_FILE = "flip_trial.json"  # a trial's record, beside its track.npz
 
 
 class FlipStart(str, enum.Enum):
@@ -186,5 +187,5 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
         for k, (l, start) in enumerate(zip(limbs, starts))
     )
     trial = FlipTrial(config.name, seed, recoveries, problem.joints_cam(x), ev)
-    write_json(out_dir / "flip_trial.json", trial.to_json())
+    write_json(out_dir / FLIP_FILE, trial.to_json())
     return trial

@@ -13,10 +13,11 @@ import pytest
 
 import simbench.cli as cli
 from simbench.atomic import write_json, write_npz
-from simbench.claims import (CLAIMS, FLIP_DIR, FLIP_FILE, CLAIMS_DIR, Check, CheckStatus, Penetration,
-                             VerdictStatus, decide, evaluate_claims, load_study, penetration_path,
-                             track_penetration, write_penetration)
+from simbench.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims, load_study
 from simbench.claims_report import render_claims_report
+from simbench.flip_injection import FLIP_FILE
+from simbench.interpenetration import Penetration, track_penetration, write_penetration
+from simbench.layout import CLAIMS_DIR, FLIP_DIR, penetration_path
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
 from tracker.skeleton import SEGMENT_GROUPS, SKELETONS, Proportions
 
