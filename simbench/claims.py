@@ -6,6 +6,7 @@ could not run (a variant without a successful job, a measurement missing). A cla
 REPRODUCED when every check ran and passed, NOT_REPRODUCED when every check that ran failed,
 PARTLY otherwise, and NOT_RUN when none ran. Numbers are means and spreads over seeds; "clearly
 lower" means lower by more than one standard error of the difference (just lower for one seed).
+The results folder is read into a StudyResults by simbench.claims_results.load_study.
 
 What the paper shows qualitatively on real footage is measured here on synthetic sequences with
 exact ground truth: loss of track is the root-aligned 3D error reaching the evaluator's
@@ -18,22 +19,15 @@ A claim that does not reproduce is reported as such: the thresholds below are fi
 from __future__ import annotations
 
 import enum
-import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
-from simbench.evaluation import METRICS_FILE, read_metrics
-from simbench.flip_injection import FLIP_FILE
-from simbench.interpenetration import Penetration, read_penetration
-from simbench.layout import CLAIMS_DIR, FLIP_DIR, job_files, parse_job_dir, penetration_path
+from simbench.claims_results import JobView, SceneTiming, StudyResults
 from simbench.posecheck import INTERPENETRATION_TOL_M
-from simbench.runner import JobStatus, ResultRow, load_results
 from simbench.stats import Stat, clearly_lower
-from tracker.errors import InputError
 
 # Thresholds, fixed before any result was seen.
 EARLY_FRACTION = 1 / 3         # "early": within the first third of the sequence (paper: 6-28 %)
@@ -41,7 +35,6 @@ TURN_ERROR_RATIO = 1.5         # error during the turn at least this multiple of
 WHOLE_TRACKED_FRAC = 0.95      # "tracks the whole sequence": at least this fraction of frames tracked
 SAME_BUDGET_SLACK = 1.05       # css may use at most 5 % more evaluations per frame than a baseline
 MAJORITY = 0.5                 # "in most seeds": at least this fraction of them
-TURN_MOTIONS = ("turn", "pivot")  # motion primitives whose segment is "the turn"
 
 SINGLE_MODE = ("gaussian-single", "robust-single", "robust-single-limits")
 SAME_BUDGET_BASELINES = ("condensation", "apf", "mht", "ss")
@@ -74,64 +67,6 @@ class Check:
 
 
 @dataclass(frozen=True)
-class SceneTiming:
-    """A scene's clock: fps, frames, and the turn segment [start_s, end_s) if it has one."""
-
-    fps: float
-    num_frames: int
-    turn: tuple[float, float] | None
-
-    @property
-    def duration_s(self) -> float:
-        return self.num_frames / self.fps
-
-
-def scene_timing(scene: str) -> SceneTiming | None:
-    """The built-in scene's timing (its spec's fps, frames and first turn/pivot motion); None if
-    `scene` is not a built-in scene."""
-    from simbench.scenes import load_scene, scene_names
-
-    if scene not in scene_names():
-        return None
-    spec = load_scene(scene)
-    turn = next(((m.start_s, m.start_s + m.duration_s) for m in spec.motion if m.name in TURN_MOTIONS), None)
-    return SceneTiming(spec.sequence.fps, spec.sequence.num_frames, turn)
-
-
-@dataclass(frozen=True)
-class JobView:
-    """One successful job as the claims see it. error_mm: (T,) root-aligned 3D error per frame, mm
-    (NaN where nothing was predicted); penetration: None where it was not measured."""
-
-    scene: str
-    seed: int
-    variant: str
-    metrics: Mapping[str, float | int | None]
-    error_mm: np.ndarray
-    penetration: Penetration | None
-
-
-@dataclass(frozen=True)
-class LimbTrial:
-    """One injected limb of a flip-injection trial (simbench.flip_injection.LimbRecovery as stored)."""
-
-    limb: tuple[str, str]
-    start: str
-    outcome: str
-    frames_to_recover: int | None
-
-
-@dataclass(frozen=True)
-class FlipRecord:
-    """A finished flip-injection trial read from its flip_trial.json."""
-
-    scene: str
-    seed: int
-    variant: str
-    limbs: tuple[LimbTrial, ...]
-
-
-@dataclass(frozen=True)
 class FlipSpec:
     """The flip-injection trials a claim needs: `limbs` flipped at frame 0 of `scene`, for each of
     `variants`, on the suite's first `num_seeds` seeds."""
@@ -140,69 +75,6 @@ class FlipSpec:
     limbs: tuple[tuple[str, str], ...]
     variants: tuple[str, ...]
     num_seeds: int
-
-
-@dataclass(frozen=True)
-class StudyResults:
-    """Everything the claims are decided from: a suite's successful jobs, its failed ones, the
-    flip-injection trials, each scene's timing and the suite's recovery window (frames)."""
-
-    suite: str
-    jobs: tuple[JobView, ...]
-    failed: tuple[ResultRow, ...]
-    flips: tuple[FlipRecord, ...]
-    timing: Mapping[str, SceneTiming | None]
-    recover_window: int
-
-    def ok(self, scene: str, variant: str) -> tuple[JobView, ...]:
-        return tuple(j for j in self.jobs if j.scene == scene and j.variant == variant)
-
-    def stat(self, scene: str, variant: str, key: str) -> Stat:
-        return Stat.of([j.metrics.get(key) for j in self.ok(scene, variant)])
-
-    def scenes(self) -> tuple[str, ...]:
-        return tuple(sorted({j.scene for j in self.jobs} | {r.scene for r in self.failed}))
-
-    def variants(self) -> tuple[str, ...]:
-        return tuple(sorted({j.variant for j in self.jobs} | {r.variant for r in self.failed}))
-
-
-def _series(values: list) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in values], float)
-
-
-def _flip_records(suite_root: Path) -> tuple[FlipRecord, ...]:
-    out = []
-    base = suite_root / CLAIMS_DIR / FLIP_DIR
-    for path in job_files(base, FLIP_FILE):
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-            limbs = tuple(LimbTrial(tuple(l["limb"]), str(l["start"]), str(l["outcome"]), l["frames_to_recover"])
-                          for l in doc["limbs"])
-            place = parse_job_dir(base, path.parent)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            raise InputError(path, "file", "a flip_trial.json written by `simbench claims`") from None
-        out.append(FlipRecord(place.scene, place.seed, place.variant, limbs))
-    return tuple(out)
-
-
-def load_study(suite_root: str | Path, recover_window: int) -> StudyResults:
-    """Read results/<suite>/: job folders, cached interpenetration measurements, flip trials."""
-    suite_root = Path(suite_root)
-    rows = load_results(suite_root)
-    jobs = []
-    for r in rows:
-        if r.status is not JobStatus.OK:
-            continue
-        doc = read_metrics(r.job_dir / METRICS_FILE)
-        pen = read_penetration(penetration_path(suite_root, r.scene, r.seed, r.variant), r.record.get("finished_at"))
-        jobs.append(JobView(r.scene, r.seed, r.variant, r.metrics,
-                            _series(doc.get("per_frame", {}).get("mpjpe_root_mm", [])), pen))
-    scenes = {r.scene for r in rows}
-    flips = _flip_records(suite_root)
-    scenes |= {f.scene for f in flips}
-    return StudyResults(suite_root.name, tuple(jobs), tuple(r for r in rows if r.status is not JobStatus.OK),
-                        flips, {s: scene_timing(s) for s in sorted(scenes)}, int(recover_window))
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,8 @@ import numpy as np
 
 from simbench.atomic import write_bytes
 from simbench.claims import (CLAIMS, EARLY_FRACTION, SAME_BUDGET_SLACK, TURN_ERROR_RATIO, WHOLE_TRACKED_FRAC,
-                             Claim, StudyResults, Verdict, VerdictStatus)
+                             Claim, Verdict, VerdictStatus)
+from simbench.claims_results import StudyResults
 from simbench.posecheck import INTERPENETRATION_TOL_M
 from simbench.stats import Stat
 from simbench.suite import SuiteSpec

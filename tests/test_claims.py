@@ -13,8 +13,9 @@ import pytest
 
 import simbench.cli as cli
 from simbench.atomic import write_json, write_npz
-from simbench.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims, load_study
+from simbench.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims
 from simbench.claims_report import render_claims_report
+from simbench.claims_results import load_study
 from simbench.flip_injection import FLIP_FILE
 from simbench.interpenetration import Penetration, track_penetration, write_penetration
 from simbench.layout import CLAIMS_DIR, FLIP_DIR, penetration_path

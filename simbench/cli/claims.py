@@ -34,7 +34,8 @@ def _log(line: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simbench.claims import CLAIMS, evaluate_claims, load_study
+    from simbench.claims import CLAIMS, evaluate_claims
+    from simbench.claims_results import load_study
     from simbench.claims_report import REPORT_FILE, write_claims_report
     from simbench.claims_study import flip_jobs, measure_penetrations, run_flip_trials
     from simbench.runner import Outcome, run_suite
