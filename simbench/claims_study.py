@@ -21,9 +21,9 @@ from simbench.atomic import staging_dir
 from simbench.claims import CLAIMS, Claim
 from simbench.flip_injection import FLIP_FILE, run_flip_trial
 from simbench.interpenetration import read_penetration, track_penetration, write_penetration
-from simbench.layout import flip_dir, penetration_path
+from simbench.layout import flip_dir, penetration_path, sequence_dir
 from simbench.evaluation import EvalConfig
-from simbench.runner import TRACK_FILE, JobStatus, load_results, real_generate, sequence_dir
+from simbench.runner import TRACK_FILE, JobStatus, load_results, real_generate
 from simbench.suite import SuiteSpec
 from tracker.errors import InputError
 

@@ -32,7 +32,6 @@ import contextlib
 import dataclasses
 import datetime as dt
 import enum
-import hashlib
 import json
 import multiprocessing
 import multiprocessing.connection
@@ -51,6 +50,8 @@ from typing import Any, Callable, Mapping
 
 from simbench.atomic import staging_dir, write_json
 from simbench.evaluation import METRICS_FILE, EvalConfig, evaluate, read_metrics, write_metrics
+from simbench.layout import job_files, sequence_dir, staging_levels
+from simbench.spec_hash import real_scene_hash
 from simbench.suite import Job, SuiteSpec
 from tracker.errors import InputError
 
@@ -90,36 +91,6 @@ def real_track(seq_dir: Path, variant: str, out_path: Path, seed: int, overrides
     """Run tracker variant `variant` on the sequence folder, writing track.npz to `out_path`."""
     from simbench.track_output import track_to_file
     track_to_file(seq_dir, variant, out_path, seed=seed, overrides=dict(overrides) or None, progress=False)
-
-
-def _canonical(x):
-    """A JSON-able, order-stable image of a spec value (dataclasses, mappings, sequences, arrays)."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {"__type__": type(x).__name__,
-                **{f.name: _canonical(getattr(x, f.name)) for f in dataclasses.fields(x)}}
-    if isinstance(x, Mapping):
-        return {str(k): _canonical(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
-    if isinstance(x, (set, frozenset)):
-        return sorted((_canonical(v) for v in x), key=repr)
-    if isinstance(x, (list, tuple)):
-        return [_canonical(v) for v in x]
-    if hasattr(x, "tolist"):  # numpy arrays and scalars
-        return _canonical(x.tolist())
-    if isinstance(x, enum.Enum):
-        return _canonical(x.value)
-    if x is None or isinstance(x, (bool, int, float, str)):
-        return x
-    return repr(x) if not isinstance(x, Path) else str(x)
-
-
-def real_scene_hash(scene: str) -> str:
-    """sha256 of `scene`'s resolved spec (a built-in name or a scene file) (its TOML with every default filled in; not
-    where the file lies, so a moved checkout keeps its cache)."""
-    from simbench.scenes import load_scene
-    spec = _canonical(load_scene(scene))
-    spec.pop("source", None)
-    text = json.dumps(spec, sort_keys=True, allow_nan=True)
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -212,11 +183,6 @@ def read_suite_record(root: str | Path) -> SuiteRecord | None:
     if not (isinstance(seeds, list) and all(isinstance(x, int) and not isinstance(x, bool) for x in seeds)):
         raise InputError(path, "seeds", "a list of integers, as `simbench run` writes it")
     return SuiteRecord(str(doc.get("suite")), names("scenes"), tuple(seeds), names("variants"))
-
-
-def sequence_dir(sequences: Path, scene: str, seed: int) -> Path:
-    """The cached sequence folder of (scene, seed)."""
-    return Path(sequences) / scene / f"seed-{seed}"
 
 
 def read_job(job_dir: Path) -> dict | None:
@@ -566,7 +532,7 @@ def sweep_staging(root: Path) -> list[Path]:
     """Remove the hidden staging leftovers of killed runs in results folder `root` (call it holding
     the lock): .*.partial / .*.old / .*.stale folders and .*.tmp files; returns what was removed."""
     removed = []
-    for level in ("", "*/", "*/seed-*/"):
+    for level in staging_levels():
         for pattern in (".*.partial", ".*.old", ".*.stale", ".*.tmp"):
             for path in root.glob(level + pattern):
                 if path.is_dir() and not path.is_symlink():
@@ -690,9 +656,7 @@ def load_results(root: str | Path) -> tuple[ResultRow, ...]:
     if not root.is_dir():
         raise InputError(root, "results folder", "an existing folder written by `simbench run`")
     rows = []
-    for path in root.glob(f"*/seed-*/*/{JOB_FILE}"):
-        if any(part.startswith(".") for part in path.relative_to(root).parts):
-            continue  # staging (.partial) and other hidden folders are never results
+    for path in job_files(root, JOB_FILE):  # staging (.partial) and other hidden folders are never results
         rec = read_job(path.parent)
         if rec is None:
             raise InputError(path, "file", "a job.json written by `simbench run` (it is unreadable)")

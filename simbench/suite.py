@@ -28,7 +28,9 @@ from types import MappingProxyType
 from typing import Callable, Collection, Mapping
 
 from simbench.evaluation import EvalConfig
+from simbench.layout import job_key, scene_key
 from simbench.oracle import is_oracle, split_oracle
+from simbench.spec_hash import real_scene_hash
 from tracker.errors import InputError
 from tracker.tomlfile import read_toml
 
@@ -41,7 +43,7 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 class Job:
     """One benchmark job: track `variant` on the sequence generated from (`scene`, `seed`).
 
-    A scene from a file has its `source` (absolute path) and `spec_hash` (runner.real_scene_hash);
+    A scene from a file has its `source` (absolute path) and `spec_hash` (simbench.spec_hash.real_scene_hash);
     a built-in scene has neither."""
 
     scene: str
@@ -52,9 +54,8 @@ class Job:
 
     @property
     def scene_key(self) -> str:
-        """The scene's folder name: <name>, or <name>@<first 12 of the spec hash> for a scene file,
-        so an edited file never resumes the results of its old spec."""
-        return f"{self.scene}@{self.spec_hash[:12]}" if self.spec_hash else self.scene
+        """The scene's folder name (simbench.layout.scene_key)."""
+        return scene_key(self.scene, self.spec_hash)
 
     @property
     def scene_ref(self) -> str:
@@ -64,7 +65,7 @@ class Job:
     @property
     def key(self) -> str:
         """Its results folder relative to the suite's: <scene key>/seed-<n>/<variant>."""
-        return f"{self.scene_key}/seed-{self.seed}/{self.variant}"
+        return job_key(self.scene_key, self.seed, self.variant)
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,6 @@ class SuiteSpec:
 
 def _scene_files(data: dict, path: Path) -> tuple[list, dict[str, tuple[str, str]]]:
     """The suite's scene list with scene files replaced by their names, and those files' (path, hash)."""
-    from simbench.runner import real_scene_hash
     from simbench.scenes import load_scene
 
     value = data.get("scenes")

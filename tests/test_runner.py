@@ -214,7 +214,8 @@ FAST_CSS = '[overrides.css]\nbudget = { evals_per_frame = 300 }\n'
 @pytest.fixture(scope="module")
 def ci_arm_sequences(tmp_path_factory):
     """The sequence cache holding the real ci-arm scene, seed 0 (generated once for this module)."""
-    from simbench.runner import cache_record, run_generate, sequence_dir
+    from simbench.layout import sequence_dir
+    from simbench.runner import cache_record, run_generate
     seqs = tmp_path_factory.mktemp("ci-arm") / "seqs"
     run_generate(JobFns(), "ci-arm", sequence_dir(seqs, "ci-arm", 0), 0, cache_record(JobFns(), "ci-arm", 0))
     return seqs
@@ -244,7 +245,7 @@ def test_real_ci_arm_job_end_to_end(ci_arm_sequences, tmp_path):
 def test_flip_injection_trial_on_ci_arm(ci_arm_sequences, tmp_path):
     """Start CSS (without joint limits) with the upper arm and forearm on the wrong side in depth."""
     from simbench.flip_injection import FlipOutcome, FlipStart, run_flip_trial
-    from simbench.runner import sequence_dir
+    from simbench.layout import sequence_dir
     seq = sequence_dir(ci_arm_sequences, "ci-arm", 0)
     limbs = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
     # ci-arm's forearm starts only ~5% of its length out of the image plane: score from 2%.
@@ -333,7 +334,8 @@ def test_a_worker_killed_from_outside_is_retried_and_finished_jobs_survive(tmp_p
 
 
 def test_a_failure_never_overwrites_a_finished_job(tmp_path):
-    from simbench.runner import _Task, sequence_dir, write_failure
+    from simbench.layout import sequence_dir
+    from simbench.runner import _Task, write_failure
     suite = load(write_suite(tmp_path, variants=("good",), seeds=(0,)))
     run_suite(suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=1, fns=FAKES)
     job = suite.jobs()[0]
@@ -453,10 +455,10 @@ def test_a_cached_sequence_that_does_not_match_is_regenerated(tmp_path, monkeypa
 
 
 def test_real_scene_hash_is_stable_across_processes_and_follows_the_spec(tmp_path):
-    from simbench.runner import real_scene_hash
+    from simbench.spec_hash import real_scene_hash
     from simbench.scenes import scene_path
     here = real_scene_hash("ci-arm")
-    there = subprocess.run([sys.executable, "-c", "from simbench.runner import real_scene_hash as h; "
+    there = subprocess.run([sys.executable, "-c", "from simbench.spec_hash import real_scene_hash as h; "
                             "print(h('ci-arm'))"], capture_output=True, text=True, check=True).stdout.strip()
     assert here == there and here != real_scene_hash("ci-body")
     text = scene_path("ci-arm").read_text()
