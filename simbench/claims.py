@@ -25,7 +25,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from simbench.claims_results import JobView, SceneTiming, StudyResults
+from simbench.claims_results import EVIDENCE, JobView, SceneTiming, StudyResults
+from simbench.flip_injection import FlipOutcome
 from simbench.posecheck import INTERPENETRATION_TOL_M
 from simbench.stats import Stat, clearly_lower
 
@@ -322,11 +323,10 @@ def _limb_outcomes(res: StudyResults, scene: str, variant: str) -> tuple[list[fl
         if rec.scene != scene or rec.variant != variant:
             continue
         for l in rec.limbs:
-            if l.outcome not in ("recovered", "not_recovered"):
-                # no trial (could not be flipped), never scored, or right again no sooner than the
-                # flipped start held still (the motion's doing): not evidence either way
+            if l.outcome not in EVIDENCE:
                 continue
-            ok = l.outcome == "recovered" and l.frames_to_recover is not None and l.frames_to_recover <= res.recover_window
+            ok = (l.outcome is FlipOutcome.RECOVERED and l.frames_to_recover is not None
+                  and l.frames_to_recover <= res.recover_window)
             hits.append(1.0 if ok else 0.0)
             if ok:
                 frames.append(float(l.frames_to_recover))

@@ -17,7 +17,8 @@ import numpy as np
 from simbench.atomic import write_bytes
 from simbench.claims import (CLAIMS, EARLY_FRACTION, SAME_BUDGET_SLACK, TURN_ERROR_RATIO, WHOLE_TRACKED_FRAC,
                              Claim, Verdict, VerdictStatus)
-from simbench.claims_results import StudyResults
+from simbench.claims_results import EVIDENCE, StudyResults
+from simbench.flip_injection import FlipOutcome
 from simbench.posecheck import INTERPENETRATION_TOL_M
 from simbench.stats import Stat
 from simbench.suite import SuiteSpec
@@ -108,10 +109,11 @@ def _flip_table(res: StudyResults) -> list[str]:
     for scene, variant in sorted({(f.scene, f.variant) for f in res.flips}):
         recs = [f for f in res.flips if f.scene == scene and f.variant == variant]
         limbs = [l for f in recs for l in f.limbs]
-        trial = [l for l in limbs if l.outcome in ("recovered", "not_recovered")]
-        rec = [l.frames_to_recover for l in trial if l.outcome == "recovered" and l.frames_to_recover is not None]
+        trial = [l for l in limbs if l.outcome in EVIDENCE]
+        rec = [l.frames_to_recover for l in trial
+               if l.outcome is FlipOutcome.RECOVERED and l.frames_to_recover is not None]
         in_window = sum(f <= res.recover_window for f in rec)
-        other = sorted({f"{'-'.join(l.limb)}: {l.start if l.outcome == 'no_trial' else l.outcome}"
+        other = sorted({f"{'-'.join(l.limb)}: {(l.start if l.outcome is FlipOutcome.NO_TRIAL else l.outcome).value}"
                         for l in limbs if l not in trial})
         median = f"{np.median(rec):g}" if rec else "-"
         lines.append(f"| {scene} | {variant} | {len(recs)} | {len(trial)} | {in_window}/{len(trial)} | {median} | "

@@ -15,7 +15,7 @@ from typing import Mapping
 import numpy as np
 
 from simbench.evaluation import METRICS_FILE, read_metrics
-from simbench.flip_injection import FLIP_FILE
+from simbench.flip_injection import FLIP_FILE, FlipOutcome, LimbRecovery
 from simbench.interpenetration import Penetration, read_penetration
 from simbench.layout import CLAIMS_DIR, FLIP_DIR, job_files, parse_job_dir, penetration_path
 from simbench.runner import JobStatus, ResultRow, load_results
@@ -23,6 +23,10 @@ from simbench.stats import Stat
 from tracker.errors import InputError
 
 TURN_MOTIONS = ("turn", "pivot")  # motion primitives whose segment is "the turn"
+# The flip-trial outcomes that are evidence of a tracker: a limb that could not be flipped, was
+# never scored, or came right no sooner than the flipped start held still (the motion's doing) is
+# evidence neither way.
+EVIDENCE = (FlipOutcome.RECOVERED, FlipOutcome.NOT_RECOVERED)
 
 
 @dataclass(frozen=True)
@@ -64,23 +68,13 @@ class JobView:
 
 
 @dataclass(frozen=True)
-class LimbTrial:
-    """One injected limb of a flip-injection trial (simbench.flip_injection.LimbRecovery as stored)."""
-
-    limb: tuple[str, str]
-    start: str
-    outcome: str
-    frames_to_recover: int | None
-
-
-@dataclass(frozen=True)
 class FlipRecord:
     """A finished flip-injection trial read from its flip_trial.json."""
 
     scene: str
     seed: int
     variant: str
-    limbs: tuple[LimbTrial, ...]
+    limbs: tuple[LimbRecovery, ...]
 
 
 @dataclass(frozen=True)
@@ -118,8 +112,7 @@ def _flip_records(suite_root: Path) -> tuple[FlipRecord, ...]:
     for path in job_files(base, FLIP_FILE):
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
-            limbs = tuple(LimbTrial(tuple(l["limb"]), str(l["start"]), str(l["outcome"]), l["frames_to_recover"])
-                          for l in doc["limbs"])
+            limbs = tuple(LimbRecovery.from_json(l) for l in doc["limbs"])
             place = parse_job_dir(base, path.parent)
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             raise InputError(path, "file", "a flip_trial.json written by `simbench claims`") from None

@@ -66,6 +66,19 @@ class LimbRecovery:
     frames_to_recover: int | None
     frozen_frames_to_recover: int | None = None
 
+    def to_json(self) -> dict:
+        return {"limb": list(self.limb), "start": self.start.value, "outcome": self.outcome.value,
+                "first_scored": self.first_scored, "frames_to_recover": self.frames_to_recover,
+                "frozen_frames_to_recover": self.frozen_frames_to_recover}
+
+    @staticmethod
+    def from_json(doc: Mapping) -> "LimbRecovery":
+        """The limb as to_json wrote it (KeyError, ValueError, TypeError if it is not). Trials
+        written before frozen_frames_to_recover was measured lack it: None."""
+        parent, child = doc["limb"]
+        return LimbRecovery((str(parent), str(child)), FlipStart(doc["start"]), FlipOutcome(doc["outcome"]),
+                            doc["first_scored"], doc["frames_to_recover"], doc.get("frozen_frames_to_recover"))
+
 
 @dataclass(frozen=True)
 class FlipTrial:
@@ -85,9 +98,7 @@ class FlipTrial:
             "schema_version": SCHEMA_VERSION,
             "variant": self.variant,
             "seed": self.seed,
-            "limbs": [{"limb": list(l.limb), "start": l.start.value, "outcome": l.outcome.value,
-                       "first_scored": l.first_scored, "frames_to_recover": l.frames_to_recover,
-                       "frozen_frames_to_recover": l.frozen_frames_to_recover} for l in self.limbs],
+            "limbs": [l.to_json() for l in self.limbs],
             "start_joints_cam": np.round(self.start_joints_cam, 5).tolist(),
             "metrics": dict(self.evaluation.metrics),
         }

@@ -16,10 +16,11 @@ from simbench.atomic import write_json, write_npz
 from simbench.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims
 from simbench.claims_report import render_claims_report
 from simbench.claims_results import load_study
-from simbench.flip_injection import FLIP_FILE
+from simbench.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery
 from simbench.interpenetration import Penetration, track_penetration, write_penetration
 from simbench.layout import CLAIMS_DIR, FLIP_DIR, penetration_path
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
+from tracker.errors import InputError
 from tracker.skeleton import SEGMENT_GROUPS, SKELETONS, Proportions
 
 # Frames of the built-in scenes (fps x duration): the claims read the clock from the scene specs.
@@ -218,6 +219,21 @@ def test_flip_injection_claim(tmp_path):
     assert rs.n == 2  # the limb that could not be flipped is no evidence
     assert all(c.status is CheckStatus.NOT_RUN for c in v.checks if c.scene == "body-pivot-clutter")
     assert v.status is VerdictStatus.PARTLY
+
+
+def test_flip_trial_limbs_read_back_as_written_and_unknown_outcomes_are_refused(tmp_path):
+    limb = LimbRecovery(("r_elbow", "r_wrist"), FlipStart.INJECTED, FlipOutcome.MOTION, 0, 7, 5)
+    assert LimbRecovery.from_json(json.loads(json.dumps(limb.to_json()))) == limb
+    root = tmp_path / "paper"
+    add_job(root, "arm-clutter", 0, "css", metrics(200))
+    write_flip(root, 0, "css", [("injected", "recovered", 3)])
+    (rec,) = study(root).flips
+    assert (rec.scene, rec.seed, rec.variant) == ("arm-clutter", 0, "css")
+    assert rec.limbs[0].outcome is FlipOutcome.RECOVERED and rec.limbs[0].frozen_frames_to_recover is None
+    write_flip(root, 1, "css", [("injected", "mended", 3)])
+    with pytest.raises(InputError) as exc:
+        study(root)
+    assert exc.value.source.endswith(f"seed-1/css/{FLIP_FILE}")
 
 
 # ---- interpenetration on the GT subject's MuJoCo model -----------------------------------------
