@@ -21,15 +21,11 @@ from simbench.atomic import staging_dir
 from simbench.claims import CLAIMS, Claim
 from simbench.flip_injection import FLIP_FILE, run_flip_trial
 from simbench.interpenetration import read_penetration, track_penetration, write_penetration
-from simbench.layout import flip_dir, penetration_path, sequence_dir
+from simbench.layout import flip_dir, penetration_path, sequence_dir, sequence_ready
 from simbench.evaluation import EvalConfig
 from simbench.runner import TRACK_FILE, JobStatus, load_results, real_generate
 from simbench.suite import SuiteSpec
 from tracker.errors import InputError
-
-
-def _sequence_ready(seq_dir: Path) -> bool:
-    return (seq_dir / "meta.json").is_file() and (seq_dir / "gt.npz").is_file()
 
 
 @dataclass(frozen=True)
@@ -93,7 +89,7 @@ def run_flip_trials(jobs: Sequence[FlipJob], *, workers: int | None = None,
         else:
             todo.append(job)
     for seq in sorted({(j.scene, j.seed, j.seq_dir) for j in todo}):
-        if not _sequence_ready(seq[2]):
+        if not sequence_ready(seq[2]):
             generate(seq[0], seq[2], seq[1])
     if todo:
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
@@ -129,7 +125,7 @@ def measure_penetrations(suite_root: Path, eval_config: EvalConfig, variants: Se
             continue
         seq = Path(str(row.record.get("sequence_dir", "")))
         track = row.job_dir / TRACK_FILE
-        if not (track.is_file() and _sequence_ready(seq)):
+        if not (track.is_file() and sequence_ready(seq)):
             skipped.append(f"{row.scene} seed {row.seed} {row.variant}: no track.npz or sequence at {seq}")
             continue
         try:

@@ -50,10 +50,11 @@ from typing import Any, Callable, Mapping
 
 from simbench.atomic import staging_dir, write_json
 from simbench.evaluation import METRICS_FILE, EvalConfig, evaluate, read_metrics, write_metrics
-from simbench.layout import job_files, sequence_dir, staging_levels
+from simbench.layout import job_files, sequence_dir, sequence_ready, staging_levels
 from simbench.spec_hash import real_scene_hash
 from simbench.suite import Job, SuiteSpec
 from tracker.errors import InputError
+from tracker.sequence_input import META_FILE
 
 SCHEMA_VERSION = 1
 JOB_FILE, TRACK_FILE, SUITE_FILE = "job.json", "track.npz", "suite.json"
@@ -201,10 +202,6 @@ def is_finished(job_dir: Path) -> bool:
             and (Path(job_dir) / TRACK_FILE).is_file() and (Path(job_dir) / METRICS_FILE).is_file())
 
 
-def _sequence_ready(seq_dir: Path) -> bool:
-    return (seq_dir / "meta.json").is_file() and (seq_dir / "gt.npz").is_file()
-
-
 def _now() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
 
@@ -277,11 +274,11 @@ def cache_record(fns: JobFns, scene: str, seed: int, name: str | None = None) ->
 def cache_matches(seq_dir: Path, record: Mapping) -> bool:
     """The sequence at `seq_dir` is complete, its cache.json is `record` and its meta.json names
     the same scene and seed (a folder copied under another seed's name does not match)."""
-    if not _sequence_ready(seq_dir):
+    if not sequence_ready(seq_dir):
         return False
     try:
         cached = json.loads((seq_dir / CACHE_FILE).read_text(encoding="utf-8"))
-        meta = json.loads((seq_dir / "meta.json").read_text(encoding="utf-8"))
+        meta = json.loads((seq_dir / META_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
     return (cached == dict(record) and isinstance(meta, dict)
@@ -301,7 +298,7 @@ def run_generate(fns: JobFns, scene: str, seq_dir: Path, seed: int, record: Mapp
     """Worker body: generate one sequence (and its cache.json record); returns the seconds it took."""
     t0 = time.perf_counter()
     fns.generate(scene, seq_dir, seed)
-    if not _sequence_ready(seq_dir):
+    if not sequence_ready(seq_dir):
         raise RuntimeError(f"generation of {scene} seed {seed} left no complete sequence at {seq_dir}")
     if record is not None:
         write_json(seq_dir / CACHE_FILE, dict(record))
