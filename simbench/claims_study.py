@@ -11,19 +11,18 @@ under results/<suite>/claims/ so that the job folders stay as the runner wrote t
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 from simbench.atomic import staging_dir
 from simbench.claims import CLAIMS, Claim
+from simbench.evaluation import EvalConfig
 from simbench.flip_injection import FLIP_FILE, run_flip_trial
 from simbench.interpenetration import read_penetration, track_penetration, write_penetration
 from simbench.layout import flip_dir, penetration_path, sequence_dir, sequence_ready
-from simbench.evaluation import EvalConfig
-from simbench.runner import TRACK_FILE, JobStatus, load_results, real_generate
+from simbench.runner import (TRACK_FILE, WORKER_RETRIES, JobStatus, LocalPool, Outcome, WorkerDied, error_line,
+                             load_results, real_generate)
 from simbench.suite import SuiteSpec
 from tracker.errors import InputError
 
@@ -44,10 +43,10 @@ class FlipJob:
 
 @dataclass(frozen=True)
 class FlipRun:
-    """What happened to one trial: 'done', 'skipped' (finished before) or 'failed' with the error."""
+    """What happened to one trial: done, skipped (finished before) or failed, with the error."""
 
     job: FlipJob
-    outcome: str
+    outcome: Outcome
     error: str | None
 
 
@@ -64,17 +63,24 @@ def flip_jobs(suite: SuiteSpec, suite_root: Path, sequences: Path, claims: Seque
     return tuple(out)
 
 
-def run_flip_job(job: FlipJob) -> None:
-    """Worker body: one trial into a staging folder that becomes job.out_dir on success."""
-    with staging_dir(job.out_dir, force=True) as tmp:
-        run_flip_trial(job.seq_dir, job.variant, job.limbs, tmp, seed=job.seed, overrides=dict(job.overrides) or None,
-                       eval_config=job.eval)
+def run_flip_job(job: FlipJob) -> str | None:
+    """Worker body: one trial into a staging folder that becomes job.out_dir on success; returns
+    the error line of a failing trial (None: done) rather than raising it, as the runner's jobs do."""
+    try:
+        with staging_dir(job.out_dir, force=True) as tmp:
+            run_flip_trial(job.seq_dir, job.variant, job.limbs, tmp, seed=job.seed,
+                           overrides=dict(job.overrides) or None, eval_config=job.eval)
+    except Exception as exc:  # a failing trial is reported, the others go on
+        return error_line(exc)
+    return None
 
 
 def run_flip_trials(jobs: Sequence[FlipJob], *, workers: int | None = None,
                     generate: Callable[[str, Path, int], None] = real_generate,
                     on_result: Callable[[FlipRun, int, int], None] | None = None) -> tuple[FlipRun, ...]:
-    """Run the unfinished trials on a local process pool; a failing trial is reported, not raised."""
+    """Run the unfinished trials on the runner's local pool; a failing trial is reported, not
+    raised. A worker that dies fails only its trial, which is retried once in a fresh worker
+    (runner.WORKER_RETRIES)."""
     results: list[FlipRun] = []
 
     def report(r: FlipRun) -> None:
@@ -85,19 +91,29 @@ def run_flip_trials(jobs: Sequence[FlipJob], *, workers: int | None = None,
     todo = []
     for job in jobs:
         if (job.out_dir / FLIP_FILE).is_file():
-            report(FlipRun(job, "skipped", None))
+            report(FlipRun(job, Outcome.SKIPPED, None))
         else:
             todo.append(job)
     for seq in sorted({(j.scene, j.seed, j.seq_dir) for j in todo}):
         if not sequence_ready(seq[2]):
             generate(seq[0], seq[2], seq[1])
-    if todo:
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(run_flip_job, j): j for j in todo}
-            for fut in cf.as_completed(futures):
-                exc = fut.exception()
-                error = None if exc is None else f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-                report(FlipRun(futures[fut], "done" if exc is None else "failed", error))
+    if not todo:
+        return tuple(results)
+    pool = LocalPool(workers)
+    interrupted = True
+    try:
+        handles = {pool.submit(run_flip_job, j): (j, 1) for j in todo}
+        while pool.pending():
+            handle, error, exc = pool.next_done()
+            job, attempt = handles.pop(handle)
+            if isinstance(exc, WorkerDied) and attempt <= WORKER_RETRIES:
+                handles[pool.submit(run_flip_job, job)] = (job, attempt + 1)
+                continue
+            error = error_line(exc) if exc is not None else error
+            report(FlipRun(job, Outcome.DONE if error is None else Outcome.FAILED, error))
+        interrupted = False
+    finally:
+        pool.close(cancel=interrupted)
     return tuple(results)
 
 

@@ -72,8 +72,8 @@ class JobStatus(str, enum.Enum):
     FAILED = "failed"
 
 
-class Outcome(str, enum.Enum):
-    """What this run did with a job."""
+class Outcome(enum.StrEnum):
+    """What this run did with a job (or a claims study with a flip trial); prints as its value."""
 
     DONE = "done"
     FAILED = "failed"
@@ -202,6 +202,11 @@ def is_finished(job_dir: Path) -> bool:
             and (Path(job_dir) / TRACK_FILE).is_file() and (Path(job_dir) / METRICS_FILE).is_file())
 
 
+def error_line(error: BaseException) -> str:
+    """A job's error as job.json records it: its type and its message on one line."""
+    return f"{type(error).__name__}: {' '.join(str(error).split())}"
+
+
 def _now() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
 
@@ -217,7 +222,7 @@ def _record(task: _Task, status: JobStatus, started: str, timings: dict, error: 
         "seed": task.job.seed,
         "variant": task.job.variant,
         "status": status.value,
-        "error": None if error is None else f"{type(error).__name__}: {' '.join(str(error).split())}",
+        "error": None if error is None else error_line(error),
         "traceback": tb,
         "timings": {"generate_s": task.generate_s, **timings},
         "started_at": started,
@@ -356,7 +361,7 @@ class _Worker:
     task: int | None = None
 
 
-class _LocalPool:
+class LocalPool:
     """Spawned worker processes (no inherited GL or thread state), one task at a time each.
 
     Unlike a concurrent.futures pool, a worker's death fails only the task it was running
@@ -587,7 +592,7 @@ def _run_locked(suite: SuiteSpec, root: Path, sequences: Path, executor: str, wo
         else:
             todo.setdefault((job.scene_ref, job.seed), []).append(job)
 
-    pool = _LocalPool(workers) if executor == "local" else _RayPool(workers, address)
+    pool = LocalPool(workers) if executor == "local" else _RayPool(workers, address)
     handles: dict[Any, tuple[str, Any]] = {}
     interrupted = True
     try:

@@ -16,9 +16,12 @@ from simbench.atomic import write_json, write_npz
 from simbench.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims
 from simbench.claims_report import render_claims_report
 from simbench.claims_results import load_study
+from simbench.claims_study import FlipJob, run_flip_trials
+from simbench.evaluation import EvalConfig
 from simbench.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery
 from simbench.interpenetration import Penetration, track_penetration, write_penetration
 from simbench.layout import CLAIMS_DIR, FLIP_DIR, penetration_path
+from simbench.runner import Outcome
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
 from tracker.errors import InputError
 from tracker.skeleton import SEGMENT_GROUPS, SKELETONS, Proportions
@@ -275,6 +278,29 @@ def test_track_penetration_sees_an_arm_inside_the_pelvis(tmp_path):
     assert pen.any_mode_m[2] > 0.05 and pen.any_mode_m[3] < 1e-6
     assert pen.any_mode_frac == 0.25 and pen.best_mode_frac == 0.0
     assert pen.max_mm > 50
+
+
+# ---- the claims study's flip trials ---------------------------------------------------------------
+
+def test_flip_trials_skip_finished_ones_and_report_a_failing_one(tmp_path):
+    done = tmp_path / "done"
+    write_json(done / FLIP_FILE, {"schema_version": 1, "limbs": []})
+    made = []
+
+    def generate(scene, out, seed):  # a sequence folder the tracker cannot read
+        made.append((scene, seed))
+        write_json(out / "meta.json", {"schema_version": 1})
+        (out / "gt.npz").write_bytes(b"")
+
+    jobs = tuple(FlipJob("arm-clutter", 0, "css", (("r_shoulder", "r_elbow"),), tmp_path / "seq", out, {},
+                         EvalConfig()) for out in (done, tmp_path / "bad"))
+    seen = []
+    runs = run_flip_trials(jobs, workers=1, generate=generate, on_result=lambda r, n, total: seen.append((n, total)))
+    assert made == [("arm-clutter", 0)]
+    assert [(r.job.out_dir, r.outcome) for r in runs] == [(done, Outcome.SKIPPED), (tmp_path / "bad", Outcome.FAILED)]
+    assert runs[1].error.startswith("InputError: ") and "\n" not in runs[1].error
+    assert seen == [(1, 2), (2, 2)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["done", "seq"]  # no trial folder, no staging left
 
 
 # ---- report and CLI -------------------------------------------------------------------------------
