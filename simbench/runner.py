@@ -1,7 +1,7 @@
 """Run a suite's jobs on a local process pool or a Ray cluster, resumably.
 
 Each job (scene, seed, variant) tracks one variant on the sequence of (scene, seed) and scores it.
-Its artefacts land in results/<suite>/<scene>/seed-<n>/<variant>/ (track.npz, metrics.json, job.json)
+Its artefacts land in results/<suite>/<scene>/seed-<n>/<variant>/ (simbench.layout: track.npz, metrics.json, job.json)
 through a staging folder, so a job folder is either complete or absent. job.json records the status
 (ok | failed), the error and timings; a rerun skips jobs whose job.json says ok, and retries the
 rest. Sequences are generated once per (scene, seed) into a cache folder shared by every variant
