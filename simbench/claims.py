@@ -6,38 +6,29 @@ could not run (a variant without a successful job, a measurement missing). A cla
 REPRODUCED when every check ran and passed, NOT_REPRODUCED when every check that ran failed,
 PARTLY otherwise, and NOT_RUN when none ran. Numbers are means and spreads over seeds; "clearly
 lower" means lower by more than one standard error of the difference (just lower for one seed).
+The results folder is read into a StudyResults by simbench.claims_results.load_study.
 
 What the paper shows qualitatively on real footage is measured here on synthetic sequences with
 exact ground truth: loss of track is the root-aligned 3D error reaching the evaluator's
 lost_threshold_mm, depth misreadings are depth-sign flips of limbs pointing in depth, and
 physically infeasible poses are self-interpenetrations of the tracked modes measured with MuJoCo
-contacts on the ground-truth subject's body model posed at each mode (`track_penetration`).
+contacts on the ground-truth subject's body model posed at each mode (simbench.interpenetration).
 A claim that does not reproduce is reported as such: the thresholds below are fixed in advance.
 """
 
 from __future__ import annotations
 
 import enum
-import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
-from simbench.atomic import write_json
-from simbench.evaluation import METRICS_FILE, read_metrics
+from simbench.claims_results import EVIDENCE, JobView, SceneTiming, StudyResults
+from simbench.flip_injection import FlipOutcome
 from simbench.posecheck import INTERPENETRATION_TOL_M
-from simbench.runner import JobStatus, ResultRow, load_results
-from tracker.errors import InputError
-from tracker.sequence_input import read_meta
-
-SCHEMA_VERSION = 1
-CLAIMS_DIR = "claims"          # results/<suite>/claims/: what the claims add to the suite's jobs
-FLIP_DIR = "flip-injection"    # .../claims/flip-injection/<scene>/seed-<n>/<variant>/flip_trial.json
-PENETRATION_DIR = "interpenetration"  # .../claims/interpenetration/<scene>/seed-<n>/<variant>.json
-FLIP_FILE = "flip_trial.json"
+from simbench.stats import Stat, clearly_lower
 
 # Thresholds, fixed before any result was seen.
 EARLY_FRACTION = 1 / 3         # "early": within the first third of the sequence (paper: 6-28 %)
@@ -45,7 +36,6 @@ TURN_ERROR_RATIO = 1.5         # error during the turn at least this multiple of
 WHOLE_TRACKED_FRAC = 0.95      # "tracks the whole sequence": at least this fraction of frames tracked
 SAME_BUDGET_SLACK = 1.05       # css may use at most 5 % more evaluations per frame than a baseline
 MAJORITY = 0.5                 # "in most seeds": at least this fraction of them
-TURN_MOTIONS = ("turn", "pivot")  # motion primitives whose segment is "the turn"
 
 SINGLE_MODE = ("gaussian-single", "robust-single", "robust-single-limits")
 SAME_BUDGET_BASELINES = ("condensation", "apf", "mht", "ss")
@@ -65,58 +55,6 @@ class CheckStatus(str, enum.Enum):
 
 
 @dataclass(frozen=True)
-class Stat:
-    """A quantity over seeds (or limbs): mean, sample SD (NaN for n < 2), min, max, count; the
-    values it was computed from (None/NaN dropped)."""
-
-    values: tuple[float, ...]
-
-    @staticmethod
-    def of(values: Sequence[float | None]) -> "Stat":
-        return Stat(tuple(float(v) for v in values if v is not None and math.isfinite(v)))
-
-    @property
-    def n(self) -> int:
-        return len(self.values)
-
-    @property
-    def mean(self) -> float:
-        return float(np.mean(self.values)) if self.values else float("nan")
-
-    @property
-    def sd(self) -> float:
-        return float(np.std(self.values, ddof=1)) if self.n > 1 else float("nan")
-
-    @property
-    def lo(self) -> float:
-        return min(self.values) if self.values else float("nan")
-
-    @property
-    def hi(self) -> float:
-        return max(self.values) if self.values else float("nan")
-
-    def text(self, digits: int = 3) -> str:
-        """'mean ± sd [min, max] (n=..)', or 'n/a'."""
-        if not self.values:
-            return "n/a"
-        f = lambda x: f"{0.0 if abs(x) < 1e-12 else x:.{digits}g}"
-        if self.n == 1:
-            return f"{f(self.mean)} (n=1)"
-        return f"{f(self.mean)} ± {f(self.sd)} [{f(self.lo)}, {f(self.hi)}] (n={self.n})"
-
-
-def clearly_lower(a: Stat, b: Stat) -> bool:
-    """a's mean below b's by more than one standard error of the difference (plain '<' when
-    either has a single value, where no spread is known). False when either is empty."""
-    if not a.values or not b.values:
-        return False
-    gap = b.mean - a.mean
-    if a.n < 2 or b.n < 2:
-        return gap > 0
-    return gap > math.sqrt(a.sd**2 / a.n + b.sd**2 / b.n)
-
-
-@dataclass(frozen=True)
 class Check:
     """One test of a claim. measured: (label, Stat) pairs shown in the report; rule: what passes;
     detail: why it passed, failed or did not run, with the deciding numbers."""
@@ -130,153 +68,6 @@ class Check:
 
 
 @dataclass(frozen=True)
-class Penetration:
-    """Self-interpenetration of a track's modes on the GT subject's MuJoCo body model.
-
-    any_mode_m: (T,) deepest overlap (metres, >= 0) over the frame's live modes (NaN: no live mode);
-    best_mode_m: (T,) that of the best mode (the one behind joints_cam); tol_m: the overlap that
-    counts as interpenetrating (posecheck's tolerance for generated poses).
-    """
-
-    any_mode_m: np.ndarray
-    best_mode_m: np.ndarray
-    tol_m: float
-
-    @property
-    def any_mode_frac(self) -> float:
-        """Fraction of frames where some live mode interpenetrates deeper than tol_m."""
-        return float(np.mean(np.nan_to_num(self.any_mode_m) > self.tol_m))
-
-    @property
-    def best_mode_frac(self) -> float:
-        return float(np.mean(np.nan_to_num(self.best_mode_m) > self.tol_m))
-
-    @property
-    def max_mm(self) -> float:
-        return float(np.nanmax(self.any_mode_m) * 1000.0) if np.isfinite(self.any_mode_m).any() else 0.0
-
-
-def _best_mode(modes_joints_cam: np.ndarray, joints_cam: np.ndarray) -> np.ndarray:
-    """(T,) index of the mode whose joints are joints_cam (the best mode), -1 where none is finite."""
-    d = np.linalg.norm(np.nan_to_num(modes_joints_cam - joints_cam[:, None], nan=np.inf), axis=-1).max(-1)
-    return np.where(np.isfinite(d).any(1), np.argmin(d, axis=1), -1)
-
-
-def track_penetration(track_path: str | Path, seq_dir: str | Path, *, w_min: float = 0.01,
-                      tol_m: float = INTERPENETRATION_TOL_M) -> Penetration:
-    """Pose the GT subject's body model (gt.npz's proportions, meta.json's body model) at every live
-    mode (weight > w_min) of track.npz's modes_x and take MuJoCo's deepest self-contact."""
-    import mujoco
-
-    from simbench.bodies import load_model
-    from simbench.evaluation import load_track
-    from simbench.posecheck import max_self_penetration
-    from simbench.sequence import load_ground_truth
-    from tracker.skeleton import skeleton
-
-    seq_dir = Path(seq_dir)
-    tr = load_track(track_path, seq_dir)
-    gt = load_ground_truth(seq_dir)
-    body = read_meta(seq_dir)["body_model"]
-    model = load_model(skeleton(body), gt.proportions())
-    x, w = tr["modes_x"].astype(float), tr["modes_w"].astype(float)
-    if x.shape[2] != model.nq:
-        raise InputError(track_path, "modes_x", f"{model.nq} parameters per mode ({body} qpos order), got {x.shape[2]}")
-    data = mujoco.MjData(model)
-    live = np.isfinite(w) & (np.nan_to_num(w, nan=-np.inf) > w_min) & np.isfinite(x).all(-1)
-    best = _best_mode(tr["modes_joints_cam"].astype(float), tr["joints_cam"].astype(float))
-    T, K = w.shape
-    depth = np.full((T, K), np.nan)
-    for t, k in zip(*np.nonzero(live | (np.arange(K)[None] == best[:, None]))):
-        if np.isfinite(x[t, k]).all():
-            depth[t, k] = max_self_penetration(model, data, x[t, k])[0]
-    any_mode = np.where(live.any(1), np.max(np.where(live, depth, -np.inf), axis=1), np.nan)
-    best_mode = np.array([depth[t, b] if b >= 0 else np.nan for t, b in enumerate(best)])
-    return Penetration(any_mode, best_mode, float(tol_m))
-
-
-def penetration_path(suite_root: Path, scene: str, seed: int, variant: str) -> Path:
-    return Path(suite_root) / CLAIMS_DIR / PENETRATION_DIR / scene / f"seed-{seed}" / f"{variant}.json"
-
-
-def write_penetration(path: Path, pen: Penetration, job_finished_at: str | None) -> None:
-    """Cache a measurement beside the suite, tagged with the job it measured (its finished_at)."""
-    write_json(path, {"schema_version": SCHEMA_VERSION, "job_finished_at": job_finished_at, "tol_m": pen.tol_m,
-                      "any_mode_m": [None if not np.isfinite(v) else round(float(v), 5) for v in pen.any_mode_m],
-                      "best_mode_m": [None if not np.isfinite(v) else round(float(v), 5) for v in pen.best_mode_m]})
-
-
-def read_penetration(path: Path, job_finished_at: str | None) -> Penetration | None:
-    """The cached measurement if it exists and measured this very job, else None."""
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-        if doc.get("job_finished_at") != job_finished_at:
-            return None
-        arr = lambda k: np.array([np.nan if v is None else v for v in doc[k]], float)
-        return Penetration(arr("any_mode_m"), arr("best_mode_m"), float(doc["tol_m"]))
-    except (FileNotFoundError, json.JSONDecodeError, KeyError, TypeError, ValueError):
-        return None
-
-
-@dataclass(frozen=True)
-class SceneTiming:
-    """A scene's clock: fps, frames, and the turn segment [start_s, end_s) if it has one."""
-
-    fps: float
-    num_frames: int
-    turn: tuple[float, float] | None
-
-    @property
-    def duration_s(self) -> float:
-        return self.num_frames / self.fps
-
-
-def scene_timing(scene: str) -> SceneTiming | None:
-    """The built-in scene's timing (its spec's fps, frames and first turn/pivot motion); None if
-    `scene` is not a built-in scene."""
-    from simbench.scenes import load_scene, scene_names
-
-    if scene not in scene_names():
-        return None
-    spec = load_scene(scene)
-    turn = next(((m.start_s, m.start_s + m.duration_s) for m in spec.motion if m.name in TURN_MOTIONS), None)
-    return SceneTiming(spec.sequence.fps, spec.sequence.num_frames, turn)
-
-
-@dataclass(frozen=True)
-class JobView:
-    """One successful job as the claims see it. error_mm: (T,) root-aligned 3D error per frame, mm
-    (NaN where nothing was predicted); penetration: None where it was not measured."""
-
-    scene: str
-    seed: int
-    variant: str
-    metrics: Mapping[str, float | int | None]
-    error_mm: np.ndarray
-    penetration: Penetration | None
-
-
-@dataclass(frozen=True)
-class LimbTrial:
-    """One injected limb of a flip-injection trial (simbench.flip_injection.LimbRecovery as stored)."""
-
-    limb: tuple[str, str]
-    start: str
-    outcome: str
-    frames_to_recover: int | None
-
-
-@dataclass(frozen=True)
-class FlipRecord:
-    """A finished flip-injection trial read from its flip_trial.json."""
-
-    scene: str
-    seed: int
-    variant: str
-    limbs: tuple[LimbTrial, ...]
-
-
-@dataclass(frozen=True)
 class FlipSpec:
     """The flip-injection trials a claim needs: `limbs` flipped at frame 0 of `scene`, for each of
     `variants`, on the suite's first `num_seeds` seeds."""
@@ -285,68 +76,6 @@ class FlipSpec:
     limbs: tuple[tuple[str, str], ...]
     variants: tuple[str, ...]
     num_seeds: int
-
-
-@dataclass(frozen=True)
-class StudyResults:
-    """Everything the claims are decided from: a suite's successful jobs, its failed ones, the
-    flip-injection trials, each scene's timing and the suite's recovery window (frames)."""
-
-    suite: str
-    jobs: tuple[JobView, ...]
-    failed: tuple[ResultRow, ...]
-    flips: tuple[FlipRecord, ...]
-    timing: Mapping[str, SceneTiming | None]
-    recover_window: int
-
-    def ok(self, scene: str, variant: str) -> tuple[JobView, ...]:
-        return tuple(j for j in self.jobs if j.scene == scene and j.variant == variant)
-
-    def stat(self, scene: str, variant: str, key: str) -> Stat:
-        return Stat.of([j.metrics.get(key) for j in self.ok(scene, variant)])
-
-    def scenes(self) -> tuple[str, ...]:
-        return tuple(sorted({j.scene for j in self.jobs} | {r.scene for r in self.failed}))
-
-    def variants(self) -> tuple[str, ...]:
-        return tuple(sorted({j.variant for j in self.jobs} | {r.variant for r in self.failed}))
-
-
-def _series(values: list) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in values], float)
-
-
-def _flip_records(suite_root: Path) -> tuple[FlipRecord, ...]:
-    out = []
-    for path in sorted((suite_root / CLAIMS_DIR / FLIP_DIR).glob(f"*/seed-*/*/{FLIP_FILE}")):
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-            limbs = tuple(LimbTrial(tuple(l["limb"]), str(l["start"]), str(l["outcome"]), l["frames_to_recover"])
-                          for l in doc["limbs"])
-            seed = int(path.parent.parent.name.removeprefix("seed-"))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            raise InputError(path, "file", "a flip_trial.json written by `simbench claims`") from None
-        out.append(FlipRecord(path.parent.parent.parent.name, seed, path.parent.name, limbs))
-    return tuple(out)
-
-
-def load_study(suite_root: str | Path, recover_window: int) -> StudyResults:
-    """Read results/<suite>/: job folders, cached interpenetration measurements, flip trials."""
-    suite_root = Path(suite_root)
-    rows = load_results(suite_root)
-    jobs = []
-    for r in rows:
-        if r.status is not JobStatus.OK:
-            continue
-        doc = read_metrics(r.job_dir / METRICS_FILE)
-        pen = read_penetration(penetration_path(suite_root, r.scene, r.seed, r.variant), r.record.get("finished_at"))
-        jobs.append(JobView(r.scene, r.seed, r.variant, r.metrics,
-                            _series(doc.get("per_frame", {}).get("mpjpe_root_mm", [])), pen))
-    scenes = {r.scene for r in rows}
-    flips = _flip_records(suite_root)
-    scenes |= {f.scene for f in flips}
-    return StudyResults(suite_root.name, tuple(jobs), tuple(r for r in rows if r.status is not JobStatus.OK),
-                        flips, {s: scene_timing(s) for s in sorted(scenes)}, int(recover_window))
 
 
 @dataclass(frozen=True)
@@ -594,11 +323,10 @@ def _limb_outcomes(res: StudyResults, scene: str, variant: str) -> tuple[list[fl
         if rec.scene != scene or rec.variant != variant:
             continue
         for l in rec.limbs:
-            if l.outcome not in ("recovered", "not_recovered"):
-                # no trial (could not be flipped), never scored, or right again no sooner than the
-                # flipped start held still (the motion's doing): not evidence either way
+            if l.outcome not in EVIDENCE:
                 continue
-            ok = l.outcome == "recovered" and l.frames_to_recover is not None and l.frames_to_recover <= res.recover_window
+            ok = (l.outcome is FlipOutcome.RECOVERED and l.frames_to_recover is not None
+                  and l.frames_to_recover <= res.recover_window)
             hits.append(1.0 if ok else 0.0)
             if ok:
                 frames.append(float(l.frames_to_recover))

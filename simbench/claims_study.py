@@ -5,29 +5,26 @@ under results/<suite>/claims/ so that the job folders stay as the runner wrote t
 - flip-injection trials (simbench.flip_injection.run_flip_trial) for each claim with a FlipSpec,
   one folder per (scene, seed, variant), written through a staging folder (complete or absent);
   a finished trial is skipped on a rerun;
-- self-interpenetration measurements of the tracked modes (simbench.claims.track_penetration),
+- self-interpenetration measurements of the tracked modes (simbench.interpenetration.track_penetration),
   cached per job and redone only when the job was rerun.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 from simbench.atomic import staging_dir
-from simbench.claims import (CLAIMS, CLAIMS_DIR, FLIP_DIR, FLIP_FILE, Claim, penetration_path, read_penetration,
-                             track_penetration, write_penetration)
+from simbench.claims import CLAIMS, Claim
 from simbench.evaluation import EvalConfig
-from simbench.runner import TRACK_FILE, JobStatus, load_results, real_generate, sequence_dir
+from simbench.flip_injection import FLIP_FILE, run_flip_trial
+from simbench.interpenetration import read_penetration, track_penetration, write_penetration
+from simbench.layout import flip_dir, penetration_path, sequence_dir, sequence_ready
+from simbench.runner import (TRACK_FILE, WORKER_RETRIES, JobStatus, LocalPool, Outcome, WorkerDied, error_line,
+                             load_results, real_generate)
 from simbench.suite import SuiteSpec
 from tracker.errors import InputError
-
-
-def _sequence_ready(seq_dir: Path) -> bool:
-    return (seq_dir / "meta.json").is_file() and (seq_dir / "gt.npz").is_file()
 
 
 @dataclass(frozen=True)
@@ -46,15 +43,11 @@ class FlipJob:
 
 @dataclass(frozen=True)
 class FlipRun:
-    """What happened to one trial: 'done', 'skipped' (finished before) or 'failed' with the error."""
+    """What happened to one trial: done, skipped (finished before) or failed, with the error."""
 
     job: FlipJob
-    outcome: str
+    outcome: Outcome
     error: str | None
-
-
-def flip_dir(suite_root: Path, scene: str, seed: int, variant: str) -> Path:
-    return Path(suite_root) / CLAIMS_DIR / FLIP_DIR / scene / f"seed-{seed}" / variant
 
 
 def flip_jobs(suite: SuiteSpec, suite_root: Path, sequences: Path, claims: Sequence[Claim] = CLAIMS
@@ -70,19 +63,24 @@ def flip_jobs(suite: SuiteSpec, suite_root: Path, sequences: Path, claims: Seque
     return tuple(out)
 
 
-def run_flip_job(job: FlipJob) -> None:
-    """Worker body: one trial into a staging folder that becomes job.out_dir on success."""
-    from simbench.flip_injection import run_flip_trial
-
-    with staging_dir(job.out_dir, force=True) as tmp:
-        run_flip_trial(job.seq_dir, job.variant, job.limbs, tmp, seed=job.seed, overrides=dict(job.overrides) or None,
-                       eval_config=job.eval)
+def run_flip_job(job: FlipJob) -> str | None:
+    """Worker body: one trial into a staging folder that becomes job.out_dir on success; returns
+    the error line of a failing trial (None: done) rather than raising it, as the runner's jobs do."""
+    try:
+        with staging_dir(job.out_dir, force=True) as tmp:
+            run_flip_trial(job.seq_dir, job.variant, job.limbs, tmp, seed=job.seed,
+                           overrides=dict(job.overrides) or None, eval_config=job.eval)
+    except Exception as exc:  # a failing trial is reported, the others go on
+        return error_line(exc)
+    return None
 
 
 def run_flip_trials(jobs: Sequence[FlipJob], *, workers: int | None = None,
                     generate: Callable[[str, Path, int], None] = real_generate,
                     on_result: Callable[[FlipRun, int, int], None] | None = None) -> tuple[FlipRun, ...]:
-    """Run the unfinished trials on a local process pool; a failing trial is reported, not raised."""
+    """Run the unfinished trials on the runner's local pool; a failing trial is reported, not
+    raised. A worker that dies fails only its trial, which is retried once in a fresh worker
+    (runner.WORKER_RETRIES)."""
     results: list[FlipRun] = []
 
     def report(r: FlipRun) -> None:
@@ -93,19 +91,29 @@ def run_flip_trials(jobs: Sequence[FlipJob], *, workers: int | None = None,
     todo = []
     for job in jobs:
         if (job.out_dir / FLIP_FILE).is_file():
-            report(FlipRun(job, "skipped", None))
+            report(FlipRun(job, Outcome.SKIPPED, None))
         else:
             todo.append(job)
     for seq in sorted({(j.scene, j.seed, j.seq_dir) for j in todo}):
-        if not _sequence_ready(seq[2]):
+        if not sequence_ready(seq[2]):
             generate(seq[0], seq[2], seq[1])
-    if todo:
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(run_flip_job, j): j for j in todo}
-            for fut in cf.as_completed(futures):
-                exc = fut.exception()
-                error = None if exc is None else f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-                report(FlipRun(futures[fut], "done" if exc is None else "failed", error))
+    if not todo:
+        return tuple(results)
+    pool = LocalPool(workers)
+    interrupted = True
+    try:
+        handles = {pool.submit(run_flip_job, j): (j, 1) for j in todo}
+        while pool.pending():
+            handle, error, exc = pool.next_done()
+            job, attempt = handles.pop(handle)
+            if isinstance(exc, WorkerDied) and attempt <= WORKER_RETRIES:
+                handles[pool.submit(run_flip_job, job)] = (job, attempt + 1)
+                continue
+            error = error_line(exc) if exc is not None else error
+            report(FlipRun(job, Outcome.DONE if error is None else Outcome.FAILED, error))
+        interrupted = False
+    finally:
+        pool.close(cancel=interrupted)
     return tuple(results)
 
 
@@ -133,7 +141,7 @@ def measure_penetrations(suite_root: Path, eval_config: EvalConfig, variants: Se
             continue
         seq = Path(str(row.record.get("sequence_dir", "")))
         track = row.job_dir / TRACK_FILE
-        if not (track.is_file() and _sequence_ready(seq)):
+        if not (track.is_file() and sequence_ready(seq)):
             skipped.append(f"{row.scene} seed {row.seed} {row.variant}: no track.npz or sequence at {seq}")
             continue
         try:

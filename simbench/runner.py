@@ -1,7 +1,7 @@
 """Run a suite's jobs on a local process pool or a Ray cluster, resumably.
 
 Each job (scene, seed, variant) tracks one variant on the sequence of (scene, seed) and scores it.
-Its artefacts land in results/<suite>/<scene>/seed-<n>/<variant>/ (track.npz, metrics.json, job.json)
+Its artefacts land in results/<suite>/<scene>/seed-<n>/<variant>/ (simbench.layout: track.npz, metrics.json, job.json)
 through a staging folder, so a job folder is either complete or absent. job.json records the status
 (ok | failed), the error and timings; a rerun skips jobs whose job.json says ok, and retries the
 rest. Sequences are generated once per (scene, seed) into a cache folder shared by every variant
@@ -50,9 +50,11 @@ from typing import Any, Callable, Mapping
 
 from simbench.atomic import staging_dir, write_json
 from simbench.evaluation import METRICS_FILE, EvalConfig, evaluate, read_metrics, write_metrics
-from simbench.scene_hash import scene_spec_hash
+from simbench.layout import job_files, sequence_dir, sequence_ready, staging_levels
+from simbench.spec_hash import real_scene_hash
 from simbench.suite import Job, SuiteSpec
 from tracker.errors import InputError
+from tracker.sequence_input import META_FILE
 
 SCHEMA_VERSION = 1
 JOB_FILE, TRACK_FILE, SUITE_FILE = "job.json", "track.npz", "suite.json"
@@ -70,8 +72,8 @@ class JobStatus(str, enum.Enum):
     FAILED = "failed"
 
 
-class Outcome(str, enum.Enum):
-    """What this run did with a job."""
+class Outcome(enum.StrEnum):
+    """What this run did with a job (or a claims study with a flip trial); prints as its value."""
 
     DONE = "done"
     FAILED = "failed"
@@ -103,7 +105,7 @@ class JobFns:
 
     generate: Callable[[str, Path, int], None] = real_generate
     track: Callable[[Path, str, Path, int, Mapping], None] = real_track
-    scene_hash: Callable[[str], str] = scene_spec_hash
+    scene_hash: Callable[[str], str] = real_scene_hash
 
 
 @dataclass(frozen=True)
@@ -184,11 +186,6 @@ def read_suite_record(root: str | Path) -> SuiteRecord | None:
     return SuiteRecord(str(doc.get("suite")), names("scenes"), tuple(seeds), names("variants"))
 
 
-def sequence_dir(sequences: Path, scene: str, seed: int) -> Path:
-    """The cached sequence folder of (scene, seed)."""
-    return Path(sequences) / scene / f"seed-{seed}"
-
-
 def read_job(job_dir: Path) -> dict | None:
     """The job.json of `job_dir`, or None if it is absent or unreadable (the job is then unfinished)."""
     try:
@@ -205,8 +202,9 @@ def is_finished(job_dir: Path) -> bool:
             and (Path(job_dir) / TRACK_FILE).is_file() and (Path(job_dir) / METRICS_FILE).is_file())
 
 
-def _sequence_ready(seq_dir: Path) -> bool:
-    return (seq_dir / "meta.json").is_file() and (seq_dir / "gt.npz").is_file()
+def error_line(error: BaseException) -> str:
+    """A job's error as job.json records it: its type and its message on one line."""
+    return f"{type(error).__name__}: {' '.join(str(error).split())}"
 
 
 def _now() -> str:
@@ -224,7 +222,7 @@ def _record(task: _Task, status: JobStatus, started: str, timings: dict, error: 
         "seed": task.job.seed,
         "variant": task.job.variant,
         "status": status.value,
-        "error": None if error is None else f"{type(error).__name__}: {' '.join(str(error).split())}",
+        "error": None if error is None else error_line(error),
         "traceback": tb,
         "timings": {"generate_s": task.generate_s, **timings},
         "started_at": started,
@@ -281,11 +279,11 @@ def cache_record(fns: JobFns, scene: str, seed: int, name: str | None = None) ->
 def cache_matches(seq_dir: Path, record: Mapping) -> bool:
     """The sequence at `seq_dir` is complete, its cache.json is `record` and its meta.json names
     the same scene and seed (a folder copied under another seed's name does not match)."""
-    if not _sequence_ready(seq_dir):
+    if not sequence_ready(seq_dir):
         return False
     try:
         cached = json.loads((seq_dir / CACHE_FILE).read_text(encoding="utf-8"))
-        meta = json.loads((seq_dir / "meta.json").read_text(encoding="utf-8"))
+        meta = json.loads((seq_dir / META_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
     return (cached == dict(record) and isinstance(meta, dict)
@@ -305,7 +303,7 @@ def run_generate(fns: JobFns, scene: str, seq_dir: Path, seed: int, record: Mapp
     """Worker body: generate one sequence (and its cache.json record); returns the seconds it took."""
     t0 = time.perf_counter()
     fns.generate(scene, seq_dir, seed)
-    if not _sequence_ready(seq_dir):
+    if not sequence_ready(seq_dir):
         raise RuntimeError(f"generation of {scene} seed {seed} left no complete sequence at {seq_dir}")
     if record is not None:
         write_json(seq_dir / CACHE_FILE, dict(record))
@@ -363,7 +361,7 @@ class _Worker:
     task: int | None = None
 
 
-class _LocalPool:
+class LocalPool:
     """Spawned worker processes (no inherited GL or thread state), one task at a time each.
 
     Unlike a concurrent.futures pool, a worker's death fails only the task it was running
@@ -536,7 +534,7 @@ def sweep_staging(root: Path) -> list[Path]:
     """Remove the hidden staging leftovers of killed runs in results folder `root` (call it holding
     the lock): .*.partial / .*.old / .*.stale folders and .*.tmp files; returns what was removed."""
     removed = []
-    for level in ("", "*/", "*/seed-*/"):
+    for level in staging_levels():
         for pattern in (".*.partial", ".*.old", ".*.stale", ".*.tmp"):
             for path in root.glob(level + pattern):
                 if path.is_dir() and not path.is_symlink():
@@ -594,7 +592,7 @@ def _run_locked(suite: SuiteSpec, root: Path, sequences: Path, executor: str, wo
         else:
             todo.setdefault((job.scene_ref, job.seed), []).append(job)
 
-    pool = _LocalPool(workers) if executor == "local" else _RayPool(workers, address)
+    pool = LocalPool(workers) if executor == "local" else _RayPool(workers, address)
     handles: dict[Any, tuple[str, Any]] = {}
     interrupted = True
     try:
@@ -660,9 +658,7 @@ def load_results(root: str | Path) -> tuple[ResultRow, ...]:
     if not root.is_dir():
         raise InputError(root, "results folder", "an existing folder written by `simbench run`")
     rows = []
-    for path in root.glob(f"*/seed-*/*/{JOB_FILE}"):
-        if any(part.startswith(".") for part in path.relative_to(root).parts):
-            continue  # staging (.partial) and other hidden folders are never results
+    for path in job_files(root, JOB_FILE):  # staging (.partial) and other hidden folders are never results
         rec = read_job(path.parent)
         if rec is None:
             raise InputError(path, "file", "a job.json written by `simbench run` (it is unreadable)")

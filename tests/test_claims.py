@@ -13,11 +13,17 @@ import pytest
 
 import simbench.cli as cli
 from simbench.atomic import write_json, write_npz
-from simbench.claims import (CLAIMS, FLIP_DIR, FLIP_FILE, CLAIMS_DIR, Check, CheckStatus, Penetration, Stat,
-                             VerdictStatus, clearly_lower, decide, evaluate_claims, load_study, penetration_path,
-                             track_penetration, write_penetration)
+from simbench.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims
 from simbench.claims_report import render_claims_report
+from simbench.claims_results import load_study
+from simbench.claims_study import FlipJob, run_flip_trials
+from simbench.evaluation import EvalConfig
+from simbench.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery
+from simbench.interpenetration import Penetration, track_penetration, write_penetration
+from simbench.layout import CLAIMS_DIR, FLIP_DIR, penetration_path
+from simbench.runner import Outcome
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
+from tracker.errors import InputError
 from tracker.skeleton import SEGMENT_GROUPS, SKELETONS, Proportions
 
 # Frames of the built-in scenes (fps x duration): the claims read the clock from the scene specs.
@@ -57,16 +63,6 @@ def check(status: CheckStatus) -> Check:
 
 
 # ---- pure pieces -----------------------------------------------------------------------------
-
-def test_clearly_lower_needs_a_gap_beyond_the_standard_error():
-    assert clearly_lower(Stat.of([1.0, 1.2, 0.8]), Stat.of([5.0, 5.5, 4.5]))
-    assert not clearly_lower(Stat.of([1.0, 3.0, 5.0]), Stat.of([2.0, 4.0, 6.0]))  # gap 1 < SE 1.63
-    assert not clearly_lower(Stat.of([5.0, 5.5]), Stat.of([1.0, 1.2]))
-    assert clearly_lower(Stat.of([1.0]), Stat.of([1.5]))  # one seed: no spread, plain comparison
-    assert not clearly_lower(Stat.of([None]), Stat.of([1.0]))
-    s = Stat.of([1.0, None, float("nan"), 3.0])
-    assert (s.n, s.mean, s.lo, s.hi) == (2, 2.0, 1.0, 3.0)
-
 
 @pytest.mark.parametrize("statuses, expected", [
     ((CheckStatus.PASS, CheckStatus.PASS), VerdictStatus.REPRODUCED),
@@ -228,6 +224,21 @@ def test_flip_injection_claim(tmp_path):
     assert v.status is VerdictStatus.PARTLY
 
 
+def test_flip_trial_limbs_read_back_as_written_and_unknown_outcomes_are_refused(tmp_path):
+    limb = LimbRecovery(("r_elbow", "r_wrist"), FlipStart.INJECTED, FlipOutcome.MOTION, 0, 7, 5)
+    assert LimbRecovery.from_json(json.loads(json.dumps(limb.to_json()))) == limb
+    root = tmp_path / "paper"
+    add_job(root, "arm-clutter", 0, "css", metrics(200))
+    write_flip(root, 0, "css", [("injected", "recovered", 3)])
+    (rec,) = study(root).flips
+    assert (rec.scene, rec.seed, rec.variant) == ("arm-clutter", 0, "css")
+    assert rec.limbs[0].outcome is FlipOutcome.RECOVERED and rec.limbs[0].frozen_frames_to_recover is None
+    write_flip(root, 1, "css", [("injected", "mended", 3)])
+    with pytest.raises(InputError) as exc:
+        study(root)
+    assert exc.value.source.endswith(f"seed-1/css/{FLIP_FILE}")
+
+
 # ---- interpenetration on the GT subject's MuJoCo model -----------------------------------------
 
 def body30_sequence(root: Path, T: int) -> tuple[np.ndarray, int]:
@@ -267,6 +278,29 @@ def test_track_penetration_sees_an_arm_inside_the_pelvis(tmp_path):
     assert pen.any_mode_m[2] > 0.05 and pen.any_mode_m[3] < 1e-6
     assert pen.any_mode_frac == 0.25 and pen.best_mode_frac == 0.0
     assert pen.max_mm > 50
+
+
+# ---- the claims study's flip trials ---------------------------------------------------------------
+
+def test_flip_trials_skip_finished_ones_and_report_a_failing_one(tmp_path):
+    done = tmp_path / "done"
+    write_json(done / FLIP_FILE, {"schema_version": 1, "limbs": []})
+    made = []
+
+    def generate(scene, out, seed):  # a sequence folder the tracker cannot read
+        made.append((scene, seed))
+        write_json(out / "meta.json", {"schema_version": 1})
+        (out / "gt.npz").write_bytes(b"")
+
+    jobs = tuple(FlipJob("arm-clutter", 0, "css", (("r_shoulder", "r_elbow"),), tmp_path / "seq", out, {},
+                         EvalConfig()) for out in (done, tmp_path / "bad"))
+    seen = []
+    runs = run_flip_trials(jobs, workers=1, generate=generate, on_result=lambda r, n, total: seen.append((n, total)))
+    assert made == [("arm-clutter", 0)]
+    assert [(r.job.out_dir, r.outcome) for r in runs] == [(done, Outcome.SKIPPED), (tmp_path / "bad", Outcome.FAILED)]
+    assert runs[1].error.startswith("InputError: ") and "\n" not in runs[1].error
+    assert seen == [(1, 2), (2, 2)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["done", "seq"]  # no trial folder, no staging left
 
 
 # ---- report and CLI -------------------------------------------------------------------------------

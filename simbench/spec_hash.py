@@ -1,8 +1,5 @@
-"""The content hash of a scene spec: the key of the runner's sequence cache and of a suite's scene files.
-
-The hash is over the resolved spec (its TOML with every default filled in), not over where the file
-lies, so a moved checkout keeps its cache and an edited scene file gets a new key.
-"""
+"""The content hash of a resolved scene spec: the sequence cache's key (with the seed) and, for a
+scene file, part of its results folder's name (simbench.layout.scene_key)."""
 
 from __future__ import annotations
 
@@ -12,8 +9,6 @@ import hashlib
 import json
 from pathlib import Path
 from typing import Mapping
-
-from simbench.scenes import load_scene
 
 
 def _canonical(x):
@@ -36,8 +31,10 @@ def _canonical(x):
     return repr(x) if not isinstance(x, Path) else str(x)
 
 
-def scene_spec_hash(scene: str) -> str:
-    """sha256 (hex) of the resolved spec of `scene`, a built-in name or a scene file."""
+def real_scene_hash(scene: str) -> str:
+    """sha256 of `scene`'s resolved spec (a built-in name or a scene file) (its TOML with every default filled in; not
+    where the file lies, so a moved checkout keeps its cache)."""
+    from simbench.scenes import load_scene
     spec = _canonical(load_scene(scene))
     spec.pop("source", None)
     text = json.dumps(spec, sort_keys=True, allow_nan=True)
