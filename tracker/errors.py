@@ -15,3 +15,8 @@ class InputError(ValueError):
     def __init__(self, source: str | Path, field: str, allowed: str):
         self.source, self.field, self.allowed = str(source), field, allowed
         super().__init__(f"{self.source}: {field}: {allowed}")
+
+    def __reduce__(self):
+        # A worker process's error must cross back to the runner whole (the default rebuilds an
+        # exception from its one message argument, which this constructor does not take).
+        return type(self), (self.source, self.field, self.allowed)
