@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from simbench.atomic import write_bytes, write_npz
+from simbench.export_formats import FORMATS
 from simbench.keypoint_formats import COCO17
 from tracker.camera import cam_to_world, project_cam
 from tracker.errors import InputError
 from tracker.sequence_input import FRAMES_DIR, frame_name, read_meta
 
 EXPORT_SCHEMA_VERSION = 1
-FORMATS = ("h36m17", "videopose3d", "coco", "bvh")
 
 # Human3.6M's 17-joint order (VideoPose3D, mmpose) and each joint as a mean of the model's joints.
 H36M17: tuple[tuple[str, tuple[str, ...]], ...] = (

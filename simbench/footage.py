@@ -34,6 +34,8 @@ import cv2
 import numpy as np
 
 from simbench.atomic import staging_dir
+from simbench.footage_defaults import (DEFAULT_BODY_MODEL, DEFAULT_CAMERA_HEIGHT_M, DEFAULT_FOVY_DEG, DEFAULT_FPS,
+                                       KEYPOINT_FORMATS)
 from simbench.keypoint_formats import COCO17, OPENPOSE, KeypointFormat
 from simbench.sequence import SequenceWriter, init_json, meta_json
 from tracker.camera import intrinsics_from_fovy
@@ -41,12 +43,7 @@ from tracker.errors import InputError
 from tracker.sequence_input import MIN_FRAMES
 from tracker.skeleton import SKELETONS
 
-DEFAULT_FOVY_DEG = 45.0
-DEFAULT_CAMERA_HEIGHT_M = 1.2
-DEFAULT_FPS = 25.0            # for an image folder (a video states its own)
-DEFAULT_BODY_MODEL = "body30"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-KEYPOINT_FORMATS = ("coco", "openpose", "csv")
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ config an "oracle" list), is labelled by that name in every report row, and is r
 `simbench gate` unless a gate's variant pattern names the oracle. The normal variants never read
 anything but frames/, meta.json and init.json; the ground truth reaches an oracle run only through
 the tracker.feature_stream.FeatureOracle built here. (The image stack is imported where it is used:
-the CLI reads ORACLE_KINDS at start-up.)
+the CLI's parser reads ORACLE_KINDS at start-up, before it knows whether anything will run.)
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Mapping
 
-import numpy as np
-
 from tracker.errors import InputError
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from tracker.feature_stream import FeatureOracle
 
 ORACLE_KINDS = ("flow", "edges")
@@ -67,6 +67,7 @@ def part_edges(parts: np.ndarray, sigma_px: float = 1.0) -> tuple[np.ndarray, np
     boundaries; the direction is that of the blurred label image's gradient (perpendicular to the
     boundary between two labels)."""
     import cv2
+    import numpy as np
 
     p = np.asarray(parts)
     boundary = np.zeros(p.shape, bool)

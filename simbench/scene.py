@@ -23,6 +23,7 @@ import numpy as np
 
 from simbench.motions import PRIMITIVES
 from simbench.motions.params import MotionError
+from simbench.scene_tables import REQUIRED, Section, SequenceSpec, parse_sequence
 from simbench.subject import MAX_DEVIATION, MAX_LOOSE_CLOTHING, STATURE_LIMITS_M
 from tracker.camera import intrinsics_from_fovy, look_at, project_cam, world_to_cam
 from tracker.errors import InputError
@@ -45,19 +46,6 @@ FLOORS = ("checker", "procedural", "none") + PHOTOS
 _STATURE_MM = (math.ceil(STATURE_LIMITS_M[0] * 1000) / 1000, math.floor(STATURE_LIMITS_M[1] * 1000) / 1000)
 # Rest-pose pelvis height as a fraction of stature (hip-joint line, tracker.skeleton's table).
 _PELVIS_HEIGHT = 0.530
-
-
-@dataclass(frozen=True)
-class SequenceSpec:
-    """Timing and image size. fps: frames/s; duration_s: seconds; image_size: (W, H) pixels."""
-
-    fps: float
-    duration_s: float
-    image_size: tuple[int, int]
-
-    @property
-    def num_frames(self) -> int:
-        return max(1, int(round(self.duration_s * self.fps)))
 
 
 @dataclass(frozen=True)
@@ -207,134 +195,49 @@ class SceneSpec:
     physics: PhysicsSpec
 
 
-class _Section:
-    """Typed reads of one TOML table; `done()` rejects whatever keys were not read."""
-
-    def __init__(self, data: Any, source: str, name: str):
-        if not isinstance(data, dict):
-            raise InputError(source, name, "a TOML table")
-        self.data, self.source, self.name, self.seen = data, source, name, set()
-
-    def _err(self, key: str, allowed: str, got: Any = None) -> InputError:
-        suffix = "" if got is None else f", got {got!r}"
-        return InputError(self.source, f"{self.name}.{key}", allowed + suffix)
-
-    def _take(self, key: str, default: Any):
-        self.seen.add(key)
-        if key not in self.data:
-            if default is _REQUIRED:
-                raise self._err(key, "required key is missing")
-            return default
-        return self.data[key]
-
-    def number(self, key: str, default: Any, lo: float, hi: float, *, lo_open: bool = False) -> float | None:
-        v = self._take(key, default)
-        if v is None:
-            return None
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self._err(key, "a number", v)
-        bad = v <= lo if lo_open else v < lo
-        if bad or v > hi:
-            raise self._err(key, f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]", v)
-        return float(v)
-
-    def integer(self, key: str, default: Any, lo: int, hi: int) -> int:
-        v = self._take(key, default)
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise self._err(key, f"an integer in [{lo}, {hi}]", v)
-        return v
-
-    def boolean(self, key: str, default: Any) -> bool:
-        v = self._take(key, default)
-        if not isinstance(v, bool):
-            raise self._err(key, "true or false", v)
-        return v
-
-    def choice(self, key: str, default: Any, choices: tuple[str, ...]) -> str:
-        v = self._take(key, default)
-        if v not in choices:
-            raise self._err(key, f"one of {', '.join(choices)}", v)
-        return v
-
-    def text(self, key: str, default: Any) -> str:
-        v = self._take(key, default)
-        if not isinstance(v, str):
-            raise self._err(key, "a string", v)
-        return v
-
-    def vector(self, key: str, default: Any, n: int, lo: float = -1e3, hi: float = 1e3) -> tuple[float, ...] | None:
-        v = self._take(key, default)
-        if v is None:
-            return None
-        if not (isinstance(v, list) and len(v) == n
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
-            raise self._err(key, f"a list of {n} numbers", v)
-        if not all(lo <= x <= hi for x in v):
-            raise self._err(key, f"{n} numbers in [{lo:g}, {hi:g}]", v)
-        return tuple(float(x) for x in v)
-
-    def done(self) -> None:
-        extra = sorted(set(self.data) - self.seen)
-        if extra:
-            raise self._err(extra[0], f"unknown key; allowed keys are {', '.join(sorted(self.seen))}")
-
-
-_REQUIRED = object()
 _SECTIONS = ("description", "sequence", "camera", "subject", "motion", "clutter", "lighting", "render",
              "noise", "init", "outputs", "physics")
 
 
-def _sequence(s: _Section) -> SequenceSpec:
-    fps = s.number("fps", _REQUIRED, 0.0, 1000.0, lo_open=True)
-    duration = s.number("duration_s", _REQUIRED, 0.0, 600.0, lo_open=True)
-    size = s._take("image_size", _REQUIRED)
-    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in size)):
-        raise s._err("image_size", "[W, H] with two integers", size)
-    if not all(16 <= v <= 4096 for v in size):
-        raise s._err("image_size", "[W, H] with each side in [16, 4096] pixels", size)
-    s.done()
-    return SequenceSpec(fps, duration, (size[0], size[1]))
-
-
-def _camera(s: _Section) -> CameraSpec:
+def _camera(s: Section) -> CameraSpec:
     fovy = s.number("fovy_deg", None, 5.0, 150.0)
     fx, fy, cx, cy = (s.number(k, None, -1e5, 1e5) for k in ("fx", "fy", "cx", "cy"))
     given = [v is not None for v in (fx, fy, cx, cy)]
     if any(given) and not all(given):
         missing = [k for k, g in zip(("fx", "fy", "cx", "cy"), given) if not g]
-        raise s._err(missing[0], "fx, fy, cx and cy together (or fovy_deg alone)")
+        raise s.error(missing[0], "fx, fy, cx and cy together (or fovy_deg alone)")
     if fovy is not None and any(given):
-        raise s._err("fovy_deg", "either fovy_deg or fx/fy/cx/cy, not both")
+        raise s.error("fovy_deg", "either fovy_deg or fx/fy/cx/cy, not both")
     if fovy is None and not any(given):
-        raise s._err("fovy_deg", "required: fovy_deg or fx/fy/cx/cy")
+        raise s.error("fovy_deg", "required: fovy_deg or fx/fy/cx/cy")
     if any(given) and (fx <= 0 or fy <= 0):
-        raise s._err("fx" if fx <= 0 else "fy", "a positive focal length in pixels", fx if fx <= 0 else fy)
-    position = s.vector("position", _REQUIRED, 3)
-    target = s.vector("look_at", _REQUIRED, 3)
-    jitter = s._take("jitter", {})
-    j = _Section(jitter, s.source, f"{s.name}.jitter")
+        raise s.error("fx" if fx <= 0 else "fy", "a positive focal length in pixels", fx if fx <= 0 else fy)
+    position = s.vector("position", REQUIRED, 3)
+    target = s.vector("look_at", REQUIRED, 3)
+    jitter = s.take("jitter", {})
+    j = Section(jitter, s.source, f"{s.name}.jitter")
     jpos = j.number("position_m", 0.0, 0.0, 1.0)
     jang = j.number("angle_deg", 0.0, 0.0, 20.0)
     j.done()
     znear = s.number("znear", 0.05, 0.001, 10.0, lo_open=True)
     zfar = s.number("zfar", 50.0, 0.1, 1e4)
     if zfar <= znear:
-        raise s._err("zfar", f"greater than znear ({znear:g})", zfar)
+        raise s.error("zfar", f"greater than znear ({znear:g})", zfar)
     d = np.subtract(target, position)
     if np.linalg.norm(d) < 1e-6:
-        raise s._err("look_at", "a point different from camera.position", list(target))
+        raise s.error("look_at", "a point different from camera.position", list(target))
     if np.linalg.norm(np.cross(d / np.linalg.norm(d), [0.0, 0.0, 1.0])) < 1e-3:
-        raise s._err("look_at", "a point not straight above or below the camera (image 'up' is world z)")
+        raise s.error("look_at", "a point not straight above or below the camera (image 'up' is world z)")
     s.done()
     intr = (fx, fy, cx, cy) if any(given) else None
     return CameraSpec(fovy, intr, position, target, jpos, jang, znear, zfar)
 
 
-def _subject(s: _Section) -> SubjectSpec:
-    model = s.choice("model", _REQUIRED, tuple(SKELETONS))
+def _subject(s: Section) -> SubjectSpec:
+    model = s.choice("model", REQUIRED, tuple(SKELETONS))
     stature = s.vector("stature_range", [1.65, 1.85], 2, *_STATURE_MM)
     if stature[0] > stature[1]:
-        raise s._err("stature_range", "[min, max] with min <= max", list(stature))
+        raise s.error("stature_range", "[min, max] with min <= max", list(stature))
     length = s.number("length_variation", 0.05, 0.0, MAX_DEVIATION)
     flesh = s.number("flesh_variation", 0.05, 0.0, MAX_DEVIATION)
     texture = s.choice("texture", "plain", TEXTURES)
@@ -344,15 +247,15 @@ def _subject(s: _Section) -> SubjectSpec:
     body = s.choice("body", "geoms", BODY_SURFACES)
     garment = s.choice("garment", "none", GARMENTS)
     if garment != "none" and body != "skinned":
-        raise s._err("garment", 'none unless body = "skinned" (the geoms subject inflates its flesh instead)', garment)
+        raise s.error("garment", 'none unless body = "skinned" (the geoms subject inflates its flesh instead)', garment)
     if garment != "none" and loose == 0.0:
-        raise s._err("garment", "none when loose_clothing is 0 (it sets the garment's looseness)", garment)
+        raise s.error("garment", "none when loose_clothing is 0 (it sets the garment's looseness)", garment)
     if "root_tz" not in skeleton(model).dof_names:
         # A fixed-torso model (arm8) stands where its skeleton puts it, facing +x.
         if facing != 0.0:
-            raise s._err("facing_deg", f"0 for {model} (its torso is fixed, facing +x)", facing)
+            raise s.error("facing_deg", f"0 for {model} (its torso is fixed, facing +x)", facing)
         if position != (0.0, 0.0):
-            raise s._err("position", f"[0, 0] for {model} (its torso is fixed)", list(position))
+            raise s.error("position", f"[0, 0] for {model} (its torso is fixed)", list(position))
     s.done()
     return SubjectSpec(model, stature, length, flesh, texture, loose, facing, position, body, garment)
 
@@ -365,19 +268,19 @@ def _motion(entries: Any, source: str, model: str, duration_s: float) -> tuple[M
         if isinstance(e, dict) and e.get("kind", "primitive") != "primitive":
             out.append(_recorded_motion(e, source, model, duration_s, i))
             continue
-        s = _Section({k: v for k, v in e.items() if k != "kind"} if isinstance(e, dict) else e, source, f"motion[{i}]")
-        name = s.text("name", _REQUIRED)
+        s = Section({k: v for k, v in e.items() if k != "kind"} if isinstance(e, dict) else e, source, f"motion[{i}]")
+        name = s.text("name", REQUIRED)
         start = s.number("start_s", 0.0, 0.0, duration_s)
         dur = s.number("duration_s", duration_s - start, 0.0, 600.0, lo_open=True)
-        params = s._take("params", {})
+        params = s.take("params", {})
         if not isinstance(params, dict):
-            raise s._err("params", "a TOML table of the primitive's parameters", params)
+            raise s.error("params", "a TOML table of the primitive's parameters", params)
         s.done()
         prim = PRIMITIVES.get(name)
         if prim is None:
-            raise s._err("name", f"one of {', '.join(sorted(PRIMITIVES))}", name)
+            raise s.error("name", f"one of {', '.join(sorted(PRIMITIVES))}", name)
         if model not in prim.models:
-            raise s._err("name", f"a primitive for {model} ({name!r} supports {', '.join(prim.models)})", name)
+            raise s.error("name", f"a primitive for {model} ({name!r} supports {', '.join(prim.models)})", name)
         try:
             resolved = prim.resolve(params)
         except MotionError as exc:
@@ -388,7 +291,7 @@ def _motion(entries: Any, source: str, model: str, duration_s: float) -> tuple[M
             if side is not None and not any(n.startswith(side[0] + "_") for n in dofs):
                 raise InputError(source, f"motion[{i}].params.{key}", f"a side that {model} has, got {side!r}")
         if start + dur > duration_s + 1e-9:
-            raise s._err("duration_s", f"a segment ending by sequence.duration_s ({duration_s:g} s)", dur)
+            raise s.error("duration_s", f"a segment ending by sequence.duration_s ({duration_s:g} s)", dur)
         out.append(MotionEntry(name, start, dur, resolved))
     return tuple(out)
 
@@ -406,7 +309,7 @@ def _recorded_motion(e: dict, source: str, model: str, duration_s: float, i: int
     return MotionEntry("bvh", start, dur, params)
 
 
-def _clutter(s: _Section) -> ClutterSpec:
+def _clutter(s: Section) -> ClutterSpec:
     bg = s.choice("background", "black", BACKGROUNDS)
     floor = s.choice("floor", "none" if bg == "black" else "checker", FLOORS)
     props = s.integer("props", 0, 0, 24)
@@ -416,14 +319,14 @@ def _clutter(s: _Section) -> ClutterSpec:
     return ClutterSpec(bg, floor, props, pillar, dist)
 
 
-def _lighting(s: _Section) -> LightingSpec:
+def _lighting(s: Section) -> LightingSpec:
     out = LightingSpec(s.boolean("uneven", False), s.boolean("specular", False), s.boolean("shadows", False),
                        s.number("intensity", 1.0, 0.05, 10.0))
     s.done()
     return out
 
 
-def _noise(s: _Section) -> NoiseSpec:
+def _noise(s: Section) -> NoiseSpec:
     out = NoiseSpec(s.number("sigma", 0.0, 0.0, 50.0), s.number("motion_blur", 0.0, 0.0, 1.0),
                     s.integer("blur_samples", 4, 2, 16))
     s.done()
@@ -477,14 +380,14 @@ def parse_scene(data: dict, source: str, name: str) -> SceneSpec:
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise InputError(source, "description", f"a string, got {desc!r}")
-    sec = lambda key: _Section(data.get(key, {}), source, key)  # noqa: E731
+    sec = lambda key: Section(data.get(key, {}), source, key)  # noqa: E731
     if "sequence" not in data:
         raise InputError(source, "sequence", "required section is missing")
     if "camera" not in data:
         raise InputError(source, "camera", "required section is missing")
     if "subject" not in data:
         raise InputError(source, "subject", "required section is missing")
-    sequence = _sequence(sec("sequence"))
+    sequence = parse_sequence(sec("sequence"))
     camera = _camera(sec("camera"))
     subject = _subject(sec("subject"))
     motion = _motion(data.get("motion"), source, subject.model, sequence.duration_s)

@@ -9,7 +9,7 @@ import pytest
 from simbench.cli import main
 from simbench.scene import load_scene_file, rest_keypoints_world, view_problem
 from tracker.tomlfile import parse_toml
-from simbench.scenes import load_scene, scene_names
+from simbench.scenes import load_scene, scene_names, scene_summary
 from tracker.errors import InputError
 
 BASE = """\
@@ -184,3 +184,13 @@ def test_cli_list_shows_every_builtin_scene(capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert [l.split()[0] for l in lines] == list(scene_names())
     assert all("frames" in l for l in lines)
+
+
+def test_scene_summary_reads_what_load_scene_reads():
+    # `simbench list` shows summaries (no numeric stack): they must say what the full scene says.
+    for name in scene_names():
+        full, summary = load_scene(name), scene_summary(name)
+        assert (summary.name, summary.description, summary.model, summary.sequence) == \
+            (full.name, full.description, full.subject.model, full.sequence)
+    with pytest.raises(InputError, match="no-such-scene.toml: file: an existing scene .toml file"):
+        scene_summary("no-such-scene")

@@ -22,9 +22,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
-import numpy as np
+# numpy is imported inside the few functions that make arrays: the tables themselves are plain
+# Python, so the CLI's parser reads the body models' names (SKELETONS) without the numeric stack.
+if TYPE_CHECKING:
+    import numpy as np
 
 STANDARD_STATURE_M = 1.75
 
@@ -116,6 +119,8 @@ class SkeletonSpec:
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) joint limits, shape (ndof,); +-inf for the root DOFs."""
+        import numpy as np
+
         lo = np.array([-np.inf if j.range is None else j.range[0] for j in self.joints])
         hi = np.array([np.inf if j.range is None else j.range[1] for j in self.joints])
         return lo, hi
@@ -334,6 +339,8 @@ class Proportions:
         return float(self.lengths.get(group, 1.0))
 
     def flesh_scale(self, body: str) -> np.ndarray:
+        import numpy as np
+
         return np.asarray(self.flesh.get(body, (1.0, 1.0, 1.0)), dtype=float)
 
 
@@ -348,6 +355,8 @@ class BodyGeometry:
 
 def body_geometry(spec: SkeletonSpec, props: Proportions) -> dict[str, BodyGeometry]:
     """Metric offsets and flesh of every body of `spec` for the subject `props` (pure)."""
+    import numpy as np
+
     out = {}
     for b in spec.bodies:
         parent_scale = props.stature * (props.length_scale(spec.body(b.parent).group) if b.parent else 1.0)
@@ -360,6 +369,8 @@ def body_geometry(spec: SkeletonSpec, props: Proportions) -> dict[str, BodyGeome
 
 def keypoint_offsets(spec: SkeletonSpec, props: Proportions) -> np.ndarray:
     """(J, 3) keypoint positions in their bodies' frames, metres."""
+    import numpy as np
+
     return np.array([
         np.asarray(k.pos, float) * props.stature * props.length_scale(spec.body(k.body).group)
         for k in spec.keypoints

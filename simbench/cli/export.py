@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+from simbench.export_formats import FORMATS
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from simbench.export import FORMATS
-
     p = sub.add_parser("export", help="write ground truth or a track as H36M-17 / VideoPose3D / COCO / BVH",
                        description="Export the ground truth of SEQ_DIR (gt.npz), or a track on it (--track; no "
                                    "gt.npz needed), to a format other tools read: h36m17 (NPZ, mm), videopose3d "

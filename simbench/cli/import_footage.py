@@ -6,6 +6,10 @@ import argparse
 import math
 from pathlib import Path
 
+from simbench.footage_defaults import (DEFAULT_BODY_MODEL, DEFAULT_CAMERA_HEIGHT_M, DEFAULT_FOVY_DEG, DEFAULT_FPS,
+                                       KEYPOINT_FORMATS)
+from tracker.skeleton import SKELETONS
+
 
 def _four_numbers(text: str) -> tuple[float, float, float, float]:
     try:
@@ -18,10 +22,6 @@ def _four_numbers(text: str) -> tuple[float, float, float, float]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from simbench.footage import (DEFAULT_BODY_MODEL, DEFAULT_CAMERA_HEIGHT_M, DEFAULT_FOVY_DEG, DEFAULT_FPS,
-                                  KEYPOINT_FORMATS)
-    from tracker.skeleton import SKELETONS
-
     p = sub.add_parser("import", help="make a sequence folder from your own video or images and 2D keypoints",
                        description="Write the sequence folder DIR (frames/, meta.json, init.json) that "
                                    "`simbench track` accepts, from a video file or a folder of JPG/PNG images "

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+# Summaries, not load_scene: a scene's full check needs the motion and camera code (numpy, MuJoCo,
+# SciPy), seconds of start-up for a listing.
+from simbench.scenes import scene_names, scene_summary
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("list", help="list the built-in scenes", description="List the built-in scenes (simbench/data/scenes/*.toml).")
@@ -11,13 +15,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simbench.scenes import load_scene, scene_names
-
     names = scene_names()
     width = max(len(n) for n in names)
     for name in names:
-        s = load_scene(name)
+        s = scene_summary(name)
         w, h = s.sequence.image_size
-        print(f"{name:{width}s}  {s.subject.model:6s} {s.sequence.num_frames:4d} frames {w}x{h} "
+        print(f"{name:{width}s}  {s.model:6s} {s.sequence.num_frames:4d} frames {w}x{h} "
               f"@{s.sequence.fps:g} fps  {s.description}")
     return 0

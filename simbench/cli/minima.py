@@ -12,13 +12,6 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from simbench import seeding
-from simbench.atomic import staging_dir
-from simbench.minima import (
-    ExploreSettings, MergeTolerance, MinimaStudyConfig, find_minimum, joint_objective, run_minima_study,
-    study_problem,
-)
-from simbench.minima_report import write_minima_report
 from tracker.errors import InputError
 from tracker.skeleton import SKELETONS
 
@@ -70,19 +63,32 @@ def _generated(model: str, scene_seed: int, work: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Imported here, not at start-up: the study needs the tracker's compiled kernels and matplotlib.
+    from simbench import seeding
+    from simbench.atomic import staging_dir
+    from simbench.minima import (
+        ExploreSettings, MergeTolerance, MinimaStudyConfig, find_minimum, joint_objective, run_minima_study,
+        study_problem,
+    )
+    from simbench.minima_report import write_minima_report
+
+    # The parser leaves these None (it imports no study code): the study's own defaults.
+    max_iter = ExploreSettings.max_iter if args.max_iter is None else args.max_iter
+    merge_param = MergeTolerance.param if args.merge_param is None else args.merge_param
+    merge_cost = MergeTolerance.cost_rel if args.merge_cost is None else args.merge_cost
     scales = _floats("--scales", args.scales)
     seeds = _ints("--seeds", args.seeds)
     spectrum_models = _models("--spectrum-models", args.spectrum_models)
     _positive("--sigma-px", args.sigma_px)
-    if args.samples < 1 or args.max_iter < 1:
+    if args.samples < 1 or max_iter < 1:
         raise InputError("--samples/--max-iter", "value", "positive integers")
     if args.sequence is not None and args.synthetic:
         raise InputError("--sequence", "value", "either --sequence or --synthetic, not both")
     if args.sequence is not None and not Path(args.sequence).is_dir():
         raise InputError(args.sequence, "sequence folder", "an existing directory made by `simbench generate`")
     settings = ExploreSettings(
-        scales=scales, samples=args.samples, max_iter=args.max_iter,
-        merge=MergeTolerance(_positive("--merge-param", args.merge_param), _positive("--merge-cost", args.merge_cost)),
+        scales=scales, samples=args.samples, max_iter=max_iter,
+        merge=MergeTolerance(_positive("--merge-param", merge_param), _positive("--merge-cost", merge_cost)),
     )
     out = Path(args.out)
     if out.exists() and not args.force:
@@ -132,10 +138,10 @@ def register(subparsers) -> None:
     p.add_argument("--synthetic", action="store_true", help="synthetic poses instead of generated sequences")
     p.add_argument("--spectrum-models", default="arm8,body34", help="models whose spectra Figure 5 shows")
     p.add_argument("--sigma-px", type=float, default=2.0, help="pixel noise of the reprojection cost")
-    p.add_argument("--max-iter", type=int, default=ExploreSettings.max_iter, help="optimizer iteration cap per sample")
-    p.add_argument("--merge-param", type=float, default=MergeTolerance.param,
+    p.add_argument("--max-iter", type=int, default=None, help="optimizer iteration cap per sample")
+    p.add_argument("--merge-param", type=float, default=None,
                    help="parameter distance under which two minima merge")
-    p.add_argument("--merge-cost", type=float, default=MergeTolerance.cost_rel,
+    p.add_argument("--merge-cost", type=float, default=None,
                    help="relative cost difference under which two minima merge")
     p.add_argument("--out", required=True, help="output folder (e.g. results/minima)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
