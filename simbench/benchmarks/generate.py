@@ -8,13 +8,20 @@ report shows where the time goes. The scene's skinned twin (body-pivot-clutter-s
 subject, motion, camera and clutter with one skinned mesh: simbench.skin_mesh) is timed end to end
 in the same runs, against the geoms scene. Each timing is repeated and the median taken; the first
 generate of the process (GL context creation, shader compilation) is a warm-up and not timed.
-Wall time and process CPU time are both reported: on a shared machine only the latter is stable.
+What that leaves out, a user's `simbench generate` pays: its start-up (interpreter, imports, scene,
+motion plan, GL context, until its first frame is done) is timed on the command itself, run as a
+fresh process, with its whole run. Wall time and process CPU time are both reported: on a shared
+machine only the latter is stable.
 """
 
 from __future__ import annotations
 
 import os
 import platform
+import re
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -38,6 +45,34 @@ def _timed(fn) -> tuple[float, float]:
     return time.perf_counter() - w0, time.process_time() - c0
 
 
+# The generator's tqdm progress bar, "generate <scene>:   1%|▏   | 1/88 [00:04<...]": frames done.
+_BAR_COUNT = re.compile(r"\| ?(\d+)/\d+ \[")
+
+
+def startup(argv: list[str]) -> tuple[float, float, float]:
+    """(seconds from the start of process `argv` to its first frame, its whole run's wall seconds,
+    its CPU seconds) for a `simbench generate` command line with its progress bar on (not --quiet):
+    drawn at every frame here (TQDM_MININTERVAL=0), the bar says when frame 0 is done."""
+    env = dict(os.environ, TQDM_MININTERVAL="0", TQDM_MINITERS="1")
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    first, text = None, ""
+    while chunk := proc.stderr.read1(4096):
+        text = (text + chunk.decode("utf-8", "replace"))[-8192:]
+        if first is None and any(int(n) >= 1 for n in _BAR_COUNT.findall(text)):
+            first = time.perf_counter() - t0
+    status = proc.wait()
+    wall = time.perf_counter() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    tail = text.replace("\r", "\n").strip().splitlines()[-1:] or ["no output"]
+    if status != 0:
+        raise RuntimeError(f"{' '.join(argv)} exited {status}: {tail[0]}")
+    if first is None:
+        raise RuntimeError(f"{' '.join(argv)} showed no frame done on its progress bar: {tail[0]}")
+    return first, wall, (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
+
+
 def _render_loop(renderer, plan) -> None:
     for t in range(plan.qpos.shape[0]):
         renderer.render(plan.kin.geom_pos[t], plan.kin.geom_rot[t])
@@ -47,9 +82,11 @@ def run(repeats: int = 3) -> str:
     scene, skinned = load_scene(SCENE), load_scene(SKINNED_SCENE)
     T = scene.sequence.num_frames
     w, h = scene.sequence.image_size
-    e2e, bare, ours, e2e_skin = [], [], [], []
+    e2e, bare, ours, e2e_skin, fresh = [], [], [], [], []
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
         out = Path(tmp) / "seq"
+        command = [sys.executable, "-m", "simbench.cli", "generate", SCENE, "--out", str(Path(tmp) / "cli-seq"),
+                   "--seed", str(SEED), "--force"]
         generate(scene, out, SEED, force=True, progress=False)  # warm-up
         generate(skinned, out, SEED, force=True, progress=False)  # warm-up of the skinned path's kernels
         for _ in range(repeats):
@@ -60,8 +97,10 @@ def run(repeats: int = 3) -> str:
             bare.append(_timed(lambda: _render_loop(full, plan)))
             renderer = build_renderer(plan)
             ours.append(_timed(lambda: _render_loop(renderer, plan)))
+            fresh.append(startup(command))
     (e2e_s, e2e_c), (bare_s, bare_c), (ours_s, ours_c), (skin_s, skin_c) = (
         np.median(np.array(v), axis=0) for v in (e2e, bare, ours, e2e_skin))
+    first_s, cli_s, cli_c = np.median(np.array(fresh), axis=0)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     info = renderer.info
     rows = [
@@ -69,6 +108,7 @@ def run(repeats: int = 3) -> str:
         ("bare pyrender render, full scene per frame", bare_s, bare_c),
         ("generator render step (subject over cached clutter)", ours_s, ours_c),
         (f"end to end, skinned twin (`{SKINNED_SCENE}`)", skin_s, skin_c),
+        ("`simbench generate` as a fresh process, start-up included", cli_s, cli_c),
     ]
     lines = [
         f"# simbench bench generate",
@@ -81,6 +121,7 @@ def run(repeats: int = 3) -> str:
         "|---|---:|---:|---:|---:|",
     ]
     lines += [f"| {name} | {s:.2f} | {1000 * s / T:.1f} | {T / s:.1f} | {1000 * c / T:.1f} |" for name, s, c in rows]
+    lines += [f"| `simbench generate` start-up: process start to its first frame | {first_s:.2f} | - | - | - |"]
     lines += [
         "",
         f"Ratio end-to-end / bare render: **{e2e_s / bare_s:.2f}** (target <= 1.5); "
@@ -89,6 +130,9 @@ def run(repeats: int = 3) -> str:
         f"Skinned subject: **{T / skin_s:.1f}** frames/s end to end (target >= 20), "
         f"{skin_s / e2e_s:.2f} x the geoms scene's wall time and {skin_c / e2e_c:.2f} x its CPU time "
         "(mesh set-up, skinning, triangle rasterisation for parts and flow, mesh visibility included).",
+        f"A fresh `simbench generate` process: **{first_s:.2f} s** from its start to its first frame "
+        "(interpreter, imports, scene, motion plan, GL context), "
+        f"**{T / cli_s:.1f}** frames/s over its whole run.",
         "CPU ms / frame counts every thread of the process (llvmpipe's and the PNG writers'): it does "
         "not depend on what else the machine runs, while wall times do (see the load average).",
         "",
