@@ -1,8 +1,9 @@
 """The built-in scenes: the TOML files in simbench/data/scenes/ (package data), by name.
 
 `load_scene` accepts a built-in name or a path to a .toml file, so every command that takes a
-scene takes either. Names and summaries need no more than the standard library (the scene
-validator, simbench.scene, is imported by load_scene), so `simbench list` starts at once.
+scene takes either. Names and summaries import nothing beyond the standard library (the scene
+validator, simbench.scene, with numpy, MuJoCo and SciPy, is imported by load_scene), so
+`simbench list` starts at once.
 """
 
 from __future__ import annotations
