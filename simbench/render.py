@@ -361,6 +361,25 @@ def ray_ellipsoid_depths(dirs: np.ndarray, centers: np.ndarray, rots: np.ndarray
     return entry, exit_
 
 
+def joint_rays(depth: np.ndarray, K: np.ndarray, joints_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What the visibility rules read of each joint's pixel: dirs (J, 3) its ray scaled to z = 1;
+    inside (J,) bool, in front of the camera and projecting into the image; d (J,) metres, the
+    farthest rendered depth of the four pixel centres around its projection (0 where any of them is
+    empty or the joint is not inside). A surface hides a joint only if it covers all four, so the
+    depth slope of a grazing floor cannot fake an occluder."""
+    h, w = depth.shape
+    z = joints_cam[:, 2]
+    in_front = z > 1e-6
+    dirs = joints_cam / np.where(in_front, z, 1.0)[:, None]
+    uv = dirs @ K.T
+    inside = in_front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    u0 = np.clip(np.floor(uv[:, 0]).astype(int), 0, w - 2)
+    v0 = np.clip(np.floor(uv[:, 1]).astype(int), 0, h - 2)
+    quad = np.stack([depth[v0, u0], depth[v0, u0 + 1], depth[v0 + 1, u0], depth[v0 + 1, u0 + 1]], axis=1)
+    d = np.where(inside, np.where(np.any(quad == 0, axis=1), 0.0, quad.max(axis=1)), 0.0)
+    return dirs, inside, d
+
+
 def joint_visibility(depth: np.ndarray, K: np.ndarray, joints_cam: np.ndarray, body_centers_cam: np.ndarray,
                      body_rots_cam: np.ndarray, body_semi_axes: np.ndarray, allowed_front: np.ndarray,
                      tol: float = 0.01) -> np.ndarray:
@@ -377,18 +396,8 @@ def joint_visibility(depth: np.ndarray, K: np.ndarray, joints_cam: np.ndarray, b
     depth: (H, W) metres, camera z, 0 = empty; K: (3, 3); joints_cam: (J, 3) camera frame metres;
     body_*: flesh ellipsoids in the camera frame (see ray_ellipsoid_depths).
     """
-    h, w = depth.shape
     z = joints_cam[:, 2]
-    in_front = z > 1e-6
-    dirs = joints_cam / np.where(in_front, z, 1.0)[:, None]
-    uv = dirs @ K.T
-    inside = in_front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
-    # The farthest of the four pixel centres around the projection: a surface hides the joint only
-    # if it covers all of them, so the depth slope of a grazing floor cannot fake an occluder.
-    u0 = np.clip(np.floor(uv[:, 0]).astype(int), 0, w - 2)
-    v0 = np.clip(np.floor(uv[:, 1]).astype(int), 0, h - 2)
-    quad = np.stack([depth[v0, u0], depth[v0, u0 + 1], depth[v0 + 1, u0], depth[v0 + 1, u0 + 1]], axis=1)
-    d = np.where(inside, np.where(np.any(quad == 0, axis=1), 0.0, quad.max(axis=1)), 0.0)
+    dirs, inside, d = joint_rays(depth, K, joints_cam)
     entry, exit_ = ray_ellipsoid_depths(dirs, body_centers_cam, body_rots_cam, body_semi_axes)
     blocks = (entry < z[:, None] - tol) & (entry > 0)
     encloses = allowed_front & (exit_ >= z[:, None] - tol)

@@ -20,7 +20,7 @@ import numpy as np
 import pyrender
 from OpenGL import GL
 
-from simbench.render import FrameRender, SceneRenderer, shared_materials
+from simbench.render import FrameRender, SceneRenderer, joint_rays, shared_materials
 from simbench.skin_mesh import SkinMesh
 from simbench.skin_raster import rasterize, ray_crossings, triangles_on_mask
 from simbench.skinning import deform, vertex_normals
@@ -124,17 +124,9 @@ def mesh_joint_visibility(depth: np.ndarray, K: np.ndarray, joints_cam: np.ndarr
     whose part is not in allowed_front, and a non-subject surface in the depth buffer nearer than
     both the joint and the subject's first crossing, at all four pixels around its projection.
     """
-    h, w = depth.shape
     closed = len(faces) if closed_faces is None else closed_faces
     z = joints_cam[:, 2]
-    in_front = z > 1e-6
-    dirs = joints_cam / np.where(in_front, z, 1.0)[:, None]
-    uv = dirs @ K.T
-    inside = in_front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
-    u0 = np.clip(np.floor(uv[:, 0]).astype(int), 0, w - 2)
-    v0 = np.clip(np.floor(uv[:, 1]).astype(int), 0, h - 2)
-    quad = np.stack([depth[v0, u0], depth[v0, u0 + 1], depth[v0 + 1, u0], depth[v0 + 1, u0 + 1]], axis=1)
-    d = np.where(inside, np.where(np.any(quad == 0, axis=1), 0.0, quad.max(axis=1)), 0.0)
+    dirs, inside, d = joint_rays(depth, K, joints_cam)
     cross_z, cross_f = ray_crossings(dirs, vertices_cam, faces)
     self_ok = np.ones(len(z), bool)
     for j in range(len(z)):
