@@ -62,6 +62,7 @@ from tracker.optimizer import OptimizeResult, Status, minimize
 from tracker.priors import (AnthropometricPrior, anthropometric_prior, proportion_bounds, stabiliser_prior,
                             standard_proportions)
 from tracker.robust import make_potential
+from tracker.settings import Settings, setting
 from tracker.sequence_input import InitClicks
 from tracker.superquadric import NPARAM, PARAM_NAMES
 from tracker.visibility import NodeLabel, view_nodes
@@ -74,50 +75,40 @@ _VOLUMETRIC = ("a1", "a2", "taper_x", "taper_y")
 
 
 @dataclass(frozen=True)
-class InitConfig:
-    """Settings of `initialize`.
+class InitConfig(Settings):
+    """Settings of `initialize` (section 5's three stages)."""
 
-    sigma_px: click noise scale of the joint reprojection term (pixels) when the clicks state none
-    (InitClicks.click_noise_px). proportion_tolerance: the
-    box around the standard proportions (0.1 = +-10%). shape_tolerance: box on cross-section
-    semi-axes (relative); taper_limit: box on tapers; shape_sd: prior sd of semi-axes (relative)
-    and tapers (absolute). contour_sigma_px, contour_weight: the robust contour term.
-    starts: stage-1 starts in all, shared among the root headings (the first per heading with the
-    limbs at rest, the others with limb angles ~ N(0, start_sd_rad)). lam0: the optimizer's initial
-    damping; far from the solution a cautious first step lands in a bad joint-limit corner less often.
-    stabiliser_sigma_rad, stabiliser_weight: the sticky prior. interpenetration_weight: 0 disables.
-    bone_tilt_weight: weight of the click noise's Occam factor on bone tilts (`BoneTiltTerm`); 0
-    disables (the plain MAP, biased toward the camera).
-    max_iter: per optimization. probe_iter: iterations every stage-1 start gets before the
-    `keep_starts` lowest are optimized to convergence (early rejection). flip_iter: iterations of the
-    refit of a limb-flipped or alternative hypothesis. contour_iter: iterations of stages 2 and 3.
-    max_hypotheses, hypothesis_cost_gap, hypothesis_tol_m: the first mixture keeps at most that many
-    interpretations, within that stage-1 cost of the best (negative log likelihood units) and
-    differing from each other by more than that somewhere in their joints (metres).
-    """
-
-    sigma_px: float = 2.0
-    proportion_tolerance: float = 0.1
-    shape_tolerance: float = 0.25
-    taper_limit: float = 0.3
-    shape_sd: float = 0.1
-    contour_sigma_px: float = 3.0
-    contour_weight: float = 1.0
-    starts: int = 8
-    probe_iter: int = 25
-    keep_starts: int = 3
-    flip_iter: int = 40
-    contour_iter: int = 15
-    max_hypotheses: int = 5
-    hypothesis_cost_gap: float = 6.0
-    hypothesis_tol_m: float = 0.05
-    start_sd_rad: float = 0.4
-    stabiliser_sigma_rad: float = 0.1
-    stabiliser_weight: float = 1.0
-    interpenetration_weight: float = 1.0
-    max_iter: int = 200
-    lam0: float = 1.0
-    bone_tilt_weight: float = 1.0
+    sigma_px: float = setting(2.0, "click noise scale of the joint reprojection term (pixels) when the clicks "
+                              "state none (InitClicks.click_noise_px)", min=1e-6)
+    proportion_tolerance: float = setting(0.1, "the box around the standard proportions (0.1 = +-10%)",
+                                          min=0.0, max=0.99)
+    shape_tolerance: float = setting(0.25, "box on the cross-section semi-axes (relative)", min=0.0, max=0.99)
+    taper_limit: float = setting(0.3, "box on the tapers", min=0.0)
+    shape_sd: float = setting(0.1, "prior sd of the semi-axes (relative) and tapers (absolute)", min=1e-9)
+    contour_sigma_px: float = setting(3.0, "scale of the robust contour term (pixels)", min=1e-6)
+    contour_weight: float = setting(1.0, "weight of the robust contour term", min=0.0)
+    starts: int = setting(8, "stage-1 starts in all, shared among the root headings (the first per heading with "
+                          "the limbs at rest, the others with limb angles ~ N(0, start_sd_rad))", min=1)
+    probe_iter: int = setting(25, "iterations every stage-1 start gets before the keep_starts lowest are optimized "
+                              "to convergence (early rejection)", min=1)
+    keep_starts: int = setting(3, "stage-1 starts optimized to convergence", min=1)
+    flip_iter: int = setting(40, "iterations of the refit of a limb-flipped or alternative hypothesis", min=1)
+    contour_iter: int = setting(15, "iterations of stages 2 and 3", min=0)
+    max_hypotheses: int = setting(5, "interpretations the first mixture keeps at most", min=1)
+    hypothesis_cost_gap: float = setting(6.0, "an interpretation is kept within this stage-1 cost of the best "
+                                         "(negative log likelihood units)", min=0.0)
+    hypothesis_tol_m: float = setting(0.05, "kept interpretations differ from each other by more than this "
+                                      "somewhere in their joints (metres)", min=0.0)
+    start_sd_rad: float = setting(0.4, "spread of the perturbed stage-1 starts' limb angles (radians)", min=0.0)
+    stabiliser_sigma_rad: float = setting(0.1, "width of the sticky prior's core (radians)", min=1e-6)
+    stabiliser_weight: float = setting(1.0, "weight of the sticky prior", min=0.0)
+    interpenetration_weight: float = setting(1.0, "weight of the non-interpenetration prior (0 disables)", min=0.0)
+    max_iter: int = setting(200, "iterations per optimization", min=1)
+    lam0: float = setting(1.0, "the optimizer's initial damping: far from the solution a cautious first step "
+                          "lands in a bad joint-limit corner less often", min=0.0)
+    bone_tilt_weight: float = setting(1.0, "weight of the click noise's Occam factor on bone tilts "
+                                      "(BoneTiltTerm); 0 disables (the plain MAP, biased toward the camera)",
+                                      min=0.0)
 
 
 class StageStatus(enum.Enum):

@@ -385,21 +385,18 @@ class FrozenFrameObjective:
 
 
 @dataclass(frozen=True)
-class FitSettings:
-    """Schedule of the IRLS fit (fit_frame).
+class FitSettings(Settings):
+    """Schedule of the IRLS fit (fit_frame): each round minimises a smooth frozen cost (labels and
+    edge assignments held), so a few Gauss-Newton steps suffice per round."""
 
-    max_rounds: re-associations at most. round_iter: optimizer iterations per round (each round
-    minimises a smooth frozen cost, so a few Gauss-Newton steps suffice). ftol: a round stops when
-    an accepted step lowers the cost by less than ftol times the cost. step_tol: radians/metres; a
-    round that moves no DOF by more than this ends the fit. lam0: initial Marquardt damping (the
-    frozen cost is close to quadratic near the anchor, so little damping is needed).
-    """
-
-    max_rounds: int = 6
-    round_iter: int = 6
-    ftol: float = 1e-4
-    step_tol: float = 1e-3
-    lam0: float = 1e-4
+    max_rounds: int = setting(6, "re-associations at most", min=1)
+    round_iter: int = setting(6, "optimizer iterations per round", min=1)
+    ftol: float = setting(1e-4, "a round stops when an accepted step lowers the cost by less than this "
+                          "fraction of the cost", min=0.0)
+    step_tol: float = setting(1e-3, "radians / metres: a round that moves no DOF by more than this ends the fit",
+                              min=0.0)
+    lam0: float = setting(1e-4, "initial Marquardt damping (the frozen cost is close to quadratic near the "
+                          "anchor, so little damping is needed)", min=0.0)
 
 
 def fit_frame(objective: FrameObjective, x0: np.ndarray, *, settings: FitSettings | None = None,
