@@ -60,3 +60,12 @@ def clearly_lower(a: Stat, b: Stat) -> bool:
     if a.n < 2 or b.n < 2:
         return gap > 0
     return gap > math.sqrt(a.sd**2 / a.n + b.sd**2 / b.n)
+
+
+def mean_sd_cell(values: Sequence[float | None]) -> str:
+    """'mean ± SD' of `values` for a benchmark table (None counts as missing; SD 'nan' for one value):
+    no decimals above 10 in magnitude, two below."""
+    v = np.array([np.nan if x is None else x for x in values], float)
+    digits = 0 if np.nanmax(np.abs(v)) > 10 else 2
+    sd = np.nanstd(v, ddof=1) if len(v) > 1 else float("nan")
+    return f"{np.nanmean(v):.{digits}f} ± {sd:.{digits}f}"

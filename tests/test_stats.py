@@ -23,3 +23,11 @@ def test_clearly_lower_needs_a_gap_beyond_the_standard_error():
     assert not clearly_lower(Stat.of([5.0, 5.5]), Stat.of([1.0, 1.2]))
     assert clearly_lower(Stat.of([1.0]), Stat.of([1.5]))  # one seed: no spread, plain comparison
     assert not clearly_lower(Stat.of([None]), Stat.of([1.0]))
+
+
+def test_mean_sd_cell_rounds_by_magnitude_and_skips_missing_values():
+    from simbench.stats import mean_sd_cell
+
+    assert mean_sd_cell([1.0, 2.0]) == "1.50 ± 0.71"          # sd of (1, 2) = sqrt(0.5)
+    assert mean_sd_cell([100.0, None, 120.0]) == "110 ± 14"   # sd of (100, 120) = 14.1
+    assert mean_sd_cell([5.0]) == "5.00 ± nan"

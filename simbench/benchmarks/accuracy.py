@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from simbench.stats import mean_sd_cell
+
 DESCRIPTION = "tracker variants from the clicks and from the truth, six seeds: MPJPE, tracked, best mode, coverage"
 RESULTS_FILE = "results/tracking_ci.md"
 SCENES = ("ci-body", "ci-arm")
@@ -98,12 +100,6 @@ def _job(args) -> tuple:
     return protocol, scene, seed, variant, {k: m[k] for k in METRICS}, float(np.median(times))
 
 
-def _cell(values: list) -> str:
-    v = np.array([np.nan if x is None else x for x in values], float)
-    digits = 0 if np.nanmax(np.abs(v)) > 10 else 2
-    return f"{np.nanmean(v):.{digits}f} ± {np.nanstd(v, ddof=1):.{digits}f}"
-
-
 def run(repeats: int = 3) -> str:
     """`repeats` is unused: the sequence seeds are the repeats (the metrics are not timings)."""
     del repeats
@@ -141,7 +137,7 @@ def run(repeats: int = 3) -> str:
         for scene in SCENES:
             for variant in VARIANTS:
                 rows = table[protocol, scene, variant]
-                cells = [_cell([m[k] for m, _ in rows]) for k in METRICS]
+                cells = [mean_sd_cell([m[k] for m, _ in rows]) for k in METRICS]
                 lines.append(f"| {protocol} | {scene} | {variant} | " + " | ".join(cells)
                              + f" | {np.median([s for _, s in rows]):.3f} |")
     return "\n".join(lines) + "\n"

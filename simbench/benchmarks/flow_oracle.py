@@ -29,6 +29,8 @@ from typing import Callable
 
 import numpy as np
 
+from simbench.stats import mean_sd_cell
+
 DESCRIPTION = "css from the truth with the measured flow, the true flow, and the true flow degraded one way at a time"
 RESULTS_FILE = "results/flow_oracle.md"
 SCENES = ("ci-arm", "ci-body")
@@ -108,12 +110,6 @@ def _job(args) -> tuple:
     return scene, row, m["mpjpe_root_mm"], m["tracked_frac"]
 
 
-def _cell(values: list) -> str:
-    v = np.asarray(values, float)
-    digits = 0 if np.nanmax(np.abs(v)) > 10 else 2
-    return f"{np.nanmean(v):.{digits}f} ± {np.nanstd(v, ddof=1):.{digits}f}"
-
-
 def study(scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), *, workers: int = 2) -> dict:
     """{(scene, row): [(mpjpe_root_mm, tracked_frac) per seed]}."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -151,7 +147,8 @@ def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS)) -> str:
     for scene in scenes:
         for row in rows:
             cells = table[scene, row]
-            lines.append(f"| {scene} | {row} | {_cell([c[0] for c in cells])} | {_cell([c[1] for c in cells])} |")
+            mpjpe, tracked = mean_sd_cell([c[0] for c in cells]), mean_sd_cell([c[1] for c in cells])
+            lines.append(f"| {scene} | {row} | {mpjpe} | {tracked} |")
     return "\n".join(lines) + "\n"
 
 

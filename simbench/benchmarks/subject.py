@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from simbench.stats import mean_sd_cell
+
 DESCRIPTION = "model IoU and tracking accuracy, geoms vs. skinned subject, on the paper scenes (>= 4 seeds)"
 RESULTS_FILE = "results/subject_gap.md"
 SCENES = ("arm-clutter", "body-complex-dark", "body-pivot-clutter")
@@ -123,13 +125,6 @@ def _track_job(args) -> tuple:
     return scene, subject, seed, variant, metrics
 
 
-def _cell(values) -> str:
-    v = np.array([np.nan if x is None else x for x in values], float)
-    digits = 0 if np.nanmax(np.abs(v)) > 10 else 2
-    sd = np.nanstd(v, ddof=1) if len(v) > 1 else float("nan")
-    return f"{np.nanmean(v):.{digits}f} ± {sd:.{digits}f}"
-
-
 def study(scenes=SCENES, seeds=SEEDS, variants=VARIANTS, *, frames: int | None = None, workers: int = 2,
           command: str = "simbench bench subject") -> str:
     """Generate every (scene, subject, seed), measure model IoU and track with every variant; the
@@ -183,10 +178,10 @@ def study(scenes=SCENES, seeds=SEEDS, variants=VARIANTS, *, frames: int | None =
     for scene in scenes:
         for subject in SUBJECTS:
             rows = iou[scene, subject]
-            cells = [_cell([r[0] for r in rows]), _cell([r[1] for r in rows])]
+            cells = [mean_sd_cell([r[0] for r in rows]), mean_sd_cell([r[1] for r in rows])]
             for v in variants:
                 ms = acc[scene, subject, v]
-                cells += [_cell([m["mpjpe_root_mm"] for m in ms]), _cell([m["tracked_frac"] for m in ms])]
+                cells += [mean_sd_cell([m["mpjpe_root_mm"] for m in ms]), mean_sd_cell([m["tracked_frac"] for m in ms])]
             lines.append(f"| {scene} | {subject} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
