@@ -3,7 +3,7 @@
     results/<suite>/<scene key>/seed-<n>/<variant>/             a job (simbench.runner)
     <sequences>/<scene key>/seed-<n>/                           a cached sequence (simbench.runner)
     results/<suite>/claims/flip-injection/<scene>/seed-<n>/<variant>/
-                                                                a flip-injection trial (simbench.claims_study)
+                                                                a flip-injection trial (simbench.studies.claims_study)
     results/<suite>/claims/interpenetration/<scene>/seed-<n>/<variant>.json
                                                                 a cached interpenetration measurement
 

@@ -49,9 +49,9 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from simbench.atomic import staging_dir, write_json
-from simbench.evaluation import METRICS_FILE, EvalConfig, evaluate, read_metrics, write_metrics
+from simbench.evaluation.evaluation import METRICS_FILE, EvalConfig, evaluate, read_metrics, write_metrics
 from simbench.layout import job_files, sequence_dir, sequence_ready, staging_levels
-from simbench.spec_hash import real_scene_hash
+from simbench.generation.spec_hash import real_scene_hash
 from simbench.suite import Job, SuiteSpec
 from tracker.errors import InputError
 from tracker.sequence_input import META_FILE
@@ -83,8 +83,8 @@ class Outcome(enum.StrEnum):
 def real_generate(scene: str, out_dir: Path, seed: int) -> None:
     """Generate the sequence of `scene` (a built-in name or a scene file) and `seed` into `out_dir`
     (atomically)."""
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
     generate(load_scene(scene), out_dir, seed, force=False, progress=False)
 
 

@@ -9,7 +9,7 @@ reads meta.json and init.json back. gt.npz is for the evaluator only (the tracke
 On-disk encodings: frames/ RGB PNG; masks/ 8-bit PNG, 255 = subject; depth/ 16-bit PNG of camera
 z in millimetres (0 = nothing hit, saturating at 65.535 m); parts/ 8-bit PNG of body index + 1
 (0 = not the subject), body order = gt.npz's body_names; flow/ the true forward image motion
-(simbench.gt_flow): flow/000001.npz ... (frames 1 to T-1, none for frame 0), read with
+(simbench.generation.gt_flow): flow/000001.npz ... (frames 1 to T-1, none for frame 0), read with
 `load_flow(seq_dir, t)`, which returns (H, W, 2) float32 pixels on frame t-1's pixel grid, pixel
 (x, y) of frame t-1 being at (x, y) + flow[y, x] in frame t (subject pixels move with their body
 part, the static background by 0; NaN only where a point would end behind the camera). Each file

@@ -1,5 +1,5 @@
 """A quantity over seeds (or limbs, or trials): its defined values and their summary, one helper
-for every table and claim (simbench.report, simbench.claims, simbench.claims_report)."""
+for every table and claim (simbench.studies.report, simbench.studies.claims, simbench.studies.claims_report)."""
 
 from __future__ import annotations
 

@@ -9,7 +9,7 @@
     seeds = [0, 1]
     variants = ["css", "ss"]          # tracker variants (tracker.variants); "css+oracle-flow": an
                                       # oracle run of css (simbench.oracle, diagnostics)
-    [eval]                            # optional: simbench.evaluation.EvalConfig fields
+    [eval]                            # optional: simbench.evaluation.evaluation.EvalConfig fields
     recover_window = 10
     [overrides.css]                   # optional: per-variant tracker config overrides
     ...
@@ -27,10 +27,10 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Callable, Collection, Mapping
 
-from simbench.evaluation import EvalConfig
+from simbench.evaluation.evaluation import EvalConfig
 from simbench.layout import job_key, scene_key
 from simbench.oracle import is_oracle, split_oracle
-from simbench.spec_hash import real_scene_hash
+from simbench.generation.spec_hash import real_scene_hash
 from tracker.errors import InputError
 from tracker.tomlfile import read_toml
 
@@ -43,7 +43,7 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 class Job:
     """One benchmark job: track `variant` on the sequence generated from (`scene`, `seed`).
 
-    A scene from a file has its `source` (absolute path) and `spec_hash` (simbench.spec_hash.real_scene_hash);
+    A scene from a file has its `source` (absolute path) and `spec_hash` (simbench.generation.spec_hash.real_scene_hash);
     a built-in scene has neither."""
 
     scene: str
@@ -91,7 +91,7 @@ class SuiteSpec:
 
 def _scene_files(data: dict, path: Path) -> tuple[list, dict[str, tuple[str, str]]]:
     """The suite's scene list with scene files replaced by their names, and those files' (path, hash)."""
-    from simbench.scenes import load_scene
+    from simbench.generation.scenes import load_scene
 
     value = data.get("scenes")
     if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
@@ -145,7 +145,7 @@ def _eval_config(table, path: Path) -> EvalConfig:
 
 
 def _registry_scenes() -> Collection[str]:
-    from simbench.scenes import scene_names
+    from simbench.generation.scenes import scene_names
     return tuple(scene_names())
 
 

@@ -1,4 +1,4 @@
-"""Body models (simbench.bodies), subjects (simbench.subject) and the pose checks (simbench.posecheck)."""
+"""Body models (simbench.generation.bodies), subjects (simbench.generation.subject) and the pose checks (simbench.generation.posecheck)."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from simbench.bodies import load_model
-from simbench.motions import neutral_pose
-from simbench.posecheck import (
+from simbench.generation.bodies import load_model
+from simbench.generation.motions import neutral_pose
+from simbench.generation.posecheck import (
     INTERPENETRATION_TOL_M, PoseProblem, check_trajectory, max_self_penetration,
 )
-from simbench.subject import MAX_DEVIATION, draw_proportions
+from simbench.generation.subject import MAX_DEVIATION, draw_proportions
 from tracker.skeleton import SEGMENT_GROUPS, SKELETONS, Proportions, skeleton
 
 EXPECTED_DOF = {"body34": 34, "body30": 30, "arm8": 8}

@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simbench.bvh import bvh_text, read_bvh
+from simbench.formats.bvh import bvh_text, read_bvh
 from simbench.data import builtin_path, data_dir
-from simbench.generate import plan_sequence
-from simbench.motions.bvh_source import clamp_summary, load_clip, retarget
-from simbench.scenes import load_scene
+from simbench.generation.generate import plan_sequence
+from simbench.generation.motions.bvh_source import clamp_summary, load_clip, retarget
+from simbench.generation.scenes import load_scene
 from tracker.errors import InputError
 from tracker.skeleton import SKELETONS, Proportions
 
@@ -80,7 +80,7 @@ def test_cmu_names_and_a_custom_table_drive_the_bodies_they_map(tmp_path):
     got = retarget(motion, BODY30, {"Hips": "pelvis", "LeftUpLeg": "l_thigh", "LeftLeg": "l_shin"})
     assert set(got.driven) == {"root_tx", "root_ty", "root_tz", "root_rz", "root_ry", "root_rx", "l_hip_flex",
                                "l_hip_abd", "l_hip_rot", "l_knee"}
-    from simbench.motions.bvh_source import JOINT_MAPS
+    from simbench.generation.motions.bvh_source import JOINT_MAPS
     preset = retarget(motion, BODY30, JOINT_MAPS["cmu"])
     for n in ("l_knee", "l_hip_flex", "r_knee", "l_elbow", "neck_flex", "spine_twist", "root_rz"):
         i = BODY30.dof_names.index(n)
@@ -90,7 +90,7 @@ def test_cmu_names_and_a_custom_table_drive_the_bodies_they_map(tmp_path):
 def test_a_t_pose_file_is_aligned_to_the_arms_down_rest(tmp_path):
     """A file whose rest pose holds the left arm out sideways: channels at zero mean abducted 90
     degrees, the upper arm turned 90 degrees down about the forward axis means hanging."""
-    from simbench.bvh import FROM_MODEL
+    from simbench.formats.bvh import FROM_MODEL
     from tracker.skeleton import body_geometry
 
     geo = body_geometry(BODY30, Proportions())

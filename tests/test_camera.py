@@ -85,7 +85,7 @@ def test_pyrender_sphere_lands_on_its_projected_pixel():
     import pyrender
     import trimesh
 
-    from simbench.render import offscreen_renderer
+    from simbench.generation.render import offscreen_renderer
 
     size = (200, 150)
     rng = np.random.default_rng(3)

@@ -13,13 +13,13 @@ import pytest
 
 import simbench.cli as cli
 from simbench.atomic import write_json, write_npz
-from simbench.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims
-from simbench.claims_report import render_claims_report
-from simbench.claims_results import load_study
-from simbench.claims_study import FlipJob, run_flip_trials
-from simbench.evaluation import EvalConfig
-from simbench.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery
-from simbench.interpenetration import Penetration, track_penetration, write_penetration
+from simbench.studies.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims
+from simbench.studies.claims_report import render_claims_report
+from simbench.studies.claims_results import load_study
+from simbench.studies.claims_study import FlipJob, run_flip_trials
+from simbench.evaluation.evaluation import EvalConfig
+from simbench.studies.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery
+from simbench.studies.interpenetration import Penetration, track_penetration, write_penetration
 from simbench.layout import CLAIMS_DIR, FLIP_DIR, penetration_path
 from simbench.runner import Outcome
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from simbench.atomic import write_json, write_npz
-from simbench.evaluation import METRICS, EvalConfig, evaluate, load_track, write_metrics
+from simbench.evaluation.evaluation import METRICS, EvalConfig, evaluate, load_track, write_metrics
 from tracker.errors import InputError
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
 from tracker.skeleton import SEGMENT_GROUPS, SKELETONS, Proportions
@@ -171,7 +171,7 @@ def test_load_track_accepts_a_valid_track(tmp_path):
 
 
 def test_flip_trial_limb_recovery():
-    from simbench.flip_injection import FlipOutcome, FlipStart, limb_recovery
+    from simbench.studies.flip_injection import FlipOutcome, FlipStart, limb_recovery
     limb, inj = ("r_elbow", "r_wrist"), FlipStart.INJECTED
     r = limb_recovery(np.array([-1, 1, 1, -1, 0, 1, 0]), limb, inj)
     assert (r.outcome, r.first_scored, r.frames_to_recover) == (FlipOutcome.RECOVERED, 1, 4)
@@ -183,7 +183,7 @@ def test_flip_trial_limb_recovery():
 
 
 def test_flip_recovery_must_hold_and_beat_the_frozen_start():
-    from simbench.flip_injection import FlipOutcome, FlipStart, limb_recovery
+    from simbench.studies.flip_injection import FlipOutcome, FlipStart, limb_recovery
     limb, inj = ("r_elbow", "r_wrist"), FlipStart.INJECTED
     state = np.array([1, 0, 1, 0, -1, 0, 0, 1])
     # One right frame is not a recovery with min_hold 3; frames 3, (4 unscored), 5, 6 hold it.

@@ -11,8 +11,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import simbench.cli as cli
-from simbench.export import H36M17, H36M17_NAMES
-from simbench.keypoint_formats import COCO17
+from simbench.formats.export import H36M17, H36M17_NAMES
+from simbench.formats.keypoint_formats import COCO17
 from tracker.skeleton import SKELETONS
 
 pytestmark = pytest.mark.render
@@ -21,8 +21,8 @@ pytestmark = pytest.mark.render
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory):
     from simbench.data import builtin_path
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
 
     root = tmp_path_factory.mktemp("export")
     text = builtin_path("scenes", "ci-body").read_text()

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import simbench.cli as cli
-from simbench.footage import CameraSettings, read_keypoints
-from simbench.keypoint_formats import COCO17, OPENPOSE_BODY25
+from simbench.formats.footage import CameraSettings, read_keypoints
+from simbench.formats.keypoint_formats import COCO17, OPENPOSE_BODY25
 from tracker.camera import project_cam, world_to_cam
 from tracker.errors import InputError
 from tracker.sequence_input import load_sequence_input
@@ -108,9 +108,9 @@ def test_exported_video_and_coco_import_tracks_like_the_generated_folder(tmp_pat
     """Generated sequence -> lossless FFV1 video + COCO JSON of its true 2D joints -> import -> track,
     against tracking the generated folder itself (a level camera, so `--camera-height` states it)."""
     from simbench.data import builtin_path
-    from simbench.evaluation import evaluate
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.evaluation.evaluation import evaluate
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
     from simbench.sequence import load_ground_truth
     from simbench.track_output import track_to_file
 
@@ -156,7 +156,7 @@ def test_exported_video_and_coco_import_tracks_like_the_generated_folder(tmp_pat
 
 
 def test_left_and_right_limbs_are_drawn_in_different_colours():
-    from simbench.preview import draw_skeleton
+    from simbench.generation.preview import draw_skeleton
     from simbench.skeleton_drawing import LEFT_RGB, RIGHT_RGB
 
     names = ("pelvis", "l_hip", "r_hip")

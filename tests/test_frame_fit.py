@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from simbench.benchmarks.fit import fit_trials
-from simbench.generate import generate_first_frames
+from simbench.generation.generate import generate_first_frames
 
 pytestmark = [pytest.mark.slow, pytest.mark.render]
 

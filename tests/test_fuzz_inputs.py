@@ -231,7 +231,7 @@ class _Planned(Exception):
 
 
 def _plan_only(scene, out, seed, force=False, progress=True):
-    from simbench.generate import plan_sequence
+    from simbench.generation.generate import plan_sequence
 
     if scene.physics.enabled or scene.sequence.num_frames > 50:
         raise _Planned  # valid, and planning it would take long: the spec's validation is what is fuzzed
@@ -242,7 +242,7 @@ def _plan_only(scene, out, seed, force=False, progress=True):
 def check_generate(doc) -> str:
     with tempfile.TemporaryDirectory() as tmp, pytest.MonkeyPatch.context() as mp:
         tmp = Path(tmp)
-        mp.setattr("simbench.generate.generate", _plan_only)
+        mp.setattr("simbench.generation.generate.generate", _plan_only)
         scene = tmp / "fuzz-scene.toml"
         write_doc(scene, doc, kind="toml")
         before = tree(tmp)

@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 import simbench.cli as cli
-from simbench.gate import GateStatus, check_gates, load_gates
+from simbench.studies.gate import GateStatus, check_gates, load_gates
 from simbench.runner import SUITE_FILE, load_results, read_suite_record, run_suite
 from test_runner import FAKES, load, write_suite
 from tracker.errors import InputError

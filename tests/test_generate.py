@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simbench.bodies import load_model
+from simbench.generation.bodies import load_model
 from simbench.cli import main
-from simbench.motions import MotionSegment, synthesize
-from simbench.posecheck import INTERPENETRATION_TOL_M, check_trajectory
-from simbench.scenes import load_scene, scene_names
+from simbench.generation.motions import MotionSegment, synthesize
+from simbench.generation.posecheck import INTERPENETRATION_TOL_M, check_trajectory
+from simbench.generation.scenes import load_scene, scene_names
 from simbench.seeding import STREAMS, rng
 from simbench.sequence import load_flow, load_ground_truth
-from simbench.subject import draw_proportions
+from simbench.generation.subject import draw_proportions
 from tracker.errors import InputError
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
@@ -55,7 +55,7 @@ def test_builtin_scene_motion_is_within_limits_and_does_not_interpenetrate(name)
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    from simbench.generate import generate
+    from simbench.generation.generate import generate
 
     root = tmp_path_factory.mktemp("gen")
     out = {}
@@ -144,8 +144,8 @@ def test_same_seed_is_identical_and_different_seeds_differ(generated):
 
 @pytest.mark.render
 def test_interrupted_generate_leaves_no_folder(tmp_path, monkeypatch):
-    from simbench import generate as gen
-    from simbench.render import SceneRenderer
+    from simbench.generation import generate as gen
+    from simbench.generation.render import SceneRenderer
 
     real = SceneRenderer.render
     calls = []
@@ -166,7 +166,7 @@ def test_interrupted_generate_leaves_no_folder(tmp_path, monkeypatch):
 
 @pytest.mark.render
 def test_existing_folder_is_refused_without_force(generated, tmp_path, capsys):
-    from simbench.generate import generate
+    from simbench.generation.generate import generate
 
     existing = generated["ci-body"]
     before = (existing / "gt.npz").read_bytes()
@@ -197,8 +197,8 @@ def test_force_replaces_and_preview_writes_sheet_and_video(tmp_path):
 
 @pytest.mark.render
 def test_motion_blur_changes_pixels_not_ground_truth(tmp_path):
-    from simbench.generate import generate
-    from simbench.scenes import scene_path
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import scene_path
 
     base = scene_path("ci-arm").read_text().replace("duration_s = 1.6", "duration_s = 0.24")
     sharp, blurred = tmp_path / "sharp.toml", tmp_path / "blurred.toml"
@@ -245,7 +245,7 @@ def test_generate_refuses_what_it_must_not_replace_or_cannot_make(tmp_path, caps
         (tmp_path / "afile").write_text("x")
         out = tmp_path / "afile" / "seq"
     else:
-        from simbench.scenes import scene_path
+        from simbench.generation.scenes import scene_path
         scene = str(tmp_path / "short.toml")
         Path(scene).write_text(scene_path("ci-arm").read_text().replace("duration_s = 1.6", "duration_s = 0.001"))
     before = {p.name: (p.read_bytes() if p.is_file() else None) for p in tmp_path.rglob("*")}

@@ -1,4 +1,4 @@
-"""Ground-truth image motion (simbench.gt_flow, flow/ of a sequence folder, simbench.sequence.load_flow).
+"""Ground-truth image motion (simbench.generation.gt_flow, flow/ of a sequence folder, simbench.sequence.load_flow).
 
 Unit tests (no GL): the flow of synthetic depth and part maps against an independent computation
 through tracker.camera, the flow/ file round trip and the loader's errors, the scene key. Render
@@ -15,8 +15,8 @@ import json
 import numpy as np
 import pytest
 
-from simbench.gt_flow import part_motion, pixel_rays, true_flow
-from simbench.scenes import load_scene
+from simbench.generation.gt_flow import part_motion, pixel_rays, true_flow
+from simbench.generation.scenes import load_scene
 from simbench.sequence import FLOW_DIR, _write_flow, flow_name, load_flow
 from tracker.camera import cam_to_world, intrinsics_from_fovy, look_at, project_cam, world_to_cam
 from tracker.errors import InputError
@@ -147,7 +147,7 @@ def test_flow_loader_rejects_bad_requests_and_files(tmp_path):
 
 
 def test_flow_output_is_on_by_default_and_can_be_turned_off(tmp_path):
-    from simbench.scenes import scene_path
+    from simbench.generation.scenes import scene_path
 
     for name in ("ci-arm", "ci-body", "arm-clutter", "body-pivot-clutter", "body-complex-dark"):
         assert load_scene(name).outputs.flow
@@ -168,7 +168,7 @@ FRAMES = 16
 @pytest.fixture(scope="module")
 def sequences(tmp_path_factory):
     """ci-arm and ci-body (seed 1), first 16 frames, with depth and part maps, no noise or blur."""
-    from simbench.generate import generate
+    from simbench.generation.generate import generate
 
     root = tmp_path_factory.mktemp("gtflow")
     out = {}
@@ -190,7 +190,7 @@ class _Truth:
         import cv2
         import mujoco
 
-        from simbench.bodies import load_model
+        from simbench.generation.bodies import load_model
         from simbench.sequence import load_ground_truth
         from tracker.sequence_input import load_sequence_input
         from tracker.skeleton import skeleton
@@ -306,7 +306,7 @@ def test_flow_at_the_joints_is_their_surface_motion(sequences, name):
     The joint centre itself lies inside the flesh, so its projected motion (gt.npz joints_2d)
     agrees with the flow at its pixel only approximately: the median difference on moving joints
     is below half their median motion, and below 1.5 px."""
-    from simbench.render import ray_ellipsoid_depths
+    from simbench.generation.render import ray_ellipsoid_depths
 
     truth = _Truth(sequences[name])
     gt, K = truth.gt, truth.cam.K

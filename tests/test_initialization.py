@@ -172,8 +172,8 @@ def test_contour_term_gradient_and_hessian_with_associations_held_fixed():
 
 
 def _generated(tmp_path_factory, scene: str):
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
 
     spec = load_scene(scene)
     spec = dataclasses.replace(spec, sequence=dataclasses.replace(spec.sequence, duration_s=0.08))

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from simbench.bodies import load_model
+from simbench.generation.bodies import load_model
 from tracker.body_model import BodyModel
 from tracker.kinematics import PROPORTION_NAMES, point_jacobian
 from tracker.skeleton import SEGMENT_GROUPS, Proportions, skeleton

@@ -5,7 +5,7 @@ import pytest
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from simbench import metrics as M
+from simbench.evaluation import metrics as M
 
 
 def _cloud(rng, T=4, J=6):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simbench.minima import (
+from simbench.studies.minima import (
     ExploreSettings, MergeTolerance, SamplingMethod, absorb_unconverged, explore_minima, find_minimum, merge_minima,
     observable_covariance, std_distance,
 )
@@ -242,9 +242,9 @@ def test_cli_synthetic_study_writes_the_report(tmp_path):
 
 @pytest.mark.render
 def test_study_problem_from_a_generated_sequence(tmp_path):
-    from simbench.generate import generate
-    from simbench.minima import joint_objective, sequence_problem
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.studies.minima import joint_objective, sequence_problem
+    from simbench.generation.scenes import load_scene
     from simbench.sequence import load_ground_truth
     from tracker.errors import InputError
 

@@ -1,4 +1,4 @@
-"""Motion primitives, their composition and physics playback (simbench.motions, simbench.physics)."""
+"""Motion primitives, their composition and physics playback (simbench.generation.motions, simbench.generation.physics)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from simbench.bodies import load_model
-from simbench.motions import PRIMITIVES, MotionError, MotionSegment, ParamSpec, synthesize
-from simbench.physics import simulate
-from simbench.posecheck import INTERPENETRATION_TOL_M, check_trajectory
-from simbench.subject import draw_proportions
+from simbench.generation.bodies import load_model
+from simbench.generation.motions import PRIMITIVES, MotionError, MotionSegment, ParamSpec, synthesize
+from simbench.generation.physics import simulate
+from simbench.generation.posecheck import INTERPENETRATION_TOL_M, check_trajectory
+from simbench.generation.subject import draw_proportions
 from tracker.skeleton import Proportions, skeleton
 
 FPS = 30.0

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from simbench.gate import GateStatus, check_gates, load_gates
+from simbench.studies.gate import GateStatus, check_gates, load_gates
 from simbench.oracle import oracle_name, part_edges, split_oracle, with_oracle_overrides
 from simbench.runner import SuiteRecord, load_results
 from tracker.errors import InputError
@@ -84,8 +84,8 @@ def test_gate_refuses_oracle_runs_unless_a_gate_names_them(tmp_path):
 @pytest.mark.render
 @pytest.mark.slow
 def test_track_with_the_flow_oracle_records_and_labels_it(tmp_path):
-    from simbench.evaluation import evaluate
-    from simbench.generate import generate_first_frames
+    from simbench.evaluation.evaluation import evaluate
+    from simbench.generation.generate import generate_first_frames
     from simbench.track_output import track_to_file
 
     seq = generate_first_frames("ci-arm", tmp_path / "seq", 4, seed=0)

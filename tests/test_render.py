@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from simbench.render import ellipsoid_mesh, joint_visibility, ray_ellipsoid_depths
-from simbench.scene import LightingSpec
+from simbench.generation.render import ellipsoid_mesh, joint_visibility, ray_ellipsoid_depths
+from simbench.generation.scene import LightingSpec
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
 
 K = intrinsics_from_fovy(np.deg2rad(45), (160, 120))
@@ -77,7 +77,7 @@ def test_visibility_rule_self_occlusion_own_flesh_and_clutter():
 
 @pytest.mark.render
 def test_ellipsoid_segment_centroid_is_its_projected_centre():
-    from simbench.render import SceneRenderer
+    from simbench.generation.render import SceneRenderer
 
     size = (160, 120)
     cam = Camera(intrinsics_from_fovy(np.deg2rad(45), size), look_at([2.5, 0.3, 1.0], [0.0, 0.0, 1.0]), size)
@@ -99,15 +99,15 @@ def test_ellipsoid_segment_centroid_is_its_projected_centre():
 
 @pytest.fixture(scope="module")
 def ci_body_plan():
-    from simbench.generate import plan_sequence
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import plan_sequence
+    from simbench.generation.scenes import load_scene
 
     return plan_sequence(load_scene("ci-body"), 5)
 
 
 @pytest.mark.render
 def test_composited_frames_equal_full_renders(ci_body_plan):
-    from simbench.generate import build_renderer
+    from simbench.generation.generate import build_renderer
 
     plan = ci_body_plan
     fast, full = build_renderer(plan), build_renderer(plan, composite=False)
@@ -128,7 +128,7 @@ def test_visible_gt_joints_fall_on_the_rendered_subject(ci_body_plan):
     ellipsoid (toe tips) project within a few pixels of it."""
     import cv2
 
-    from simbench.generate import allowed_front, build_renderer
+    from simbench.generation.generate import allowed_front, build_renderer
 
     plan = ci_body_plan
     r = build_renderer(plan)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import simbench.cli as cli
-from simbench.evaluation import METRICS
-from simbench.report import write_report
+from simbench.evaluation.evaluation import METRICS
+from simbench.studies.report import write_report
 from simbench.skeleton_drawing import skeleton_edges
 from simbench.runner import run_suite
 from test_runner import FAKES, load, write_suite

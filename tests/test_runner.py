@@ -19,7 +19,7 @@ import pytest
 import simbench.cli as cli
 from simbench.atomic import staging_dir
 from simbench.data import builtin_path
-from simbench.evaluation import EvalConfig
+from simbench.evaluation.evaluation import EvalConfig
 from simbench.runner import JobFns, JobStatus, Outcome, is_finished, run_suite
 from simbench.suite import load_suite
 from test_evaluation import make_sequence, make_track
@@ -244,7 +244,7 @@ def test_real_ci_arm_job_end_to_end(ci_arm_sequences, tmp_path):
 @pytest.mark.slow
 def test_flip_injection_trial_on_ci_arm(ci_arm_sequences, tmp_path):
     """Start CSS (without joint limits) with the upper arm and forearm on the wrong side in depth."""
-    from simbench.flip_injection import FlipOutcome, FlipStart, run_flip_trial
+    from simbench.studies.flip_injection import FlipOutcome, FlipStart, run_flip_trial
     from simbench.layout import sequence_dir
     seq = sequence_dir(ci_arm_sequences, "ci-arm", 0)
     limbs = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
@@ -455,10 +455,10 @@ def test_a_cached_sequence_that_does_not_match_is_regenerated(tmp_path, monkeypa
 
 
 def test_real_scene_hash_is_stable_across_processes_and_follows_the_spec(tmp_path):
-    from simbench.spec_hash import real_scene_hash
-    from simbench.scenes import scene_path
+    from simbench.generation.spec_hash import real_scene_hash
+    from simbench.generation.scenes import scene_path
     here = real_scene_hash("ci-arm")
-    there = subprocess.run([sys.executable, "-c", "from simbench.spec_hash import real_scene_hash as h; "
+    there = subprocess.run([sys.executable, "-c", "from simbench.generation.spec_hash import real_scene_hash as h; "
                             "print(h('ci-arm'))"], capture_output=True, text=True, check=True).stdout.strip()
     assert here == there and here != real_scene_hash("ci-body")
     text = scene_path("ci-arm").read_text()

@@ -7,9 +7,9 @@ import math
 import pytest
 
 from simbench.cli import main
-from simbench.scene import load_scene_file, rest_keypoints_world, view_problem
+from simbench.generation.scene import load_scene_file, rest_keypoints_world, view_problem
 from tracker.tomlfile import parse_toml
-from simbench.scenes import load_scene, scene_names, scene_summary
+from simbench.generation.scenes import load_scene, scene_names, scene_summary
 from tracker.errors import InputError
 
 BASE = """\

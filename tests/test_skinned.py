@@ -1,4 +1,4 @@
-"""The skinned subject (simbench.skin_mesh, skinning, skin_raster, skin_render, gt_flow.skinned_flow).
+"""The skinned subject (simbench.generation.skin_mesh, skinning, skin_raster, skin_render, gt_flow.skinned_flow).
 
 Unit tests (no GL): the bind-pose mesh is one closed, outward-facing, self-intersection-free
 surface; its weights blend smoothly; dual-quaternion skinning is exact for rigid motions and keeps
@@ -19,13 +19,13 @@ import pytest
 from scipy.sparse import csgraph, csr_matrix
 from scipy.spatial import cKDTree
 
-from simbench.bodies import load_model
-from simbench.generate import skin_mesh
-from simbench.gt_flow import skinned_flow
-from simbench.scenes import load_scene, scene_names, scene_path
-from simbench.skin_mesh import (BELLY_RANGE, CHEST_RANGE, GIRTH_RANGE, TAPER_RANGE, bind_qpos, draw_build)
-from simbench.skin_raster import rasterize, ray_crossings
-from simbench.skinning import deform, quat_from_matrix
+from simbench.generation.bodies import load_model
+from simbench.generation.generate import skin_mesh
+from simbench.generation.gt_flow import skinned_flow
+from simbench.generation.scenes import load_scene, scene_names, scene_path
+from simbench.generation.skin_mesh import (BELLY_RANGE, CHEST_RANGE, GIRTH_RANGE, TAPER_RANGE, bind_qpos, draw_build)
+from simbench.generation.skin_raster import rasterize, ray_crossings
+from simbench.generation.skinning import deform, quat_from_matrix
 from tracker.camera import intrinsics_from_fovy, project_cam
 from tracker.errors import InputError
 from tracker.skeleton import skeleton
@@ -171,7 +171,7 @@ def test_a_twisted_shoulder_keeps_its_girth():
     q[i] = s.spec.joints[i].range[1]
     pos, rot = s.poses(q)
     dqs = _girth(s, deform(s.mesh, pos, rot), "r_upper_arm")
-    from simbench.skinning import body_motions
+    from simbench.generation.skinning import body_motions
 
     R, t = body_motions(s.mesh, pos, rot)
     lbs = np.einsum("vi,vij->vj", s.mesh.weights,
@@ -256,7 +256,7 @@ def test_mesh_visibility_rule_self_occlusion_own_flesh_garment_and_clutter():
     (a garment) in front of a third joint: a joint inside its own flesh is seen, one behind
     another part is not, a garment of a part not allowed in front hides, an allowed one does not,
     and a nearer non-subject surface in the depth buffer hides."""
-    from simbench.skin_render import mesh_joint_visibility
+    from simbench.generation.skin_render import mesh_joint_visibility
 
     K = intrinsics_from_fovy(np.radians(45), (160, 120))
     a, b = _sphere([0, 0, 3.0], 0.1, 0), _sphere([0, 0, 2.0], 0.1, 1)
@@ -336,9 +336,9 @@ def test_garment_shell_lies_outside_the_skin_and_sways_within_its_bounds():
     cm on the torso, none under half a millimetre); over the sequence every garment vertex stays
     within SWAY_M of its skinned target and never sinks more than INWARD_FRACTION of its offset
     inwards, and it does lag (moves by more than 5 mm from the target somewhere)."""
-    from simbench.garment import INWARD_FRACTION, SWAY_M
-    from simbench.generate import plan_sequence
-    from simbench.skinning import vertex_normals
+    from simbench.generation.garment import INWARD_FRACTION, SWAY_M
+    from simbench.generation.generate import plan_sequence
+    from simbench.generation.skinning import vertex_normals
 
     scene = load_scene("ci-body-skinned")
     scene = dataclasses.replace(scene, sequence=dataclasses.replace(scene.sequence, duration_s=20 / scene.sequence.fps))
@@ -365,7 +365,7 @@ FRAMES = 12
 def sequences(tmp_path_factory):
     """ci-arm-skinned and ci-body-skinned (seed 1) and ci-arm, first 12 frames, noise-free, with
     depth and parts."""
-    from simbench.generate import generate
+    from simbench.generation.generate import generate
 
     root = tmp_path_factory.mktemp("skinned")
     out = {}
@@ -412,7 +412,7 @@ class _SkinTruth:
     qpos and the scene's plan (the garment's swaying track)."""
 
     def __init__(self, name, seq_dir):
-        from simbench.generate import plan_sequence
+        from simbench.generation.generate import plan_sequence
         from simbench.sequence import load_ground_truth
         from tracker.sequence_input import load_sequence_input
 
@@ -433,8 +433,8 @@ class _SkinTruth:
         skin, garment = self.plan.skin, self.plan.garment
         out = np.ones(len(skin.vertices) + (0 if garment is None else len(garment.mesh.vertices)), bool)
         if garment is not None:
-            from simbench.garment import _CLOTH
-            from simbench.textures import GARMENT_OF_GROUP
+            from simbench.generation.garment import _CLOTH
+            from simbench.generation.textures import GARMENT_OF_GROUP
 
             clothed = np.array([GARMENT_OF_GROUP[b.group] in _CLOTH for b in self.plan.spec.bodies])
             out[np.unique(skin.faces[clothed[skin.face_part]])] = False

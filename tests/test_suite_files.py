@@ -11,7 +11,7 @@ import pytest
 from simbench.atomic import staging_dir
 from simbench.data import builtin_path
 from simbench.runner import JobFns, Outcome, run_suite
-from simbench.spec_hash import real_scene_hash
+from simbench.generation.spec_hash import real_scene_hash
 from simbench.suite import load_suite
 from test_evaluation import make_sequence
 from test_runner import fake_track

@@ -77,8 +77,8 @@ SMALL = "[budget]\nevals_per_frame = 150\nevals_per_optimization = 30\n[search]\
 def ci_arm(tmp_path_factory):
     import os
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
     return generate(load_scene("ci-arm"), tmp_path_factory.mktemp("seq") / "ci-arm", 0, progress=False)
 
 
@@ -115,7 +115,7 @@ def test_track_cli_writes_a_valid_track_and_is_deterministic(ci_arm, tmp_path):
 @pytest.mark.render
 @pytest.mark.parametrize("variant", [v for v in variant_names() if v != "css"])
 def test_every_other_variant_writes_a_valid_track(ci_arm, tmp_path, variant):
-    from simbench.evaluation import evaluate
+    from simbench.evaluation.evaluation import evaluate
     from simbench.track_output import track_to_file
     out = track_to_file(ci_arm, variant, tmp_path / "t.npz", seed=0,
                         overrides={"budget": {"evals_per_frame": 60, "evals_per_optimization": 20}})

@@ -3,7 +3,7 @@
 The stated budget: at most 300 objective evaluations per frame for every variant (a cap; the single
 hypothesis tracker stops when its fit converges, CONDENSATION weights 300 particles). One sequence
 (ci-body, seed 0, 40 frames at 320x240) is generated per module; each variant tracks it with
-tracker seed 0 and is scored by simbench.metrics' MPJPE (camera frame, all joints, all frames).
+tracker seed 0 and is scored by simbench.evaluation.metrics' MPJPE (camera frame, all joints, all frames).
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.render]
 
 @pytest.fixture(scope="module")
 def ci_body(tmp_path_factory):
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
 
     return generate(load_scene("ci-body"), tmp_path_factory.mktemp("acc") / "ci-body", 0, progress=False)
 

@@ -114,7 +114,7 @@ def test_the_wheel_alone_lists_generates_tracks_and_scores(fresh_env):
     assert len(list((work / "results" / "own").glob("tiny@*/seed-0/css/metrics.json"))) == 1
     # The built-in suites and gates resolve by name from the installed package.
     jobs = _run([str(bin_dir / "python"), "-c",
-                 "from simbench.data import resolve; from simbench.gate import load_gates; "
+                 "from simbench.data import resolve; from simbench.studies.gate import load_gates; "
                  "from simbench.suite import load_suite; "
                  "print(len(load_suite(resolve('suites', 'ci', 'suite')).jobs()), "
                  "len(load_gates(resolve('gates', 'ci', '--gates'))))"], work, env).split()

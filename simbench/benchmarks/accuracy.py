@@ -13,7 +13,7 @@ css+oracle-flow (the generator's true image motion instead of the measured flow:
 labelled as such. Reported per (protocol, scene, variant): mean ± SD over the seeds of the
 root-aligned MPJPE, the tracked fraction, the best-mode MPJPE (oracle over the live modes: what the
 mixture holds, not what it chose) and the limb coverage (scored frame-limb pairs where some live mode
-has the limb's depth sign right), from simbench.evaluation; and seconds per frame (median).
+has the limb's depth sign right), from simbench.evaluation.evaluation; and seconds per frame (median).
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def _config(variant: str, evals_per_frame: int):
 def measure(seq_dir: str | Path, variant: str, *, seed: int, evals_per_frame: int = EVALS_PER_FRAME) -> AccuracyRow:
     """Track `seq_dir` with `variant` from the clicks (budget capped at `evals_per_frame`) and score
     it against gt.npz."""
-    from simbench.metrics import mpjpe_mm, pa_mpjpe_mm
+    from simbench.evaluation.metrics import mpjpe_mm, pa_mpjpe_mm
     from simbench.sequence import load_ground_truth
     from simbench.track_output import run_variant
 
@@ -85,7 +85,7 @@ def measure(seq_dir: str | Path, variant: str, *, seed: int, evals_per_frame: in
 def _job(args) -> tuple:
     """One (protocol, scene, seed, variant) run, tracked, written and evaluated; returns its metrics."""
     protocol, scene, seed, variant, seq_dir, out_dir = args
-    from simbench.evaluation import evaluate
+    from simbench.evaluation.evaluation import evaluate
     from simbench.atomic import write_npz
     from simbench.sequence import load_ground_truth
     from simbench.track_output import run_variant, track_arrays
@@ -106,8 +106,8 @@ def run(repeats: int = 3) -> str:
     import os
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
 
     with tempfile.TemporaryDirectory(prefix="bench-accuracy-") as tmp:
         jobs = []

@@ -66,7 +66,7 @@ def _run_suite(root: Path, suite: Path, results: Path, setting: tuple[dict[str, 
 
 def measure(root: Path, suite_file: Path, gates_file: Path) -> dict[str, dict[tuple[str, str, str], np.ndarray]]:
     """Per setting, per gated (scene, variant, metric): the (seeds,) values."""
-    from simbench.gate import load_gates, rule_matches
+    from simbench.studies.gate import load_gates, rule_matches
     from simbench.runner import load_results
     from simbench.suite import load_suite
 

@@ -8,7 +8,7 @@ tracker body model (its proportions from gt.npz) is put at the true pose of t-1 
 interior nodes (tracker.visibility label VISIBLE) are projected. A node counts when the rendered
 part map shows its own body on all four pixels around its projection (so the pixel's true motion
 is that body's) and it is *moving*: true image motion > MOVING_PX. The truth at a node is the
-generator's flow/ (simbench.gt_flow) sampled bilinearly at its projection; it is checked against
+generator's flow/ (simbench.generation.gt_flow) sampled bilinearly at its projection; it is checked against
 the node's own projected motion (the model at the true poses of t-1 and t: the model's surface is
 not the rendered mesh, so they differ a little).
 
@@ -46,8 +46,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from simbench.generate import generate
-from simbench.scenes import load_scene
+from simbench.generation.generate import generate
+from simbench.generation.scenes import load_scene
 from simbench.sequence import load_flow, load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.camera import project_cam
@@ -312,7 +312,7 @@ def run(repeats: int = 3) -> str:
         "",
         f"Scenes {', '.join(SCENES)} (seed {SEED}), frames t = {', '.join(map(str, FRAMES))} (motion t-1 -> t; "
         + ", ".join(f"{n} from frame {k} on: {k} + those" for n, k in FRAME_START.items()) + "). "
-        "The truth is the generator's flow/ (simbench.gt_flow: each pixel's surface point moved with its body "
+        "The truth is the generator's flow/ (simbench.generation.gt_flow: each pixel's surface point moved with its body "
         "part) sampled at the nodes.",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; load average "
         f"{load:.1f} at the end (timings: medians of {repeats} repeats per frame; other jobs inflate wall times).",

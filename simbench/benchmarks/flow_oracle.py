@@ -90,7 +90,7 @@ def _job(args) -> tuple:
     """One (scene, seed, row) run from the truth; returns its root-aligned MPJPE and tracked fraction."""
     scene, seed, row, seq_dir, out_dir = args
     from simbench.atomic import write_npz
-    from simbench.evaluation import evaluate
+    from simbench.evaluation.evaluation import evaluate
     from simbench.seeding import rng
     from simbench.sequence import load_flow, load_ground_truth
     from simbench.track_output import image_problem, track_arrays
@@ -113,8 +113,8 @@ def _job(args) -> tuple:
 def study(scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), *, workers: int = 2) -> dict:
     """{(scene, row): [(mpjpe_root_mm, tracked_frac) per seed]}."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
 
     with tempfile.TemporaryDirectory(prefix="bench-flow-oracle-") as tmp:
         jobs = []

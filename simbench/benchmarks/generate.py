@@ -1,11 +1,11 @@
 """`simbench bench generate`: generator speed on body-pivot-clutter at 640x480.
 
-End to end (`simbench.generate.generate`: subject, motion, clutter, rendering, ground truth and
+End to end (`simbench.generation.generate.generate`: subject, motion, clutter, rendering, ground truth and
 PNG writing) against the bare pyrender render time of the same scene in the same run: one full
 pyrender render (subject + clutter, every frame) per frame, the obvious renderer. Also the
 generator's own render step (the subject z-composited over a once-rendered clutter layer) so the
 report shows where the time goes. The scene's skinned twin (body-pivot-clutter-skinned, the same
-subject, motion, camera and clutter with one skinned mesh: simbench.skin_mesh) is timed end to end
+subject, motion, camera and clutter with one skinned mesh: simbench.generation.skin_mesh) is timed end to end
 in the same runs, against the geoms scene. Each timing is repeated and the median taken; the first
 generate of the process (GL context creation, shader compilation) is a warm-up and not timed.
 What that leaves out, a user's `simbench generate` pays: its start-up (interpreter, imports, scene,
@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.generate import build_renderer, generate, plan_sequence
-from simbench.scenes import load_scene
+from simbench.generation.generate import build_renderer, generate, plan_sequence
+from simbench.generation.scenes import load_scene
 
 DESCRIPTION = ("generator frames/s end to end vs. bare pyrender render time, geoms and skinned subject "
                "(body-pivot-clutter, 640x480)")

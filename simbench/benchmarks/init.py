@@ -11,7 +11,7 @@ a tracking run starts it (simbench.track_output.image_problem). Ground truth is 
   first hypothesis; "oracle" depth error: the smallest |root depth error| among the hypotheses (the
   initial mixture keeps the true depth interpretation when it is small);
 - depth flips: limbs whose depth order (child behind or in front of parent) disagrees with the
-  truth, among the limbs simbench.metrics scores (not near the image plane);
+  truth, among the limbs simbench.evaluation.metrics scores (not near the image plane);
 - reprojection: RMS pixel distance of the projected joints from the clicks;
 - stature error: relative, %;
 - time: wall seconds of `initialize` given the features (median of `repeats` runs, measured on
@@ -61,7 +61,7 @@ class InitScore:
 
 def score(scene: str, seed: int, seq_dir: Path, runs: int = 1) -> InitScore:
     """Initialize on `seq_dir` (`runs` times, median time) and score the result against gt.npz."""
-    from simbench.metrics import scored_limbs, depth_sign_right
+    from simbench.evaluation.metrics import scored_limbs, depth_sign_right
     from simbench.sequence import load_ground_truth
     from tracker.body_model import BodyModel
     from tracker.features import FeatureExtractor
@@ -103,7 +103,7 @@ def score(scene: str, seed: int, seq_dir: Path, runs: int = 1) -> InitScore:
 
 def measure_all(root: Path, repeats: int = 1, scenes=SCENES, seeds=SEEDS) -> list[InitScore]:
     """Generate (where missing) and score every scene x seed under `root`."""
-    from simbench.generate import generate_first_frames
+    from simbench.generation.generate import generate_first_frames
 
     out = []
     for scene in scenes:

@@ -2,7 +2,7 @@
 
 Each paper scene is generated twice per sequence seed: with the geoms subject (flesh ellipsoids,
 the tracker's own model family) and with its skinned twin (`<scene>-skinned`: the same subject,
-motion, camera and clutter, one skinned mesh; simbench.skin_mesh). Per (scene, subject) it reports
+motion, camera and clutter, one skinned mesh; simbench.generation.skin_mesh). Per (scene, subject) it reports
 
 - model IoU: how well the tracker's superquadric model can cover the rendered subject at the true
   pose, intersection over union with the rendered mask, mean over every `IOU_STRIDE`-th frame:
@@ -14,7 +14,7 @@ motion, camera and clutter, one skinned mesh; simbench.skin_mesh). Per (scene, s
 
 The difference between the two subjects' rows is the error that model mismatch costs. The model's
 silhouette is its parts' surfaces triangulated on a fine angular grid and rasterised
-(simbench.skin_raster) with the sequence camera. `study` runs any configuration; `run` the full one.
+(simbench.generation.skin_raster) with the sequence camera. `study` runs any configuration; `run` the full one.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def _part_mesh(n_lat: int, n_lon: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def model_silhouette(model, q: np.ndarray, camera) -> np.ndarray:
     """(H, W) bool: the pixels the tracker BodyModel `model` covers at joint vector q through `camera`."""
-    from simbench.skin_raster import rasterize
+    from simbench.generation.skin_raster import rasterize
     from tracker.superquadric import surface
 
     eta, omega, faces = _part_mesh(*_GRID)
@@ -133,8 +133,8 @@ def study(scenes=SCENES, seeds=SEEDS, variants=VARIANTS, *, frames: int | None =
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from simbench.benchmarks.accuracy import EVALS_PER_FRAME
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
 
     with tempfile.TemporaryDirectory(prefix="bench-subject-") as tmp:
         iou_jobs, track_jobs = [], []

@@ -79,7 +79,7 @@ def run(repeats: int = 3) -> str:
     import os
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generate import generate_first_frames
+    from simbench.generation.generate import generate_first_frames
     from tracker.variants import load_variant, variant_names
 
     names = variant_names()

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.generate import generate_first_frames
+from simbench.generation.generate import generate_first_frames
 from simbench.sequence import load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.features import FeatureExtractor

@@ -34,10 +34,10 @@ def _log(line: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simbench.claims import CLAIMS, evaluate_claims
-    from simbench.claims_results import load_study
-    from simbench.claims_report import REPORT_FILE, write_claims_report
-    from simbench.claims_study import flip_jobs, measure_penetrations, run_flip_trials
+    from simbench.studies.claims import CLAIMS, evaluate_claims
+    from simbench.studies.claims_results import load_study
+    from simbench.studies.claims_report import REPORT_FILE, write_claims_report
+    from simbench.studies.claims_study import flip_jobs, measure_penetrations, run_flip_trials
     from simbench.runner import Outcome, run_suite
     from simbench.data import resolve
     from simbench.suite import load_suite

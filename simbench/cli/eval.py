@@ -2,7 +2,7 @@
 
 Bad input (a track that is not a float NPZ of the contract's shapes, a gt.npz with non-finite
 values, an --json path that cannot be a file) is one line on stderr and exit 2, nothing written.
-Frames with no prediction are counted (missing_frames) and scored as lost (simbench.metrics).
+Frames with no prediction are counted (missing_frames) and scored as lost (simbench.evaluation.metrics).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simbench.cli import check_output_file
-    from simbench.evaluation import METRICS_FILE, evaluate, write_metrics
+    from simbench.evaluation.evaluation import METRICS_FILE, evaluate, write_metrics
 
     out = check_output_file(args.out or Path(args.track).with_name(METRICS_FILE), "--json")
     result = evaluate(args.seq_dir, args.track)

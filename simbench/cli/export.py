@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from simbench.export_formats import FORMATS
+from simbench.formats.export_formats import FORMATS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simbench.cli import check_output_file
-    from simbench.export import export
+    from simbench.formats.export import export
 
     out = check_output_file(args.out, "--out")
     out = export(args.seq_dir, out, args.format, args.track, subject=args.subject, action=args.action)

@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simbench.data import resolve
-    from simbench.gate import check_gates, format_check, load_gates
+    from simbench.studies.gate import check_gates, format_check, load_gates
     from simbench.runner import load_results, read_suite_record
 
     rules = load_gates(resolve("gates", args.gates, "--gates"))

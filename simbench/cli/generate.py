@@ -21,8 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simbench.cli import check_output_file
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
     from tracker.errors import InputError
     from tracker.sequence_input import META_FILE, MIN_FRAMES
 
@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
                          f"got {scene.sequence.num_frames}")
     for i, m in enumerate(scene.motion):
         if m.name == "bvh":   # a motion capture clip: say how much of it the joint limits cut
-            from simbench.motions.bvh_source import clamp_summary
+            from simbench.generation.motions.bvh_source import clamp_summary
             print(f"motion[{i}] bvh {clamp_summary(m.params, scene.subject.model)}")
     out = generate(scene, out, args.seed, force=args.force, progress=not args.quiet)
     print(f"wrote {out}")

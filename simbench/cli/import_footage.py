@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from simbench.footage_defaults import (DEFAULT_BODY_MODEL, DEFAULT_CAMERA_HEIGHT_M, DEFAULT_FOVY_DEG, DEFAULT_FPS,
+from simbench.formats.footage_defaults import (DEFAULT_BODY_MODEL, DEFAULT_CAMERA_HEIGHT_M, DEFAULT_FOVY_DEG, DEFAULT_FPS,
                                        KEYPOINT_FORMATS)
 from tracker.skeleton import SKELETONS
 
@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from simbench.cli import check_output_file
-    from simbench.footage import CameraSettings, import_footage
+    from simbench.formats.footage import CameraSettings, import_footage
     from tracker.errors import InputError
     from tracker.sequence_input import META_FILE
 

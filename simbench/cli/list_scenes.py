@@ -6,7 +6,7 @@ import argparse
 
 # Summaries, not load_scene: a scene's full check needs the motion and camera code (numpy, MuJoCo,
 # SciPy), seconds of start-up for a listing.
-from simbench.scenes import scene_names, scene_summary
+from simbench.generation.scenes import scene_names, scene_summary
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -54,8 +54,8 @@ def _positive(flag: str, value: float) -> float:
 
 def _generated(model: str, scene_seed: int, work: Path) -> Path:
     # Imported here: the generator loads the GL renderer, which --synthetic and --sequence runs never need.
-    from simbench.generate import generate
-    from simbench.scenes import load_scene
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
 
     name = DEFAULT_SCENES[model]
     scene = load_scene(name)
@@ -66,11 +66,11 @@ def run(args: argparse.Namespace) -> int:
     # Imported here, not at start-up: the study needs the tracker's compiled kernels and matplotlib.
     from simbench import seeding
     from simbench.atomic import staging_dir
-    from simbench.minima import (
+    from simbench.studies.minima import (
         ExploreSettings, MergeTolerance, MinimaStudyConfig, find_minimum, joint_objective, run_minima_study,
         study_problem,
     )
-    from simbench.minima_report import write_minima_report
+    from simbench.studies.minima_report import write_minima_report
 
     # The parser leaves these None (it imports no study code): the study's own defaults.
     max_iter = ExploreSettings.max_iter if args.max_iter is None else args.max_iter

@@ -19,7 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simbench.preview import write_preview
+    from simbench.generation.preview import write_preview
 
     sheet, video = write_preview(args.seq_dir, tiles=args.tiles, track=args.track)
     print(f"wrote {sheet}\nwrote {video}")

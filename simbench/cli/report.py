@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from simbench.report import write_report
+    from simbench.studies.report import write_report
 
     files = write_report(args.results_dir, args.out)
     for path in (files.summary_csv, files.summary_md, *files.plots):

@@ -1,0 +1,142 @@
+"""Rendering the skinned subject: one deforming mesh instead of rigid flesh ellipsoids.
+
+`SkinnedSceneRenderer` is simbench.generation.render's SceneRenderer (camera, lights, clutter, composited
+background) whose subject is a SkinMesh: one pyrender primitive per garment texture, whose vertex
+buffer is rewritten in place each frame with the dual-quaternion-skinned positions and their
+normals (pyrender keeps no API for that: the buffer is the primitive's first, interleaved position,
+normal, uv, as pyrender lays it out). The part map is the dominant body of the triangle each
+subject pixel shows (simbench.generation.skin_raster), and the frame also carries that triangle map and the
+world vertices, from which the generator computes the exact flow (simbench.generation.gt_flow.skinned_flow).
+
+A loose garment (simbench.generation.garment) is a second, open mesh drawn the same way.
+
+`mesh_joint_visibility` is the ground-truth visibility rule of simbench.generation.render.joint_visibility
+for a mesh: what lies in front of a joint along its ray are the mesh crossings there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyrender
+from OpenGL import GL
+
+from simbench.generation.render import FrameRender, SceneRenderer, joint_rays, shared_materials
+from simbench.generation.skin_mesh import SkinMesh
+from simbench.generation.skin_raster import rasterize, ray_crossings, triangles_on_mask
+from simbench.generation.skinning import deform, vertex_normals
+
+# A pixel is the subject's (full renders, no cached clutter layer) where the rasterised mesh is
+# within this depth of the rendered depth.
+_DEPTH_MATCH_M = 0.005
+
+
+class _Group:
+    """The faces of one garment texture: their render vertices and a pyrender primitive."""
+
+    def __init__(self, mesh: SkinMesh, faces: np.ndarray, material):
+        used, local = np.unique(mesh.render_faces[faces], return_inverse=True)
+        self.source = mesh.render_vertex[used]                  # mesh vertex of each primitive vertex
+        self.uv = mesh.render_uv[used].astype(np.float32)
+        pos = mesh.vertices[self.source]
+        self.primitive = pyrender.Primitive(
+            positions=pos.astype(np.float32), normals=np.tile(np.float32([0, 0, 1]), (len(pos), 1)),
+            texcoord_0=self.uv, indices=local.reshape(-1, 3).astype(np.uint32), material=material)
+
+    def update(self, vertices: np.ndarray, normals: np.ndarray) -> None:
+        p, n = vertices[self.source].astype(np.float32), normals[self.source].astype(np.float32)
+        prim = self.primitive
+        prim.positions, prim.normals = p, n
+        if prim._vaid is not None:                           # already uploaded: rewrite its buffer
+            data = np.ascontiguousarray(np.hstack([p, n, self.uv]))
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, prim._buffers[0])
+            GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+
+
+class SkinnedSceneRenderer(SceneRenderer):
+    """SceneRenderer of a skinned subject: `mesh` with part textures `body_textures` (one per
+    skeleton body; a face wears its part's texture) and optionally a `garment` shell (a SkinMesh
+    of simbench.generation.garment, drawn double-sided: its hems are open). `render` takes the flesh-geom
+    poses, as the ellipsoid renderer does, and skins the meshes by them; the garment's vertices
+    may be given instead (its swaying positions).
+
+    faces (F, 3) and face_part (F,): the body's faces then the garment's, indexing the vertices
+    of FrameRender.vertices (the body's, then the garment's); closed_faces: how many of them
+    belong to the body (a closed surface; the garment is open)."""
+
+    def __init__(self, camera, mesh: SkinMesh, body_textures: list[np.ndarray], clutter, lighting, light_target,
+                 *, garment: SkinMesh | None = None, **kwargs):
+        self.meshes = (mesh,) if garment is None else (mesh, garment)
+        offsets = np.cumsum([0] + [len(m.vertices) for m in self.meshes])
+        self.faces = np.concatenate([m.faces + o for m, o in zip(self.meshes, offsets)])
+        self.face_part = np.concatenate([m.face_part for m in self.meshes])
+        self.closed_faces = len(mesh.faces)
+        super().__init__(camera, np.zeros((0, 3)), body_textures, clutter, lighting, light_target, **kwargs)
+
+    def _add_subject(self, _semi_axes, body_textures: list[np.ndarray], roughness: float) -> None:
+        self.groups: list[tuple[int, _Group]] = []
+        for k, m in enumerate(self.meshes):
+            materials = shared_materials(body_textures, roughness, double_sided=k > 0)
+            slot = {key: i for i, key in enumerate(materials)}
+            tex_of_face = np.array([slot[id(t)] for t in body_textures])[m.face_part]
+            self.groups += [(k, _Group(m, np.flatnonzero(tex_of_face == g), mat))
+                            for g, mat in enumerate(materials.values()) if np.any(tex_of_face == g)]
+        self.body_nodes = [self.scene.add(pyrender.Mesh([g.primitive]), pose=np.eye(4)) for _, g in self.groups]
+
+    def render(self, geom_pos: np.ndarray, geom_rot: np.ndarray, *, parts: bool = False,
+               garment: np.ndarray | None = None) -> FrameRender:
+        """Render the subject skinned to these flesh-geom poses (the garment's vertices (G, 3) world
+        given, or skinned too); parts also gives the triangle map."""
+        verts = [deform(m, geom_pos, geom_rot) for m in self.meshes]
+        if garment is not None:
+            verts[1] = np.asarray(garment, float)
+        normals = [vertex_normals(v, m.faces) for v, m in zip(verts, self.meshes)]
+        self.renderer._platform.make_current()
+        try:
+            for k, g in self.groups:
+                g.update(verts[k], normals[k])
+        finally:
+            self.renderer._platform.make_uncurrent()
+        vertices = np.concatenate(verts)
+        rgb, depth, subject = self._render_composited()
+        if not parts:
+            return FrameRender(rgb, depth, None, None, vertices)
+        cam = self.camera
+        tri, zbuf = rasterize(cam.world_to_cam(vertices), self.faces, cam.K, cam.image_size, 1e-3)
+        if subject is None:
+            subject = (tri >= 0) & (depth > 0) & (np.abs(zbuf - depth) < _DEPTH_MATCH_M)
+        tri = triangles_on_mask(tri, subject)
+        part_map = np.where(tri >= 0, self.face_part[np.maximum(tri, 0)], -1).astype(np.int16)
+        return FrameRender(rgb, depth, part_map, tri, vertices)
+
+
+def mesh_joint_visibility(depth: np.ndarray, K: np.ndarray, joints_cam: np.ndarray, vertices_cam: np.ndarray,
+                          faces: np.ndarray, face_part: np.ndarray, allowed_front: np.ndarray,
+                          closed_faces: int | None = None, tol: float = 0.01) -> np.ndarray:
+    """(J,) bool: simbench.generation.render.joint_visibility's rule with the skinned mesh as the flesh.
+
+    Along each joint's ray the body mesh (faces[:closed_faces], all of them if None) is crossed at
+    sorted depths. That surface is closed and the camera outside it, so the joint is inside the
+    flesh when an odd number of crossings lie before it; then the last of them is the skin
+    enclosing the joint, which hides nothing if its face belongs to a body in `allowed_front`
+    (J, B). Any other body crossing more than `tol` in front hides the joint (self-occlusion), and
+    so does a crossing of the open garment (the faces after closed_faces) more than `tol` in front
+    whose part is not in allowed_front, and a non-subject surface in the depth buffer nearer than
+    both the joint and the subject's first crossing, at all four pixels around its projection.
+    """
+    closed = len(faces) if closed_faces is None else closed_faces
+    z = joints_cam[:, 2]
+    dirs, inside, d = joint_rays(depth, K, joints_cam)
+    cross_z, cross_f = ray_crossings(dirs, vertices_cam, faces)
+    self_ok = np.ones(len(z), bool)
+    for j in range(len(z)):
+        before = np.flatnonzero(cross_z[j] < z[j])
+        body = before[cross_f[j, before] < closed]
+        cloth = before[cross_f[j, before] >= closed]
+        if body.size % 2 == 1 and allowed_front[j, face_part[cross_f[j, body[-1]]]]:
+            body = body[:-1]                            # the skin enclosing the joint
+        cloth = cloth[~allowed_front[j, face_part[cross_f[j, cloth]]]]
+        self_ok[j] = not np.any(cross_z[j, np.concatenate([body, cloth])] < z[j] - tol)
+    subject_front = cross_z[:, 0]
+    other_in_front = (d > 0) & (d < np.minimum(z, subject_front) - tol)
+    return inside & self_ok & ~other_in_front

@@ -1,0 +1,202 @@
+"""The flip-injection trial: start a tracker with chosen limbs reflected in depth, measure recovery.
+
+Monocular projection cannot tell a limb sloped towards the camera from its mirror image sloped away
+(the paper's kinematic-jump ambiguity). The trial takes the tracker's own initialization (what the
+user's first-frame clicks give) and puts each chosen limb on the wrong side of the ground truth in
+depth: a limb the initialization has right is flipped about its parent joint with
+tracker.depth_flip.flip_limb (same image projection, other depth sign); one it already
+has wrong is left so. The sequence is then tracked from there with the variant's usual seeds and
+scored: for each limb, how many frames the tracker took to bring its depth sign back and hold it
+for min_hold scored frames. The same start held still is scored alike: a limb whose true depth sign
+changes as it swings through the image plane comes "back" whatever the tracker does, so a recovery
+no sooner than the frozen start's is the motion's (FlipOutcome.MOTION), not the tracker's. (The
+ground truth only chooses the start and scores it; the tracker never sees it.)
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from simbench.atomic import write_json, write_npz
+from simbench.evaluation.evaluation import EvalConfig, EvalResult, evaluate
+from simbench.evaluation.metrics import depth_flips, depth_sign_right, scored_limbs
+from simbench.seeding import rng as seeded_rng
+from tracker.errors import InputError
+
+SCHEMA_VERSION = 1
+FLIP_FILE = "flip_trial.json"  # a trial's record, beside its track.npz
+
+
+class FlipStart(str, enum.Enum):
+    """How a chosen limb was put on the wrong side at frame 0."""
+
+    INJECTED = "injected"                # the initialization had it right: flipped
+    ALREADY_FLIPPED = "already_flipped"  # the initialization had it wrong already: left so
+    IMPOSSIBLE = "impossible"            # no flip within the joint limits (or in front of the camera)
+    IN_IMAGE_PLANE = "in_image_plane"    # the GT limb is near the image plane at frame 0: no wrong side
+
+
+class FlipOutcome(str, enum.Enum):
+    """What happened to one injected limb."""
+
+    RECOVERED = "recovered"          # the tracker brought its depth sign back and held it
+    MOTION = "motion"                # right again, but no sooner than the flipped start held still
+    NOT_RECOVERED = "not_recovered"  # never right for min_hold scored frames in a row
+    NOT_SCORED = "not_scored"        # the GT limb never leaves the image plane
+    NO_TRIAL = "no_trial"            # it could not be put on the wrong side (see FlipStart)
+
+
+@dataclass(frozen=True)
+class LimbRecovery:
+    """One chosen limb. first_scored: first frame where its GT depth sign counts (None: never);
+    frames_to_recover: the first frame of the first run of min_hold scored frames whose estimate has
+    the right depth sign (0: the first frame's search already fixed it; None unless right again);
+    frozen_frames_to_recover: the same for the flipped start held still, whose "recoveries" are the
+    motion's (the true limb swinging through the image plane), not a tracker's."""
+
+    limb: tuple[str, str]
+    start: FlipStart
+    outcome: FlipOutcome
+    first_scored: int | None
+    frames_to_recover: int | None
+    frozen_frames_to_recover: int | None = None
+
+    def to_json(self) -> dict:
+        return {"limb": list(self.limb), "start": self.start.value, "outcome": self.outcome.value,
+                "first_scored": self.first_scored, "frames_to_recover": self.frames_to_recover,
+                "frozen_frames_to_recover": self.frozen_frames_to_recover}
+
+    @staticmethod
+    def from_json(doc: Mapping) -> "LimbRecovery":
+        """The limb as to_json wrote it (KeyError, ValueError, TypeError if it is not). Trials
+        written before frozen_frames_to_recover was measured lack it: None."""
+        parent, child = doc["limb"]
+        return LimbRecovery((str(parent), str(child)), FlipStart(doc["start"]), FlipOutcome(doc["outcome"]),
+                            doc["first_scored"], doc["frames_to_recover"], doc.get("frozen_frames_to_recover"))
+
+
+@dataclass(frozen=True)
+class FlipTrial:
+    """A flip-injection trial: per-limb recovery and the whole track's evaluation.
+
+    start_joints_cam: (J, 3) joints of the state the tracker started from, metres, camera frame.
+    """
+
+    variant: str
+    seed: int
+    limbs: tuple[LimbRecovery, ...]
+    start_joints_cam: np.ndarray
+    evaluation: EvalResult
+
+    def to_json(self) -> dict:
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "variant": self.variant,
+            "seed": self.seed,
+            "limbs": [l.to_json() for l in self.limbs],
+            "start_joints_cam": np.round(self.start_joints_cam, 5).tolist(),
+            "metrics": dict(self.evaluation.metrics),
+        }
+
+
+def _held_right(state: np.ndarray, min_hold: int) -> int | None:
+    """First frame of the first run of `min_hold` scored frames (state >= 0, unscored ones skipped)
+    whose sign is right (state 0); None if there is none."""
+    scored = np.flatnonzero(state >= 0)
+    right = state[scored] == 0
+    for k in range(len(scored) - min_hold + 1):
+        if right[k:k + min_hold].all():
+            return int(scored[k])
+    return None
+
+
+def limb_recovery(state: np.ndarray, limb: tuple[str, str], start: FlipStart, *, min_hold: int = 1,
+                  frozen_state: np.ndarray | None = None) -> LimbRecovery:
+    """Recovery of one limb from its (T,) flip state (1 flipped, 0 right, -1 not scored); pure.
+
+    Recovered: the right sign held for `min_hold` scored frames in a row. frozen_state: the same
+    limb's state for the flipped start held still; a recovery no sooner than the frozen start's
+    is the motion's (FlipOutcome.MOTION), not evidence of the tracker.
+    """
+    scored = np.flatnonzero(state >= 0)
+    first = int(scored[0]) if scored.size else None
+    if start not in (FlipStart.INJECTED, FlipStart.ALREADY_FLIPPED):
+        return LimbRecovery(limb, start, FlipOutcome.NO_TRIAL, first, None)
+    frozen = None if frozen_state is None else _held_right(np.asarray(frozen_state), min_hold)
+    if first is None:
+        return LimbRecovery(limb, start, FlipOutcome.NOT_SCORED, None, None, frozen)
+    back = _held_right(np.asarray(state), min_hold)
+    if back is None:
+        return LimbRecovery(limb, start, FlipOutcome.NOT_RECOVERED, first, None, frozen)
+    outcome = FlipOutcome.MOTION if frozen is not None and frozen <= back else FlipOutcome.RECOVERED
+    return LimbRecovery(limb, start, outcome, first, back, frozen)
+
+
+def _limb_index(ev: EvalResult, limbs: Sequence[tuple[str, str]]) -> np.ndarray:
+    """(L, 2) joint indices of the chosen limbs in the evaluation's joint order."""
+    names = list(ev.joint_names)
+    return np.array([[names.index(p), names.index(c)] for p, c in limbs], int).reshape(-1, 2)
+
+
+def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str, str]], out_dir: str | Path,
+                   *, seed: int, overrides: Mapping | None = None,
+                   eval_config: EvalConfig = EvalConfig()) -> FlipTrial:
+    """Track `seq_dir` with `variant` from its initialization with `limbs` (parent, child joint names,
+    from meta.json's limbs) flipped in depth; writes track.npz and flip_trial.json into `out_dir`."""
+    from simbench.sequence import load_ground_truth
+    from simbench.track_output import image_problem, track_arrays
+    from tracker.depth_flip import flip_limb
+    from tracker.problem import InitialState
+    from tracker.sequence_input import load_sequence_input
+    from tracker.variants import build_tracker, load_variant
+
+    sequence = load_sequence_input(seq_dir)
+    config = load_variant(variant, overrides)
+    names = [tuple(l) for l in sequence.limbs]
+    for l in limbs:
+        if tuple(l) not in names:
+            raise InputError("--limbs", "limb", f"pairs of meta.json's limbs ({', '.join('-'.join(n) for n in names)})")
+    # The same streams as track_output.run_variant, so that no flip reproduces `simbench track`.
+    problem = image_problem(sequence, config.objective, seed=seed)
+    init = problem.initial_state()
+    lower, upper = problem.bounds
+    gt0 = load_ground_truth(seq_dir).joints_cam[:1]
+    x = np.array(init.x, float)
+    starts = []
+    for parent, child in limbs:
+        pair = np.array([[sequence.joint_names.index(parent), sequence.joint_names.index(child)]])
+        if not scored_limbs(gt0, pair, eval_config.min_dz_frac)[0, 0]:
+            starts.append(FlipStart.IN_IMAGE_PLANE)
+            continue
+        if not depth_sign_right(problem.joints_cam(x)[None], gt0, pair)[0, 0]:
+            starts.append(FlipStart.ALREADY_FLIPPED)
+            continue
+        flipped = flip_limb(problem, x, tuple(pair[0]), lower, upper)
+        # The inverse kinematics stops at the joint limits: a flip it cannot reach does not count.
+        if flipped is None or depth_sign_right(problem.joints_cam(flipped)[None], gt0, pair)[0, 0]:
+            starts.append(FlipStart.IMPOSSIBLE)
+            continue
+        starts.append(FlipStart.INJECTED)
+        x = flipped
+    tracker = build_tracker(config, problem.with_initial_state(InitialState(x, init.cov)), seeded_rng(seed, "tracker"))
+    result = tracker.run()
+    out_dir = Path(out_dir)
+    write_npz(out_dir / "track.npz", **track_arrays(result, config))
+    ev = evaluate(seq_dir, out_dir / "track.npz", eval_config)
+    # The flipped start held still, scored the same way: what the motion alone does to the signs.
+    gt = load_ground_truth(seq_dir).joints_cam
+    frozen = depth_flips(np.repeat(problem.joints_cam(x)[None], len(gt), axis=0), gt, _limb_index(ev, limbs),
+                         eval_config.min_dz_frac, eval_config.min_hold).state
+    recoveries = tuple(
+        limb_recovery(ev.flips.state[:, list(ev.limbs).index(tuple(l))], tuple(l), start,
+                      min_hold=eval_config.min_hold, frozen_state=frozen[:, k])
+        for k, (l, start) in enumerate(zip(limbs, starts))
+    )
+    trial = FlipTrial(config.name, seed, recoveries, problem.joints_cam(x), ev)
+    write_json(out_dir / FLIP_FILE, trial.to_json())
+    return trial
