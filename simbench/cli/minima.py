@@ -9,13 +9,14 @@ Figure 5's spectra are computed for every model of `--spectrum-models` at its ow
 from __future__ import annotations
 
 import argparse
-import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tracker.errors import InputError
 from tracker.skeleton import SKELETONS
 
-DEFAULT_SCENES = {"body34": "body-complex-dark", "body30": "ci-body", "arm8": "ci-arm"}
+if TYPE_CHECKING:
+    from simbench.studies.minima import MinimaStudyResult
 
 
 def _floats(flag: str, text: str, positive: bool = True) -> tuple[float, ...]:
@@ -52,24 +53,15 @@ def _positive(flag: str, value: float) -> float:
     return value
 
 
-def _generated(model: str, scene_seed: int, work: Path) -> Path:
-    # Imported here: the generator loads the GL renderer, which --synthetic and --sequence runs never need.
-    from simbench.generation.generate import generate
-    from simbench.generation.scenes import load_scene
-
-    name = DEFAULT_SCENES[model]
-    scene = load_scene(name)
-    return generate(scene, work / name, scene_seed, force=False, progress=False)
+def _print_replicate(seed: int, result: MinimaStudyResult) -> None:
+    print(f"seed {seed}: " + ", ".join(
+        f"{m.value} s={s:g}: {summ.n_minima} minima" for (m, s), summ in result.summaries().items()))
 
 
 def run(args: argparse.Namespace) -> int:
     # Imported here, not at start-up: the study needs the tracker's compiled kernels and matplotlib.
-    from simbench import seeding
     from simbench.atomic import staging_dir
-    from simbench.studies.minima import (
-        ExploreSettings, MergeTolerance, MinimaStudyConfig, find_minimum, joint_objective, run_minima_study,
-        study_problem,
-    )
+    from simbench.studies.minima import ExploreSettings, MergeTolerance, MinimaRun, run_minima
     from simbench.studies.minima_report import write_minima_report
 
     # The parser leaves these None (it imports no study code): the study's own defaults.
@@ -94,33 +86,13 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         raise InputError(out, "--out", "a folder that does not exist yet (or pass --force to replace it)")
 
-    with tempfile.TemporaryDirectory(prefix="simbench-minima-") as tmp:
-        sequences: dict[str, Path | None] = {}
-        for model in dict.fromkeys((args.model, *spectrum_models)):
-            if args.synthetic:
-                sequences[model] = None
-            elif model == args.model and args.sequence is not None:
-                sequences[model] = Path(args.sequence)
-            else:
-                sequences[model] = _generated(model, args.scene_seed, Path(tmp))
-        config = MinimaStudyConfig(model=args.model, sequence=sequences[args.model], sigma_px=args.sigma_px,
-                                   settings=settings)
-        results = {}
-        for seed in seeds:
-            results[seed] = run_minima_study(config, seeding.rng(seed, "tracker", "minima"))
-            print(f"seed {seed}: " + ", ".join(
-                f"{m.value} s={s:g}: {summ.n_minima} minima" for (m, s), summ in results[seed].summaries().items()))
-        spectra = {}
-        for model in spectrum_models:
-            if model == args.model:
-                spectra[model] = results[seeds[0]].start
-                continue
-            problem = study_problem(model, sequences[model], seeding.rng(seeds[0], "tracker", "minima", model))
-            spectra[model] = find_minimum(joint_objective(problem, args.sigma_px), problem.q_true,
-                                          config.start_max_iter)
-        with staging_dir(out, force=args.force) as stage:
-            write_minima_report(stage, results, spectra)
-    for model, st in spectra.items():
+    run_config = MinimaRun(model=args.model, sequence=None if args.sequence is None else Path(args.sequence),
+                           synthetic=args.synthetic, scene_seed=args.scene_seed, sigma_px=args.sigma_px,
+                           settings=settings, seeds=seeds, spectrum_models=spectrum_models)
+    done = run_minima(run_config, on_replicate=_print_replicate)
+    with staging_dir(out, force=args.force) as stage:
+        write_minima_report(stage, done.results, done.spectra)
+    for model, st in done.spectra.items():
         print(f"{model}: sigma_max/sigma_min = {st.condition:.4g} over {len(st.std_devs)} sampled directions")
     print(f"wrote {out}/table1.md, table1.csv, figure13.png, figure5.png, study.json")
     return 0

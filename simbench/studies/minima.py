@@ -13,7 +13,9 @@ directions along which the cost does not change (there the variance would be inf
 `explore_minima` is the study on any objective (the objective protocol: dim, lower, upper, cost,
 cost_grad_hess); `run_minima_study` sets it up on the 3D-joint to 2D-joint reprojection cost of a
 generated sequence (or of a synthetic pose when no sequence is given), joint parameters only, body
-dimensions fixed at the subject's.
+dimensions fixed at the subject's; `run_minima` is what `simbench minima` runs: the sequences
+(given, or generated from each model's built-in scene), one replicate per seed and Figure 5's
+spectra.
 
 Merge rule: two optimized samples are the same minimum when their parameter distance is at most
 `MergeTolerance.param` (Euclidean over the raw parameters: metres for the root translation, radians
@@ -23,12 +25,14 @@ for angles) and their costs differ by at most `MergeTolerance.cost_rel * max(1, 
 from __future__ import annotations
 
 import enum
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
+from simbench import seeding
 from simbench.sequence import load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
@@ -476,3 +480,76 @@ def run_minima_study(config: MinimaStudyConfig, rng: np.random.Generator) -> Min
     start = find_minimum(objective, problem.q_true, config.start_max_iter)
     runs = explore_minima(objective, start, config.settings, sample_rng)
     return MinimaStudyResult(config, problem.source, problem.q_true, start, runs)
+
+
+# The built-in scene each body model's pose comes from when no sequence folder is given.
+DEFAULT_SCENES = {"body34": "body-complex-dark", "body30": "ci-body", "arm8": "ci-arm"}
+
+
+@dataclass(frozen=True)
+class MinimaRun:
+    """One `simbench minima` run. model: the study model; sequence: its sequence folder, or None for
+    its DEFAULT_SCENES scene generated with scene_seed (every spectrum model's pose comes from its
+    own scene so); synthetic: poses drawn within the joint limits for every model instead;
+    sigma_px, settings: as in MinimaStudyConfig; seeds: one replicate each (the tracker's 'minima'
+    stream of each seed); spectrum_models: the models whose spectra Figure 5 shows, each at its own
+    pose (the study model's is its first replicate's starting minimum)."""
+
+    model: str = "body34"
+    sequence: Path | None = None
+    synthetic: bool = False
+    scene_seed: int = 0
+    sigma_px: float = 2.0
+    settings: ExploreSettings = ExploreSettings()
+    seeds: tuple[int, ...] = (0, 1, 2)
+    spectrum_models: tuple[str, ...] = ("arm8", "body34")
+
+
+@dataclass(frozen=True)
+class MinimaRunResult:
+    """results: seed -> that replicate, in seed order; spectra: model -> the starting minimum whose
+    spectrum Figure 5 shows, in spectrum_models order."""
+
+    results: dict[int, MinimaStudyResult]
+    spectra: dict[str, StartingMinimum]
+
+
+def _generated(model: str, scene_seed: int, work: Path) -> Path:
+    # Imported here: the generator loads the GL renderer, which synthetic and given-sequence runs never need.
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
+
+    name = DEFAULT_SCENES[model]
+    return generate(load_scene(name), work / name, scene_seed, force=False, progress=False)
+
+
+def run_minima(run: MinimaRun,
+               on_replicate: Callable[[int, MinimaStudyResult], None] | None = None) -> MinimaRunResult:
+    """The whole study of section 7: each model's pose problem, one replicate per seed (reported to
+    on_replicate as it finishes) and the spectra. Generated sequences live in a temporary folder
+    for the run's length only."""
+    with tempfile.TemporaryDirectory(prefix="simbench-minima-") as tmp:
+        sequences: dict[str, Path | None] = {}
+        for model in dict.fromkeys((run.model, *run.spectrum_models)):
+            if run.synthetic:
+                sequences[model] = None
+            elif model == run.model and run.sequence is not None:
+                sequences[model] = Path(run.sequence)
+            else:
+                sequences[model] = _generated(model, run.scene_seed, Path(tmp))
+        config = MinimaStudyConfig(model=run.model, sequence=sequences[run.model], sigma_px=run.sigma_px,
+                                   settings=run.settings)
+        results = {}
+        for seed in run.seeds:
+            results[seed] = run_minima_study(config, seeding.rng(seed, "tracker", "minima"))
+            if on_replicate is not None:
+                on_replicate(seed, results[seed])
+        spectra = {}
+        for model in run.spectrum_models:
+            if model == run.model:
+                spectra[model] = results[run.seeds[0]].start
+                continue
+            problem = study_problem(model, sequences[model], seeding.rng(run.seeds[0], "tracker", "minima", model))
+            spectra[model] = find_minimum(joint_objective(problem, run.sigma_px), problem.q_true,
+                                          config.start_max_iter)
+    return MinimaRunResult(results, spectra)
