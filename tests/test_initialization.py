@@ -84,8 +84,10 @@ def test_initial_hypotheses_are_a_weighted_mixture_of_distinct_interpretations()
     spec = SKELETONS["body34"]
     model = BodyModel(spec)
     q_true = _body_pose(spec, 0.4)
+    # With the stance prior (on by default) this floating, one-legged pose keeps a single
+    # interpretation; the mixture's mechanics need near-ties, so the prior is off here.
     res = initialize(model, CAMERA, _clicks(model, q_true, 2.0, np.random.default_rng(6)), None,
-                     rng=np.random.default_rng(1))
+                     rng=np.random.default_rng(1), config=InitConfig(stance_prior=False))
     hyps = res.hypotheses
     assert 2 <= len(hyps) <= InitConfig().max_hypotheses
     np.testing.assert_array_equal(hyps[0].q, res.q)
@@ -228,9 +230,10 @@ def test_click_noise_does_not_pull_the_root_toward_the_camera():
     # the click noise. The plain MAP over (depth, bone tilts) tilts every bone out of the image plane
     # to absorb the noise in its length and lands the root 14-26 cm too close (measured: -199 mm mean
     # over 4 draws); the bone-tilt Occam factor (BoneTiltTerm) removes that bias (-20 mm mean).
-    errs = _root_depth_errors(InitConfig())
+    # The stance prior pins this standing body's depth by itself, so it is off to test the factor alone.
+    errs = _root_depth_errors(InitConfig(stance_prior=False))
     assert abs(errs.mean()) < 0.06 and np.all(np.abs(errs) < 0.08), errs
-    plain = _root_depth_errors(InitConfig(bone_tilt_weight=0.0), draws=1)
+    plain = _root_depth_errors(InitConfig(bone_tilt_weight=0.0, stance_prior=False), draws=1)
     assert plain[0] < -0.1, plain   # the mechanism the term corrects
 
 
@@ -255,3 +258,60 @@ def test_bone_tilt_term_gradient_and_hessian():
     # Far from in-plane, the Lorentzian's IRLS Hessian is the Gauss-Newton part: J^T diag(1/(s^2+e^2)) J.
     e, *_ = term._extent(model.keypoints(pose))
     assert np.isfinite(e).all() and e.size == len(model.spec.limbs)
+
+
+def _standing(model: BodyModel) -> np.ndarray:
+    """model at rest with its soles on the floor (z = 0), facing +x (the camera of _upright_clicks_320)."""
+    q = np.zeros(model.ndof)
+    k = model.joint_names.index("l_toe")
+    q[model.dof_names.index("root_tz")] = -model.keypoints(model.forward(q))[k, 2]
+    return q
+
+
+def test_stance_term_gradient_hessian_and_zero_at_a_standing_body():
+    from tracker.initialization import StanceTerm
+    model, _, clicks, _ = _upright_clicks_320(2.0, 1)
+    term = StanceTerm.for_model(model, clicks[0].joints_2d, InitConfig())
+    q0 = _standing(model)
+    assert term.cost(model.keypoints(model.forward(q0))) == pytest.approx(0.0, abs=1e-12)
+    rng = np.random.default_rng(2)
+    q = q0 + rng.normal(0.0, 0.15, model.ndof)      # feet off the floor, pelvis off the ankles
+    pose = model.forward(q)
+    f, g, H = term.cost_grad_hess(model.keypoints(pose), model.keypoint_jacobian(pose))
+    assert f > 1.0 and np.all(np.linalg.eigvalsh(H) > -1e-9)
+
+    def cost(x):
+        return term.cost(model.keypoints(model.forward(x)))
+
+    eps = 1e-6
+    num = np.array([(cost(q + eps * e) - cost(q - eps * e)) / (2 * eps) for e in np.eye(model.ndof)])
+    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-7)
+    # Without feet, without the clicks of one, or switched off: no term.
+    no_toe = clicks[0].joints_2d.copy()
+    no_toe[model.joint_names.index("r_toe")] = np.nan
+    assert StanceTerm.for_model(model, no_toe, InitConfig()) is None
+    assert StanceTerm.for_model(model, clicks[0].joints_2d, InitConfig(stance_prior=False)) is None
+    arm = BodyModel(SKELETONS["arm8"])
+    assert StanceTerm.for_model(arm, np.zeros((len(arm.joint_names), 2)), InitConfig()) is None
+
+
+def test_stance_prior_resolves_the_scale_of_a_tall_subject():
+    # Clicks fix a body only up to scale against distance, so a subject 7 % taller than the standard
+    # body lands where the stature prior puts it: ~7 % of 3 m too close. Its feet on the floor and
+    # the known camera height fix the depth.
+    cam = _upright_clicks_320(2.0, 1)[1]
+    spec = SKELETONS["body30"]
+    tall = BodyModel(spec, Proportions(1.88, {}))
+    q = _standing(tall)
+    kp = tall.keypoints(tall.forward(q))
+    k = tall.joint_names.index("pelvis")
+    z_true = cam.world_to_cam(kp)[k, 2]
+    uv = cam.project(kp) + np.random.default_rng(5).normal(0.0, 1.0, (len(kp), 2))
+    clicks = InitClicks(spec.name, tall.joint_names, uv, 1.0)
+
+    def depth_error(config):
+        res = initialize(BodyModel(spec), cam, clicks, None, rng=np.random.default_rng(0), config=config)
+        return cam.world_to_cam(res.model.keypoints(res.model.forward(res.q)))[k, 2] - z_true
+
+    assert abs(depth_error(InitConfig())) < 0.05
+    assert depth_error(InitConfig(stance_prior=False)) < -0.1   # the ambiguity the prior resolves

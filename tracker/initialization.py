@@ -9,7 +9,9 @@ estimate are held by equal lower and upper bounds. Hard joint limits apply throu
    with the clicks' stated noise as sigma (the clicks are data: the term is their negative log
    likelihood, so it weighs properly against the anthropometric prior), the bone-tilt Occam factor
    of that noise (`BoneTiltTerm`: without it the fit tilts bones out of the image plane to absorb
-   the noise and lands the body too close to the camera; every stage carries it), the +-10% box
+   the noise and lands the body too close to the camera; every stage carries it), the stance prior
+   of a body standing on the known floor (`StanceTerm`: feet flat on it, pelvis over the ankles; it
+   fixes the overall scale against distance that clicks leave open), the +-10% box
    around the standard humanoid, the stabiliser prior and the interpenetration term. Several starts: the root
    is placed on the pelvis click's viewing ray at the depth guess (`_depth_guess`: the standard
    body's bones against their clicked lengths, noise-aware), upright, facing toward the camera, away
@@ -109,6 +111,13 @@ class InitConfig(Settings):
     bone_tilt_weight: float = setting(1.0, "weight of the click noise's Occam factor on bone tilts "
                                       "(BoneTiltTerm); 0 disables (the plain MAP, biased toward the camera)",
                                       min=0.0)
+    stance_prior: bool = setting(True, "the standing prior (StanceTerm): soles on the floor, pelvis over the "
+                                 "ankles; off for a subject that does not stand in the first frame")
+    contact_sd_m: float = setting(0.02, "scale of the stance prior's floor contact (metres)", min=1e-6)
+    balance_sd_m: float = setting(0.02, "scale of the stance prior's balance, pelvis over the ankles (metres): "
+                                  "a standing body sways by a centimetre or two", min=1e-6)
+    floor_z_m: float = setting(0.0, "height of the floor plane in the world frame (metres, world z up: simbench "
+                               "scenes and `simbench import --camera-height` put it at 0)")
 
 
 class StageStatus(enum.Enum):
@@ -231,6 +240,76 @@ class BoneTiltTerm:
         return f, g, H
 
 
+@dataclass(frozen=True)
+class StanceTerm:
+    """A body standing on the floor in the first frame: its feet flat on the floor and its weight
+    over them. f = sum_p log(1 + h_p^2 / s_c^2) + log(1 + |b|^2 / s_b^2), with h_p the heights above
+    the floor of each foot's toe and heel (SkeletonSpec.feet: the heel's height is the ankle's less
+    its height above the sole, exact for a flat foot) and b the horizontal offset of the root
+    keypoint (the pelvis, near a standing body's centre of mass) from the mean of the ankles.
+
+    Why: clicks fix a monocular body only up to overall scale against distance (a 5 % taller body
+    5 % further away projects the same), and the stature prior is as wide as people are; with
+    near-vertical legs the pelvis's depth relative to the feet changes a leg's image length only to
+    second order, so a body leaning 10 cm toward or away from the camera fits the clicks as well as
+    an upright one; and a foot pointing away from the camera instead of toward it fits its two
+    clicks with the ankle 20 cm off in depth. The floor is known (the camera's pose is in the world
+    frame, floor at z = floor_z_m), and the rays through a flat foot's ankle and toe clicks meet
+    it at one depth and one heading; balance puts the pelvis over the ankles. The potentials are
+    Cauchy log densities, each sole point on its own, so a lifted foot or a body off balance in the
+    first frame (a step, a jump, a lunge) is pulled with a bounded force rather than dragged into place.
+    """
+
+    ankle: np.ndarray
+    toe: np.ndarray
+    ankle_height_m: np.ndarray
+    root: int
+    floor_z: float
+    contact_sd_m: float
+    balance_sd_m: float
+
+    @staticmethod
+    def for_model(model: BodyModel, joints_2d: np.ndarray, config: "InitConfig") -> "StanceTerm | None":
+        """The term for `model` with its feet and root keypoint clicked; None where the skeleton has
+        no feet or no root translation, where one of them is unclicked, or where the config disables it."""
+        names, spec = model.joint_names, model.spec
+        clicked = {n for n, row in zip(names, joints_2d) if np.all(np.isfinite(row))}
+        wanted = {n for foot in spec.feet for n in foot} | {spec.root_keypoint}
+        if (not config.stance_prior or not spec.feet or not wanted <= clicked
+                or not set(_ROOT_T) <= set(model.dof_names)):
+            return None
+        ankle = np.array([names.index(a) for a, _ in spec.feet], dtype=np.int64)
+        toe = np.array([names.index(t) for _, t in spec.feet], dtype=np.int64)
+        return StanceTerm(ankle, toe, model.keypoint_local[ankle, 2] - model.keypoint_local[toe, 2],
+                          names.index(spec.root_keypoint), config.floor_z_m, config.contact_sd_m,
+                          config.balance_sd_m)
+
+    def _parts(self, kw: np.ndarray, jac: np.ndarray | None):
+        h = np.concatenate([kw[self.toe, 2], kw[self.ankle, 2] - self.ankle_height_m]) - self.floor_z   # (2F,)
+        b = kw[self.root, :2] - kw[self.ankle, :2].mean(axis=0)
+        if jac is None:
+            return h, b, None, None
+        dh = np.concatenate([jac[self.toe, 2], jac[self.ankle, 2]])                        # (2F, n)
+        db = jac[self.root, :2] - jac[self.ankle, :2].mean(axis=0)                         # (2, n)
+        return h, b, dh, db
+
+    def _value(self, h: np.ndarray, b: np.ndarray) -> float:
+        return float(np.sum(np.log1p(h * h / self.contact_sd_m ** 2)) + np.log1p(b @ b / self.balance_sd_m ** 2))
+
+    def cost(self, keypoints_world: np.ndarray) -> float:
+        return self._value(*self._parts(keypoints_world, None)[:2])
+
+    def cost_grad_hess(self, keypoints_world: np.ndarray, jacobian: np.ndarray):
+        """(f, g, H) over the variables of jacobian (J, 3, n) d(keypoints_world)/dx; H the Cauchy
+        potentials' positive IRLS form."""
+        h, b, dh, db = self._parts(keypoints_world, jacobian)
+        uh = 2.0 / (self.contact_sd_m ** 2 + h * h)                       # 2 d f / d(h^2), per point
+        ub = 2.0 / (self.balance_sd_m ** 2 + b @ b)
+        g = dh.T @ (uh * h) + ub * (db.T @ b)
+        H = (dh.T * uh) @ dh + ub * (db.T @ db)
+        return self._value(h, b), g, H
+
+
 class _FitObjective:
     """Objective over z = (q, x) for one stage: clicks, priors, interpenetration and optionally contour."""
 
@@ -256,6 +335,9 @@ class _FitObjective:
         if config.bone_tilt_weight > 0:
             self._tilt = BoneTiltTerm.for_model(base, camera, joints_2d, np.sqrt(2.0) * (sigma_px or config.sigma_px),
                                                 config.bone_tilt_weight)
+        stance = StanceTerm.for_model(base, joints_2d, config)
+        # Terms of the 3D keypoints: (f, g, H) from the keypoints and their Jacobian.
+        self._keypoint_terms = [t for t in (self._tilt, stance) if t is not None]
         self._collide = None
         if config.interpenetration_weight > 0:
             self._collide = InterpenetrationTerm(base.with_param_vector(z_start[D:]),
@@ -275,15 +357,18 @@ class _FitObjective:
             n = gj.size
             g[:n] += gj
             H[:n, :n] += Hj
-            if self._tilt is not None:
-                ft, gt, Ht = self._tilt.cost_grad_hess(*self._jrc.keypoints_world_jacobian(zq))
-                f += ft
-                g[:n] += gt
-                H[:n, :n] += Ht
+            if self._keypoint_terms:
+                kj = self._jrc.keypoints_world_jacobian(zq)
+                for term in self._keypoint_terms:
+                    ft, gt, Ht = term.cost_grad_hess(*kj)
+                    f += ft
+                    g[:n] += gt
+                    H[:n, :n] += Ht
         else:
             f, g, H = self._jrc.cost(zq), None, None
-            if self._tilt is not None:
-                f += self._tilt.cost(self._jrc.keypoints_world(zq))
+            if self._keypoint_terms:
+                kw = self._jrc.keypoints_world(zq)
+                f += sum(term.cost(kw) for term in self._keypoint_terms)
         terms = list(self._priors) + ([self._collide] if self._collide is not None else [])
         for term in terms:
             if want:

@@ -82,7 +82,9 @@ class SkeletonSpec:
     """A whole body model. `base_pos` places a root body that has no joints (arm8's fixed torso).
 
     `adjacent` lists body pairs (besides parent/child) whose flesh touches by construction and so is
-    excluded from interpenetration checks.
+    excluded from interpenetration checks. `feet` names each foot's (ankle, toe) keypoints, both on
+    the foot's body with the toe on the sole (empty for models without feet): the stance prior of
+    tracker.initialization reads them.
     """
 
     name: str
@@ -92,6 +94,7 @@ class SkeletonSpec:
     limbs: tuple[tuple[str, str], ...]
     base_pos: tuple[float, float, float]
     adjacent: tuple[tuple[str, str], ...] = ()
+    feet: tuple[tuple[str, str], ...] = ()
 
     @property
     def joints(self) -> tuple[JointSpec, ...]:
@@ -101,6 +104,11 @@ class SkeletonSpec:
     @property
     def dof_names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints)
+
+    @property
+    def root_keypoint(self) -> str:
+        """The first keypoint on the root body (the pelvis of the full bodies)."""
+        return next(k.name for k in self.keypoints if k.body == self.bodies[0].name)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -287,7 +295,8 @@ def _full_body(name: str, description: str, clavicles: bool) -> SkeletonSpec:
                   (f"{s}_hip", f"{s}_knee"), (f"{s}_knee", f"{s}_ankle"), (f"{s}_ankle", f"{s}_toe")]
     adjacent = (("l_thigh", "r_thigh"), ("l_clavicle", "r_clavicle"), ("l_clavicle", "head"),
                 ("r_clavicle", "head"), ("l_upper_arm", "torso"), ("r_upper_arm", "torso"))
-    return SkeletonSpec(name, description, tuple(bodies), tuple(kps), tuple(limbs), (0.0, 0.0, 0.0), adjacent)
+    return SkeletonSpec(name, description, tuple(bodies), tuple(kps), tuple(limbs), (0.0, 0.0, 0.0), adjacent,
+                        (("l_ankle", "l_toe"), ("r_ankle", "r_toe")))
 
 
 def _arm8() -> SkeletonSpec:
