@@ -237,6 +237,23 @@ def test_click_noise_does_not_pull_the_root_toward_the_camera():
     assert plain[0] < -0.1, plain   # the mechanism the term corrects
 
 
+def _checked_keypoint_term(term, model: BodyModel, q: np.ndarray, rtol: float, atol: float) -> float:
+    """A keypoint term's cost at q, after checking its gradient against central differences over q
+    and its Hessian for positive semi-definiteness."""
+    pose = model.forward(q)
+    f, g, H = term.cost_grad_hess(model.keypoints(pose), model.keypoint_jacobian(pose))
+    assert np.all(np.linalg.eigvalsh(H) > -1e-9)
+
+    def cost(x):
+        return term.cost(model.keypoints(model.forward(x)))
+
+    eps = 1e-6
+    num = np.array([(cost(q + eps * e) - cost(q - eps * e)) / (2 * eps) for e in np.eye(model.ndof)])
+    np.testing.assert_allclose(g, num, rtol=rtol, atol=atol)
+    assert f == pytest.approx(cost(q), rel=1e-12)
+    return f
+
+
 def test_bone_tilt_term_gradient_and_hessian():
     from tracker.initialization import BoneTiltTerm
     model, cam, clicks, _ = _upright_clicks_320(2.0, 1)
@@ -245,16 +262,9 @@ def test_bone_tilt_term_gradient_and_hessian():
     q = np.zeros(model.ndof)
     q[model.dof_names.index("root_tz")] = 0.94
     q[[i for i, n in enumerate(model.dof_names) if not n.startswith("root_")]] += rng.normal(0.0, 0.3, model.ndof - 6)
+    f = _checked_keypoint_term(term, model, q, rtol=1e-4, atol=1e-6)
+    assert f > 0
     pose = model.forward(q)
-    f, g, H = term.cost_grad_hess(model.keypoints(pose), model.keypoint_jacobian(pose))
-    assert f > 0 and np.all(np.linalg.eigvalsh(H) > -1e-9)
-
-    def cost(x):
-        return term.cost(model.keypoints(model.forward(x)))
-
-    eps = 1e-6
-    num = np.array([(cost(q + eps * e) - cost(q - eps * e)) / (2 * eps) for e in np.eye(model.ndof)])
-    np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-6)
     # Far from in-plane, the Lorentzian's IRLS Hessian is the Gauss-Newton part: J^T diag(1/(s^2+e^2)) J.
     e, *_ = term._extent(model.keypoints(pose))
     assert np.isfinite(e).all() and e.size == len(model.spec.limbs)
@@ -276,16 +286,7 @@ def test_stance_term_gradient_hessian_and_zero_at_a_standing_body():
     assert term.cost(model.keypoints(model.forward(q0))) == pytest.approx(0.0, abs=1e-12)
     rng = np.random.default_rng(2)
     q = q0 + rng.normal(0.0, 0.15, model.ndof)      # feet off the floor, pelvis off the ankles
-    pose = model.forward(q)
-    f, g, H = term.cost_grad_hess(model.keypoints(pose), model.keypoint_jacobian(pose))
-    assert f > 1.0 and np.all(np.linalg.eigvalsh(H) > -1e-9)
-
-    def cost(x):
-        return term.cost(model.keypoints(model.forward(x)))
-
-    eps = 1e-6
-    num = np.array([(cost(q + eps * e) - cost(q - eps * e)) / (2 * eps) for e in np.eye(model.ndof)])
-    np.testing.assert_allclose(g, num, rtol=1e-5, atol=1e-7)
+    assert _checked_keypoint_term(term, model, q, rtol=1e-5, atol=1e-7) > 1.0
     # Without feet, without the clicks of one, or switched off: no term.
     no_toe = clicks[0].joints_2d.copy()
     no_toe[model.joint_names.index("r_toe")] = np.nan
