@@ -165,5 +165,5 @@ def test_culling_keeps_every_couple_within_the_cutoff(name):
                 near = h[np.isfinite(h) & (h <= H_FAR)]
                 couples += near.size
                 total += sum(potential(v, term.power)[0] for v in near)
-        assert term.cost(q) == pytest.approx(term._norm * total, rel=1e-9, abs=1e-14)
+        assert term.cost(q) == pytest.approx(term.norm * total, rel=1e-9, abs=1e-14)
     assert couples > 100  # the poses do bring parts within each other's cutoff

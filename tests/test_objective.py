@@ -10,7 +10,8 @@ from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.errors import InputError
 from tracker.features import FeatureExtractor
-from tracker.objective import FrameObjective, ObjectiveConfig, fit_frame
+from tracker.irls import fit_frame
+from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.optimizer import minimize
 from tracker.skeleton import skeleton
 
@@ -219,6 +220,6 @@ def test_frozen_evaluations_equal_fresh_ones_exactly(arm):
         else:
             for a, b in zip(frozen.cost_grad_hess(x), fresh.cost_grad_hess(x)):
                 np.testing.assert_array_equal(a, b)
-    prefix = frozen._prefix
+    prefix = frozen.unmoved_prefix
     assert prefix is not None and prefix[0] == np.count_nonzero(~model.tree.ancestor.any(axis=1)[model.node_body])
     assert prefix[0] > 0 and prefix[1] > 0

@@ -9,7 +9,7 @@ extracts frame 0's features from `feature_stream`, runs tracker.initialization.i
 and the clicks, and hands the fitted model and `initial_state(result)` over; a diagnostic start
 (a benchmark's true pose, a trial's flipped limb) is `with_initial_state`.
 
-Local optimization is tracker.objective.fit_frame, the IRLS fit (frozen labels and edge
+Local optimization is tracker.irls.fit_frame, the IRLS fit (frozen labels and edge
 assignments, re-associated between rounds): the full cost is only piecewise smooth, and
 Levenberg-Marquardt on it creeps along in tiny steps until its iteration cap, spending several times
 the evaluations and often ending farther from the true pose.
@@ -24,7 +24,8 @@ from tracker.feature_stream import FeatureOracle, FeatureStream
 from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.initialization import InitResult
 from tracker.model_view import ModelView
-from tracker.objective import FitSettings, FrameObjective, ObjectiveConfig, fit_frame, interpenetration_term
+from tracker.irls import FitSettings, fit_frame
+from tracker.objective import FrameObjective, ObjectiveConfig, interpenetration_term
 from tracker.optimizer import Objective
 from tracker.problem import InitialState, LocalOptimum
 from tracker.sequence_input import SequenceInput

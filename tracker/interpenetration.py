@@ -155,7 +155,7 @@ def potential(h, power):
 
 
 @numba.njit(cache=True, nogil=True)
-def _kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_order, nodes, part_R, part_c, prm,
+def interpenetration_kernel(pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_order, nodes, part_R, part_c, prm,
             depth_scale, radius, reach, box, ellipsoid, axes, anchors, is_hinge, ancestor, power, want, g_out, H_out,
             offset, scale, depths):
     """Sum of P over all checked (part, node) couples. If `want`, its gradient and Hessian (D DOFs)
@@ -361,7 +361,8 @@ class InterpenetrationTerm:
         self._depth_scale = a_min / self.delta
         self._radius, self._reach, self._box, self._ellipsoid = _cutoff_geometry(model, self._depth_scale)
         self._chunks = _culling_chunks(model, self._node_order)
-        self._norm = self.weight / model.nnodes
+        self.norm = self.weight / model.nnodes
+        """weight / N: the factor from the kernel's sum of P to E."""
         # The kernel's arguments that never change, gathered once: an evaluation is tens of
         # microseconds, of which the argument handling would otherwise be a tenth.
         self._geometry = (self.pairs, *self._chunks, self._node_order)
@@ -369,6 +370,12 @@ class InterpenetrationTerm:
         self._joints_args = (model.tree.is_hinge, model.tree.ancestor, self.power)
         self._no_records = np.empty((0, 3))
         self._no_grad = (np.empty(0), np.empty((0, 0)))
+
+    def kernel_geometry(self) -> tuple[tuple, tuple]:
+        """The kernel's fixed arguments: (pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius,
+        node_order) and (prm, depth_scale, radius, reach, box, ellipsoid), as interpenetration_kernel
+        takes them."""
+        return self._geometry, self._shape
 
     def _frames(self, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         R = np.ascontiguousarray(pose.rotations @ self.model.part_rotation)
@@ -380,8 +387,8 @@ class InterpenetrationTerm:
         want = g is not None
         if not want:
             g, H = self._no_grad
-        total = _kernel(*self._geometry, nodes, part_R, part_c, *self._shape, axes, anchors, *self._joints_args,
-                        want, g, H, self.offset, self._norm, depths)
+        total = interpenetration_kernel(*self._geometry, nodes, part_R, part_c, *self._shape, axes, anchors, *self._joints_args,
+                                        want, g, H, self.offset, self.norm, depths)
         return total
 
     # The term is invariant under a rigid motion of everything, so the *_frames methods take the
@@ -389,13 +396,13 @@ class InterpenetrationTerm:
     # rotation and centre, tracker.body_model's part frames), DOF axes and anchors (D, 3). A frame
     # objective passes the camera-frame ones it has already computed for visibility.
     def cost_frames(self, nodes, part_R, part_c, axes, anchors) -> float:
-        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, self._no_records)
+        return self.norm * self._run(nodes, part_R, part_c, axes, anchors, self._no_records)
 
     def add_frames_to(self, nodes, part_R, part_c, axes, anchors, g: np.ndarray, H: np.ndarray) -> float:
         """E, its gradient and Gauss-Newton Hessian added into g (dim,) and H (dim, dim) in place."""
         if g.shape != (self.dim,) or H.shape != (self.dim, self.dim):
             raise ValueError(f"g and H must have shapes ({self.dim},) and ({self.dim}, {self.dim})")
-        return self._norm * self._run(nodes, part_R, part_c, axes, anchors, self._no_records, g, H)
+        return self.norm * self._run(nodes, part_R, part_c, axes, anchors, self._no_records, g, H)
 
     def _joints(self, x: np.ndarray) -> np.ndarray:
         return np.asarray(x, dtype=float)[self.offset:self.offset + self.model.ndof]

@@ -143,7 +143,10 @@ def kinematic_tree(spec: SkeletonSpec, props: Proportions) -> KinematicTree:
 
 
 @numba.njit(cache=True, nogil=True)
-def _fk_kernel(parent, offset, dof_start, axis_local, is_hinge, q, rot, org, axes, anchors):
+def fk_kernel(parent, offset, dof_start, axis_local, is_hinge, q, rot, org, axes, anchors):
+    """Forward kinematics of q (D,) into rot (B, 3, 3), org (B, 3), axes and anchors (D, 3): the
+    Pose fields, from the KinematicTree arrays (body_parent, body_offset, body_dof_start,
+    dof_axis_local, is_hinge). Callable from other kernels (tracker.evaluator)."""
     # Scalar 3x3 arithmetic in place: numba's `@` on small arrays goes through BLAS and allocates,
     # which cost ten times the arithmetic.
     nb = parent.shape[0]
@@ -195,16 +198,9 @@ def forward_kinematics(tree: KinematicTree, q: np.ndarray) -> Pose:
     nb, nd = tree.nbody, tree.ndof
     rot, org = np.empty((nb, 3, 3)), np.empty((nb, 3))
     axes, anchors = np.empty((nd, 3)), np.empty((nd, 3))
-    forward_kinematics_into(tree, q, rot, org, axes, anchors)
+    fk_kernel(tree.body_parent, tree.body_offset, tree.body_dof_start, tree.dof_axis_local, tree.is_hinge, q, rot, org,
+              axes, anchors)
     return Pose(q, rot, org, axes, anchors, tree.is_hinge, tree.ancestor)
-
-
-def forward_kinematics_into(tree: KinematicTree, q: np.ndarray, rot: np.ndarray, org: np.ndarray,
-                            axes: np.ndarray, anchors: np.ndarray) -> None:
-    """forward_kinematics without the checks and allocations, for an objective's inner loop: q (D,)
-    contiguous float64; writes the Pose fields rot (B, 3, 3), org (B, 3), axes and anchors (D, 3)."""
-    _fk_kernel(tree.body_parent, tree.body_offset, tree.body_dof_start, tree.dof_axis_local,
-               tree.is_hinge, q, rot, org, axes, anchors)
 
 
 def body_points_to_world(pose: Pose, body: np.ndarray, local: np.ndarray) -> np.ndarray:

@@ -31,7 +31,9 @@ Cost, gradient and Gauss-Newton Hessian come from the fused kernel in tracker.li
 `evaluate(state, assoc)` is the cost for fixed labels (those in `state`) and fixed associations:
 a smooth function of the pose, with exact gradient and Gauss-Newton Hessian. `cost` and
 `cost_grad_hess` re-associate at the state they are given (the full, piecewise-smooth cost);
-tracker.objective's IRLS fit holds labels and associations fixed between re-associations.
+tracker.irls's fit holds labels and associations fixed between re-associations, and evaluates
+that frozen cost through tracker.evaluator, which calls the same kernel with this frame's
+arguments (`kernel_scalars`, `motion_args`, `structure`).
 """
 
 from __future__ import annotations
@@ -317,9 +319,14 @@ class ObservationLikelihood:
         pot, st = params.potential, self.structure
         # The accumulation kernel's arguments that are fixed for the frame, gathered once.
         self._structure_args = (st.dof_set, st.set_mask, st.pair_set, st.moved)
-        self._scalar_args = (pot.code, pot.sigma**2, self._flow_sigma2, float(params.photometric_sigma) ** 2, pot.nu,
-                             float(params.k_occ),
-                             self.unmeasured_cost, *features.image_size, bool(params.second_order_hessian))
+        self.kernel_scalars = (int(pot.code), float(pot.sigma**2), self._flow_sigma2,
+                               float(params.photometric_sigma) ** 2, float(pot.nu), float(params.k_occ),
+                               self.unmeasured_cost, *(int(v) for v in features.image_size),
+                               bool(params.second_order_hessian))
+        """likelihood_kernel.accumulate's scalar arguments for this frame: potential code, sigma^2,
+        flow_sigma^2, photometric_sigma^2, nu, k_occ, the unmeasured cost, width, height, second order."""
+        self.label_codes = _LABEL_CODES
+        """(4,) int64 label values in accumulate's order: visible, contour, back-facing, occluded."""
 
     def associate(self, state: NodeState) -> Associations:
         """Edge matches (and their fusion) of the contour nodes of `state`."""
@@ -354,7 +361,7 @@ class ObservationLikelihood:
         self._memo = _AssociationMemo(static, state.positions.copy(), state.normals.copy(), assoc)
         return self._memo
 
-    def _motion_for(self, n: int) -> tuple:
+    def motion_args(self, n: int) -> tuple:
         """The kernel's motion arguments (flow target, flow valid, template, photometric valid,
         intensity) for N = n nodes; a term that is absent is all invalid."""
         if self._motion_args is None or len(self._motion_args[1]) != n:
@@ -366,13 +373,11 @@ class ObservationLikelihood:
                                  self.features.intensity if photo else np.zeros((2, 2), np.float32))
         return self._motion_args
 
-    def _accumulate(self, state: NodeState, assoc: Associations, derivs: bool, per_node: bool = False,
-                    resume: tuple[int, float] = (0, 0.0), split: int = 0):
-        """(f, g, H, per-node terms (N,) int8, per-node costs (N,), running sum before node `split`);
-        the per-node arrays are fresh with `per_node`, else scratch that the next call overwrites.
-        resume: (start node, running sum there), see likelihood_kernel.accumulate."""
+    def _accumulate(self, state: NodeState, assoc: Associations, derivs: bool, per_node: bool = False):
+        """(f, g, H, per-node terms (N,) int8, per-node costs (N,)); the per-node arrays are fresh
+        with `per_node`, else scratch that the next call overwrites."""
         n, nd = len(state.positions), len(state.axes)
-        motion = self._motion_for(n)
+        motion = self.motion_args(n)
         g, H = np.zeros(nd), np.zeros((nd, nd))
         if per_node:
             term, node_cost = np.empty(n, np.int8), np.empty(n)
@@ -380,11 +385,11 @@ class ObservationLikelihood:
             if self._node_scratch is None or len(self._node_scratch[0]) != n:
                 self._node_scratch = (np.empty(n, np.int8), np.empty(n))
             term, node_cost = self._node_scratch
-        f, split_cost = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K,
-                                        *motion, assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
-                                        state.axes, state.anchors, state.is_hinge, *self._structure_args,
-                                        *self._scalar_args, derivs, g, H, term, node_cost, resume[0], resume[1], split)
-        return f, g, H, term, node_cost, split_cost
+        f, _ = kern.accumulate(state.positions, state.node_body, state.labels, _LABEL_CODES, self._K,
+                               *motion, assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w,
+                               state.axes, state.anchors, state.is_hinge, *self._structure_args,
+                               *self.kernel_scalars, derivs, g, H, term, node_cost, 0, 0.0, 0)
+        return f, g, H, term, node_cost
 
     def evaluate(self, state: NodeState, assoc: Associations, derivs: bool = True):
         """f for fixed associations and labels; with `derivs`, (f, g (D,), H (D, D)) Gauss-Newton."""
@@ -396,23 +401,9 @@ class ObservationLikelihood:
         moving = self.structure.moved[node_body]
         return int(np.argmax(moving)) if moving.any() else len(node_body)
 
-    def evaluate_resumed(self, state: NodeState, assoc: Associations, derivs: bool, prefix: tuple[int, float] | None,
-                         unmoved: int):
-        """evaluate for a caller that holds the labels and associations fixed: with `prefix` =
-        (P, their running cost), the P leading unmoved nodes are not visited again (their cost
-        cannot change); without it they are, and the pair to pass next time is returned.
-        unmoved: unmoved_prefix(state.node_body), which the caller computes once for its model.
-        Returns (f, g, H, prefix) (g and H None without `derivs`)."""
-        if prefix is None:
-            f, g, H, _, _, partial = self._accumulate(state, assoc, derivs, split=unmoved)
-            prefix = (unmoved, partial)
-        else:
-            f, g, H, _, _, _ = self._accumulate(state, assoc, derivs, resume=prefix, split=prefix[0])
-        return (f, g, H, prefix) if derivs else (f, None, None, prefix)
-
     def breakdown(self, state: NodeState, assoc: Associations) -> "CostBreakdown":
         """The cost of `state` with associations `assoc`, split by what each node contributed."""
-        f, _, _, term, node_cost, _ = self._accumulate(state, assoc, False, per_node=True)
+        f, _, _, term, node_cost = self._accumulate(state, assoc, False, per_node=True)
         scale = 1.0 / (len(term) * self.params.potential.nu)
         k = len(kern.TERM_NAMES)
         return CostBreakdown(float(f), np.bincount(term, weights=node_cost, minlength=k) * scale,

@@ -140,20 +140,31 @@ class StabiliserPrior:
         object.__setattr__(self, "sigma", sigma)
 
     def cost(self, x: np.ndarray) -> float:
-        d = x[self.index] - self.mean
-        return self.weight * float(np.sum(np.log1p((d / self.sigma) ** 2)))
+        return float(stabiliser_cost(np.ascontiguousarray(x, dtype=float), self.index, self.mean, self.sigma,
+                                     float(self.weight)))
 
     def add_to(self, x: np.ndarray, g: np.ndarray, H: np.ndarray) -> float:
         # Compiled: it runs in every objective evaluation, where a dozen small numpy calls cost
         # more than the observation kernel's per-node work on some poses.
-        return _stabiliser_add(np.asarray(x, dtype=float), self.index, self.mean, self.sigma, float(self.weight), g, H)
+        return stabiliser_add(np.asarray(x, dtype=float), self.index, self.mean, self.sigma, float(self.weight), g, H)
 
     def evaluate(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         return evaluate_term(self, x)
 
 
 @numba.njit(cache=True, nogil=True)
-def _stabiliser_add(x, index, mean, sigma, weight, g, H):
+def stabiliser_cost(x, index, mean, sigma, weight):
+    """StabiliserPrior's f at x (D,): weight sum_k log1p((d_k / sigma_k)^2), summed in index order."""
+    f = 0.0
+    for k in range(index.size):
+        t = (x[index[k]] - mean[k]) / sigma[k]
+        f += math.log1p(t * t)
+    return weight * f
+
+
+@numba.njit(cache=True, nogil=True)
+def stabiliser_add(x, index, mean, sigma, weight, g, H):
+    """StabiliserPrior's f at x (D,), its gradient and Gauss-Newton Hessian added into g and H."""
     f = 0.0
     for k in range(index.size):
         i = index[k]

@@ -2,7 +2,7 @@
 tracker started on it drift away? (A diagnostic: it reads gt.npz, as evaluation may.)
 
 Three measurements per scene and sequence seed, all with the robust-single-limits variant's
-objective (tracker.variants) and its local fit (tracker.objective.fit_frame, that variant's
+objective (tracker.variants) and its local fit (tracker.irls.fit_frame, that variant's
 per-optimization budget):
 
 (a) GT basin: at frames t >= 1, with flow anchored at the true pose of t-1, fit_frame starts at
@@ -33,7 +33,8 @@ from tracker.body_model import BodyModel
 from tracker.camera import project_cam
 from tracker.features import FeatureExtractor, FrameFeatures
 from tracker.likelihood_kernel import TERM_NAMES
-from tracker.objective import FitSettings, FrameObjective, ObjectiveConfig, fit_frame
+from tracker.irls import FitSettings, fit_frame
+from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
 from tracker.variants import load_variant

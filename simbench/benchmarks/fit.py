@@ -2,7 +2,7 @@
 
 For rendered frames of a scene, the tracker's frame objective (tracker.objective.FrameObjective,
 flow anchored at the previous frame's true pose) is fitted by the IRLS local fit
-(tracker.objective.fit_frame), and for comparison by plain minimize on the full re-associating
+(tracker.irls.fit_frame), and for comparison by plain minimize on the full re-associating
 cost, from the true pose perturbed by seeded draws. The body model is
 the true subject (its proportions from gt.npz), so what is measured is the likelihood and the
 optimizer, not the initialization. Per draw: the full image cost before and after, and the mean
@@ -28,7 +28,8 @@ from simbench.generate import generate_first_frames
 from simbench.sequence import load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.features import FeatureExtractor
-from tracker.objective import FitSettings, FrameObjective, ObjectiveConfig, fit_frame
+from tracker.irls import FitSettings, fit_frame
+from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.optimizer import OptimizeResult, minimize
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
@@ -89,7 +90,7 @@ class FitTrials:
 
 
 def irls_fit(objective: FrameObjective, x0: np.ndarray) -> OptimizeResult:
-    """The tracker's local fit: tracker.objective.fit_frame with default settings."""
+    """The tracker's local fit: tracker.irls.fit_frame with default settings."""
     return fit_frame(objective, x0, settings=FitSettings())
 
 
@@ -142,7 +143,7 @@ def run(repeats: int) -> str:
     lines = [
         "# simbench bench fit",
         "",
-        f"Single-frame fits (IRLS: tracker.objective.fit_frame with default FitSettings; plain: minimize on the full "
+        f"Single-frame fits (IRLS: tracker.irls.fit_frame with default FitSettings; plain: minimize on the full "
         f"re-associating cost, 50 iterations; default ObjectiveConfig) from the "
         f"ground-truth pose perturbed by N(0, {p.joint_rad} rad) per joint DOF, N(0, {p.root_m} m) per root "
         f"translation, N(0, {p.root_rad} rad) per root rotation; {DRAWS} draws at each of frames "

@@ -52,7 +52,8 @@ from simbench.sequence import load_flow, load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.camera import project_cam
 from tracker.features import FeatureConfig, FeatureExtractor, FrameFeatures
-from tracker.objective import FitSettings, FrameObjective, ObjectiveConfig, fit_frame
+from tracker.irls import FitSettings, fit_frame
+from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
 from tracker.variants import load_variant

@@ -22,7 +22,8 @@ from simbench.generate import generate_first_frames
 from simbench.sequence import load_ground_truth
 from tracker.body_model import BodyModel
 from tracker.features import FeatureExtractor
-from tracker.objective import FrameObjective, ObjectiveConfig, fit_frame
+from tracker.irls import fit_frame
+from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.optimizer import minimize
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
