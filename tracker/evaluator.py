@@ -311,7 +311,6 @@ class FrameEvaluator:
 
     def __init__(self, model: BodyModel, camera: Camera, likelihood: ObservationLikelihood,
                  stabiliser: StabiliserPrior | None, interpenetration: InterpenetrationTerm | None):
-        self.model = model
         tree, nb = model.tree, len(model.body_names)
         self.dim = model.ndof
         f8, i8, b1 = np.float64, np.int64, np.bool_
@@ -334,13 +333,13 @@ class FrameEvaluator:
             inter = (False, np.empty((0, 2), i8), np.zeros(nb + 1, i8), np.zeros(1, i8), np.empty((0, 3)),
                      np.empty(0), np.empty(0, i8), np.empty((nb, 9)), np.empty(nb), np.empty(nb), np.empty(nb),
                      np.empty((nb, 3)), np.empty(nb), 2.0, 0.0)
-        self.unmoved = likelihood.unmoved_prefix(model.node_body)
+        unmoved = likelihood.unmoved_prefix(model.node_body)
         self.data: FrameData = _make_frame(
             _own(tree.body_parent, i8), _own(tree.body_offset, f8), _own(tree.body_dof_start, i8),
             _own(tree.dof_axis_local, f8), _own(tree.is_hinge, b1),
             _own(camera.R, f8), _own(camera.t, f8), _own(camera.K, f8), _own(model.node_body, i8),
             _own(model.node_local, f8), _own(model.node_local_normal, f8), _own(model.part_offset, f8),
-            _own(model.part_rotation, f8), self.unmoved,
+            _own(model.part_rotation, f8), unmoved,
             _own(likelihood.label_codes, i8), _own(flow_target, f8), _own(flow_valid, b1), _own(template, f8),
             _own(photo_valid, b1), _own(intensity, np.float32),
             _own(st.dof_set, i8), _own(st.set_mask, b1), _own(st.pair_set, i8), _own(st.moved, b1),
@@ -357,11 +356,11 @@ class FrameEvaluator:
     def frozen(self, labels: np.ndarray, assoc: Associations, anchor: tuple[NodeState, PartFrames]) -> FrozenData:
         """The record of a frozen view: labels (N,) int8 and associations held, the anchor's state
         (as `place` wrote it) for evaluations at the anchor."""
+        # All fresh contiguous arrays (visibility, the association, place): a field of another
+        # type would fail to compile, not pass silently.
         a, parts = anchor
-        return _make_frozen(_own(labels, np.int8), _own(assoc.n_match, np.int64), _own(assoc.fused_uv, np.float64),
-                            _own(assoc.match_nrm, np.float64), _own(assoc.fused_w, np.float64),
-                            _own(a.positions, np.float64), _own(parts.centres, np.float64),
-                            _own(parts.rotations, np.float64), _own(a.axes, np.float64), _own(a.anchors, np.float64))
+        return _make_frozen(labels, assoc.n_match, assoc.fused_uv, assoc.match_nrm, assoc.fused_w, a.positions,
+                            parts.centres, parts.rotations, a.axes, a.anchors)
 
     def frozen_cost(self, frozen: FrozenData, x: np.ndarray, at_anchor: bool) -> float:
         """The frozen view's cost at x (D,) contiguous float64; `at_anchor`: x is its anchor."""

@@ -265,13 +265,14 @@ class FrozenFrameObjective:
         # The labels, associations and the anchor's state (so that the first evaluation, at the
         # anchor, needs no forward kinematics) in the evaluator's record, with a scratch state
         # that every other evaluation places the model into.
-        self._record = parent.evaluator.frozen(labels, assoc, anchor_state)
+        self.record = parent.evaluator.frozen(labels, assoc, anchor_state)
+        """The evaluator's FrozenData of this view."""
 
     @property
     def unmoved_prefix(self) -> tuple[int, float] | None:
         """(P, their cost): the P leading nodes on bodies no DOF moves, which evaluations after the
         first skip (their cost cannot change); None before the first evaluation."""
-        return self._record.prefix
+        return self.record.prefix
 
     def _run(self, x: np.ndarray, derivs: bool, at_anchor: bool = False):
         p = self.parent
@@ -279,9 +280,9 @@ class FrozenFrameObjective:
         p.n_evals += 1
         ev = p.evaluator
         if not derivs:
-            f = ev.frozen_cost(self._record, x, at_anchor)
+            f = ev.frozen_cost(self.record, x, at_anchor)
             return f + sum(q.cost(x) for q in p._extra_priors) if p._extra_priors else f
-        f, g, H = ev.frozen_cost_grad_hess(self._record, x, at_anchor)
+        f, g, H = ev.frozen_cost_grad_hess(self.record, x, at_anchor)
         for q in p._extra_priors:
             f = f + q.add_to(x, g, H)
         return f, g, H

@@ -3,13 +3,15 @@
 For body34 (~1000 nodes) and arm8 on a 640x480 frame: median time of per-frame feature extraction,
 one cost evaluation, one cost + gradient + Gauss-Newton Hessian (the fused kernel alone and the
 whole frame objective with forward kinematics and visibility, and its frozen-association view),
-and one local fit (the IRLS fit_frame, and plain minimize on the full cost for comparison) from
+a profile of the frozen evaluation (its one compiled call alone, and the parts of that call each
+measured on its own, through its Python wrapper), and one local fit (the IRLS fit_frame, and plain minimize on the full cost for comparison) from
 starts 0.03 rad off the true pose. (That the kernel computes what a plain numpy implementation does
 is a test: tests/test_likelihood.py against tests/likelihood_reference.py.)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
 import tempfile
@@ -77,6 +79,16 @@ def _measure(scene_name: str, expected_body: str, repeats: int, tmp: Path) -> li
     x_near = x.copy()  # not the anchor itself, whose evaluation the frozen view keeps
     x_near[lim] = np.clip(x[lim] + 1e-3, model.lower[lim], model.upper[lim])
     t_frozen = _median_s(lambda: frozen.cost_grad_hess(x_near), repeats, 50)
+    # The profile: the compiled call without the frozen view's Python, and its parts one by one.
+    ev, record = obj.evaluator, frozen.record
+    t_call = _median_s(lambda: ev.frozen_cost_grad_hess(record, x_near, False), repeats, 50)
+    near_state, near_parts = obj._state(x_near)
+    t_place = _median_s(lambda: ev.place(x_near, near_state, near_parts), repeats, 50)
+    held = dataclasses.replace(near_state, labels=frozen.labels)
+    t_obs = _median_s(lambda: lik.evaluate(held, frozen.assoc), repeats, 50)
+    g, H = np.zeros(obj.dim), np.zeros((obj.dim, obj.dim))
+    frames = (near_state.positions, near_parts.rotations, near_parts.centres, near_state.axes, near_state.anchors)
+    t_inter = _median_s(lambda: obj.interpenetration.add_frames_to(*frames, g, H), repeats, 50)
     t_freeze = _median_s(lambda: obj.freeze(x), repeats, 50)
     rng = np.random.default_rng(0)
     starts = []
@@ -104,6 +116,12 @@ def _measure(scene_name: str, expected_body: str, repeats: int, tmp: Path) -> li
         ("FrameObjective.cost (FK + nodes + visibility + kernel + priors)", f"{t_cost * 1e6:.0f} us"),
         ("FrameObjective.cost_grad_hess (full: re-labels and re-associates)", f"{t_cgh * 1e6:.0f} us"),
         ("FrozenFrameObjective.cost_grad_hess (labels and edge assignments held)", f"{t_frozen * 1e6:.0f} us"),
+        ("of it: the one compiled call (FrameEvaluator.frozen_cost_grad_hess)", f"{t_call * 1e6:.1f} us"),
+        ("its parts on their own: forward kinematics + all nodes placed", f"{t_place * 1e6:.1f} us"),
+        ("its parts on their own: observation kernel + derivatives, held labels (ObservationLikelihood.evaluate)",
+         f"{t_obs * 1e6:.1f} us"),
+        ("its parts on their own: interpenetration + derivatives (InterpenetrationTerm.add_frames_to)",
+         f"{t_inter * 1e6:.1f} us"),
         ("FrameObjective.freeze (full state + association)", f"{t_freeze * 1e6:.0f} us"),
         ("local fit, IRLS fit_frame (iterations / evaluations, medians)",
          f"{t_irls * 1e3:.1f} ms ({it_irls:.0f} / {ev_irls:.0f})"),
