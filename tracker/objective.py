@@ -252,8 +252,9 @@ class FrozenFrameObjective:
     """A FrameObjective with labels (N,) and Associations fixed at the anchor pose `x_anchor` (D,).
 
     Objective protocol (dim, lower, upper, cost, cost_grad_hess), smooth in x: visibility and the
-    edge search are not re-run, so an evaluation is forward kinematics, node placement and the
-    likelihood kernel. At x_anchor it equals the full objective.
+    edge search are not re-run, so an evaluation is forward kinematics, node placement, the
+    likelihood kernel and the priors, in one compiled call (tracker.evaluator). At x_anchor it
+    equals the full objective.
     """
 
     def __init__(self, parent: FrameObjective, x_anchor: np.ndarray, labels: np.ndarray, assoc: Associations,
