@@ -295,9 +295,9 @@ class _EntryPoint:
         if self._entry is not None:
             return self._entry(*args)
         out = self._dispatcher(*args)
-        cres = self._dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
-        if cres is not None:
-            self._entry = cres.entry_point
+        # numba internals: a release without them leaves the dispatcher in charge (slower, same bits).
+        cres = getattr(self._dispatcher, "overloads", {}).get(tuple(numba.typeof(a) for a in args))
+        self._entry = getattr(cres, "entry_point", None)
         return out
 
 
