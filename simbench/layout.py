@@ -2,8 +2,9 @@
 
     results/<suite>/<scene key>/seed-<n>/<variant>/             a job (simbench.runner)
     <sequences>/<scene key>/seed-<n>/                           a cached sequence (simbench.runner)
-    results/<suite>/claims/flip-injection/<scene>/seed-<n>/<variant>/
-                                                                a flip-injection trial (simbench.studies.claims_study)
+    results/<suite>/claims/flip-injection/<scene>/seed-<n>/<variant>/frame-<k>/
+                                                                a flip-injection trial, the flip injected at
+                                                                frame k (simbench.studies.claims_study)
     results/<suite>/claims/interpenetration/<scene>/seed-<n>/<variant>.json
                                                                 a cached interpenetration measurement
 
@@ -24,9 +25,18 @@ CLAIMS_DIR = "claims"                 # results/<suite>/claims/: what the claims
 FLIP_DIR = "flip-injection"
 PENETRATION_DIR = "interpenetration"
 _SEED = "seed-"
+_FRAME = "frame-"
 _SCENE_HASH_DIGITS = 12
 # The levels of a job path: scene, seed, variant (glob patterns).
 _LEVELS = ("*", f"{_SEED}*", "*")
+
+
+@dataclass(frozen=True)
+class FlipPlace:
+    """What a flip-trial path names: the job's scene key, seed and variant, and the injection frame."""
+
+    job: "JobPlace"
+    frame: int
 
 
 @dataclass(frozen=True)
@@ -64,9 +74,25 @@ def sequence_ready(seq_dir: Path) -> bool:
     return (Path(seq_dir) / META_FILE).is_file() and (Path(seq_dir) / GT_FILE).is_file()
 
 
-def flip_dir(suite_root: str | Path, scene: str, seed: int, variant: str) -> Path:
-    """The folder of one flip-injection trial."""
-    return Path(suite_root) / CLAIMS_DIR / FLIP_DIR / job_key(scene, seed, variant)
+def flip_dir(suite_root: str | Path, scene: str, seed: int, variant: str, frame: int) -> Path:
+    """The folder of one flip-injection trial, the flip injected at `frame`."""
+    return Path(suite_root) / CLAIMS_DIR / FLIP_DIR / job_key(scene, seed, variant) / f"{_FRAME}{int(frame)}"
+
+
+def flip_files(suite_root: str | Path, name: str) -> Iterator[tuple[FlipPlace, Path]]:
+    """Every file `name` of a flip-trial folder of the suite (hidden folders skipped), sorted, with
+    what its folder names. Folders that are not <scene>/seed-<n>/<variant>/frame-<k> are skipped."""
+    base = Path(suite_root) / CLAIMS_DIR / FLIP_DIR
+    for path in sorted(base.glob("/".join(_LEVELS + (f"{_FRAME}*", name)))):
+        rel = path.relative_to(base).parts
+        frame = rel[-2].removeprefix(_FRAME)
+        if any(part.startswith(".") for part in rel) or not frame.isdigit():
+            continue
+        try:
+            job = parse_job_dir(base, path.parent.parent)
+        except ValueError:
+            continue
+        yield FlipPlace(job, int(frame)), path
 
 
 def penetration_path(suite_root: str | Path, scene: str, seed: int, variant: str) -> Path:

@@ -69,3 +69,20 @@ def mean_sd_cell(values: Sequence[float | None]) -> str:
     digits = 0 if np.nanmax(np.abs(v)) > 10 else 2
     sd = np.nanstd(v, ddof=1) if len(v) > 1 else float("nan")
     return f"{np.nanmean(v):.{digits}f} ± {sd:.{digits}f}"
+
+
+Z_95 = 1.959963984540054  # the two-sided 95 % quantile of the standard normal
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval (lo, hi) of a binomial proportion `successes` / `trials` at normal
+    quantile z (default: 95 %); (NaN, NaN) for no trials. Unlike p ± z·SE it stays inside [0, 1]
+    and is not empty at 0 or `trials` successes, which small flip-trial counts hit."""
+    if not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials, got {successes} of {trials}")
+    if trials == 0:
+        return float("nan"), float("nan")
+    n, p, z2 = float(trials), successes / trials, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)

@@ -20,7 +20,7 @@ from simbench.studies.claims_study import FlipJob, run_flip_trials
 from simbench.evaluation.evaluation import EvalConfig
 from simbench.studies.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery
 from simbench.studies.interpenetration import Penetration, track_penetration, write_penetration
-from simbench.layout import CLAIMS_DIR, FLIP_DIR, penetration_path
+from simbench.layout import CLAIMS_DIR, FLIP_DIR, flip_dir, penetration_path
 from simbench.runner import Outcome
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
 from tracker.errors import InputError
@@ -198,7 +198,7 @@ def write_flip(root: Path, seed: int, variant: str, outcomes) -> None:
     limbs = [{"limb": ["r_shoulder", "r_elbow"] if i == 0 else ["r_elbow", "r_wrist"], "start": start,
               "outcome": outcome, "first_scored": 0, "frames_to_recover": frames}
              for i, (start, outcome, frames) in enumerate(outcomes)]
-    write_json(root / CLAIMS_DIR / FLIP_DIR / "arm-clutter" / f"seed-{seed}" / variant / FLIP_FILE,
+    write_json(flip_dir(root, "arm-clutter", seed, variant, 0) / FLIP_FILE,
                {"schema_version": 1, "variant": variant, "seed": seed, "limbs": limbs, "metrics": {}})
 
 
@@ -236,7 +236,7 @@ def test_flip_trial_limbs_read_back_as_written_and_unknown_outcomes_are_refused(
     write_flip(root, 1, "css", [("injected", "mended", 3)])
     with pytest.raises(InputError) as exc:
         study(root)
-    assert exc.value.source.endswith(f"seed-1/css/{FLIP_FILE}")
+    assert exc.value.source.endswith(f"seed-1/css/frame-0/{FLIP_FILE}")
 
 
 # ---- interpenetration on the GT subject's MuJoCo model -----------------------------------------
@@ -335,7 +335,8 @@ def test_report_renders_every_claim_with_its_numbers(tmp_path):
     css_arm = res.stat("arm-clutter", "css", "mpjpe_root_mm")
     assert f"| css | 2 (+1 failed) | 300 ± 0 | {css_arm.mean:.1f} ± {css_arm.sd:.1f} |" in text
     assert "arm-clutter seed 2 css: RuntimeError: boom" in text
-    assert "| arm-clutter | css | 1 | 1 | 1/1 | 3 | r_elbow-r_wrist: in_image_plane |" in text
+    # 1 of 1 recovered: Wilson 95 % interval [0.21, 1.00]; no frozen measurement in this trial: 0.00
+    assert "| arm-clutter | css | 1 | 1 | 1/1 | 3 | 1.00 [0.21, 1.00] | 0.00 | 0.00 | r_elbow-r_wrist: in_image_plane |" in text
 
 
 SUITE = """schema_version = 1

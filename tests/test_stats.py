@@ -1,9 +1,11 @@
 """simbench.stats: the one summary of a quantity over seeds, worked out by hand."""
 
+import math
+
 import numpy as np
 import pytest
 
-from simbench.stats import Stat, clearly_lower
+from simbench.stats import Stat, clearly_lower, wilson_interval
 
 
 def test_stat_drops_undefined_values():
@@ -31,3 +33,24 @@ def test_mean_sd_cell_rounds_by_magnitude_and_skips_missing_values():
     assert mean_sd_cell([1.0, 2.0]) == "1.50 ± 0.71"          # sd of (1, 2) = sqrt(0.5)
     assert mean_sd_cell([100.0, None, 120.0]) == "110 ± 14"   # sd of (100, 120) = 14.1
     assert mean_sd_cell([5.0]) == "5.00 ± nan"
+
+
+def test_wilson_interval_matches_hand_worked_values():
+    # z = 1.96, n = 10: z^2 = 3.8416, 1 + z^2/n = 1.38416.
+    # 5/10: centre 0.5, half = 1.96/1.38416 * sqrt(0.025 + 3.8416/400) = 1.416021 * 0.186021 = 0.263410.
+    lo, hi = wilson_interval(5, 10, z=1.96)
+    assert lo == pytest.approx(0.236590, abs=1e-6) and hi == pytest.approx(0.763410, abs=1e-6)
+    # 0/10: centre = (3.8416/20) / 1.38416 = 0.138770 = half: the interval starts at 0, not below it.
+    lo, hi = wilson_interval(0, 10, z=1.96)
+    assert lo == pytest.approx(0.0, abs=1e-12) and hi == pytest.approx(0.277540, abs=1e-6)
+    # 10/10 mirrors 0/10.
+    assert wilson_interval(10, 10, z=1.96) == pytest.approx((1 - 0.277540, 1.0), abs=1e-6)
+    # 1/4 at the default 95 % (z = 1.959964, z^2 = 3.841459): centre (0.25 + 0.480182) / 1.960365 = 0.372473,
+    # half = 1.959964/1.960365 * sqrt(0.046875 + 0.060023) = 0.999795 * 0.326952 = 0.326885.
+    assert wilson_interval(1, 4) == pytest.approx((0.045588, 0.699358), abs=2e-6)
+
+
+def test_wilson_interval_of_no_trials_is_undefined_and_bad_counts_are_refused():
+    assert all(math.isnan(x) for x in wilson_interval(0, 0))
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)

@@ -7,7 +7,8 @@ ObjectiveConfig, its motion term anchored on the `reference` state. It reads onl
 tracker.sequence_input exposes (never gt.npz). It does not initialize: whoever runs a variant
 extracts frame 0's features from `feature_stream`, runs tracker.initialization.initialize on them
 and the clicks, and hands the fitted model and `initial_state(result)` over; a diagnostic start
-(a benchmark's true pose, a trial's flipped limb) is `with_initial_state`.
+(a benchmark's true pose, a trial's flipped limb) is `with_initial_state`, and one at a later frame
+k (a flip injected mid-sequence) is `from_frame(k, ...)`: the problem over frames k..T-1 alone.
 
 Local optimization is tracker.objective.fit_frame, the IRLS fit (frozen labels and edge
 assignments, re-associated between rounds): the full cost is only piecewise smooth, and
@@ -53,12 +54,16 @@ class ImageTrackingProblem:
 
     features: the sequence's FeatureStream (`feature_stream`); model: the subject's fitted BodyModel
     (kept for the whole run); initial: the starting distribution; fit: the IRLS schedule of each local
-    optimization.
+    optimization; first_frame: the sequence frame that is this problem's frame 0 (0 but for
+    `from_frame`).
     """
 
     def __init__(self, sequence: SequenceInput, config: ObjectiveConfig, features: FeatureStream,
-                 model: BodyModel, initial: InitialState, *, fit: FitSettings | None = None):
+                 model: BodyModel, initial: InitialState, *, fit: FitSettings | None = None, first_frame: int = 0):
+        if not 0 <= first_frame < sequence.num_frames:
+            raise ValueError(f"first_frame {first_frame} outside the sequence's frames 0..{sequence.num_frames - 1}")
         self.sequence, self.config = sequence, config
+        self.first_frame = int(first_frame)
         self.fit = fit if fit is not None else FitSettings()
         self.camera = sequence.camera
         self.model = model
@@ -67,7 +72,7 @@ class ImageTrackingProblem:
         self._view = ModelView(model, self.camera)
         self._interpenetration = None  # built on first use, shared by every frame's objective
         spec = model.spec
-        self.dim, self.num_frames, self.fps = model.ndof, sequence.num_frames, sequence.fps
+        self.dim, self.num_frames, self.fps = model.ndof, sequence.num_frames - self.first_frame, sequence.fps
         self.linear_dofs = np.array([j.kind == "slide" for j in spec.joints])
         self.joint_names = tuple(sequence.joint_names)
         self.limbs = tuple((self.joint_names.index(p), self.joint_names.index(c)) for p, c in sequence.limbs)
@@ -78,15 +83,26 @@ class ImageTrackingProblem:
 
     def with_initial_state(self, initial: InitialState) -> "ImageTrackingProblem":
         """The same problem (sequence, features, model, fit) started from `initial` instead."""
-        return ImageTrackingProblem(self.sequence, self.config, self._features, self.model, initial, fit=self.fit)
+        return ImageTrackingProblem(self.sequence, self.config, self._features, self.model, initial, fit=self.fit,
+                                    first_frame=self.first_frame)
+
+    def from_frame(self, k: int, initial: InitialState) -> "ImageTrackingProblem":
+        """The problem over this problem's frames k..num_frames-1, started from `initial` at frame k:
+        its frame t is this problem's frame k + t (the same features, flow from frame k + t - 1
+        included, read from the same stream)."""
+        if not 0 <= k < self.num_frames:
+            raise ValueError(f"frame {k} outside the problem's frames 0..{self.num_frames - 1}")
+        return ImageTrackingProblem(self.sequence, self.config, self._features, self.model, initial, fit=self.fit,
+                                    first_frame=self.first_frame + k)
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self._bounds
 
     def features(self, t: int):
-        """FrameFeatures of frame t (with the flow from frame t-1 when t > 0)."""
-        return self._features.get(t)
+        """FrameFeatures of the sequence's frame first_frame + t (with the flow from the frame before it
+        unless that is frame 0)."""
+        return self._features.get(self.first_frame + t)
 
     def initial_state(self) -> InitialState:
         return self._initial

@@ -23,6 +23,7 @@ TARGETS: dict[str, str] = {
     "drift": "simbench.benchmarks.drift",
     "init": "simbench.benchmarks.init",
     "fit": "simbench.benchmarks.fit",
+    "flips": "simbench.benchmarks.flips",
     "flow": "simbench.benchmarks.flow",
     "flow-oracle": "simbench.benchmarks.flow_oracle",
     "generate": "simbench.benchmarks.generate",

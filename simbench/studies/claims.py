@@ -28,7 +28,7 @@ import numpy as np
 from simbench.studies.claims_results import EVIDENCE, JobView, SceneTiming, StudyResults
 from simbench.studies.flip_injection import FlipOutcome
 from simbench.generation.posecheck import INTERPENETRATION_TOL_M
-from simbench.stats import Stat, clearly_lower
+from simbench.stats import Stat, clearly_lower, wilson_interval
 
 # Thresholds, fixed before any result was seen.
 EARLY_FRACTION = 1 / 3         # "early": within the first third of the sequence (paper: 6-28 %)
@@ -69,13 +69,14 @@ class Check:
 
 @dataclass(frozen=True)
 class FlipSpec:
-    """The flip-injection trials a claim needs: `limbs` flipped at frame 0 of `scene`, for each of
-    `variants`, on the suite's first `num_seeds` seeds."""
+    """The flip-injection trials a claim needs: `limbs` flipped at each of `frames` of `scene` (one
+    trial per frame), for each of `variants`, on the suite's first `num_seeds` seeds."""
 
     scene: str
     limbs: tuple[tuple[str, str], ...]
     variants: tuple[str, ...]
     num_seeds: int
+    frames: tuple[int, ...] = (0,)
 
 
 @dataclass(frozen=True)
@@ -353,14 +354,18 @@ def _flip_check(res: StudyResults, scene: str, multi: str, single: str) -> Check
     rm, rs = float(np.mean(h_m)), float(np.mean(h_s))
     fm, fs = (float(np.median(f)) if f else math.inf for f in (f_m, f_s))
     ok = rm > rs or (rm == rs and rm > 0 and fm < fs)
+    (lm, um), (ls, us) = wilson_interval(int(sum(h_m)), len(h_m)), wilson_interval(int(sum(h_s)), len(h_s))
     return Check(scene, what, rule, _status(ok),
                  ((f"{multi} recovered", Stat.of(h_m)), (f"{single} recovered", Stat.of(h_s)),
                   (f"{multi} frames to recover", Stat.of(f_m)), (f"{single} frames to recover", Stat.of(f_s))),
-                 f"recovered {rm:.2f} vs {rs:.2f} of {len(h_m)} / {len(h_s)} injected limbs; "
-                 f"median frames {fm:g} vs {fs:g}")
+                 f"recovered {rm:.2f} [95 % CI {lm:.2f}, {um:.2f}] vs {rs:.2f} [{ls:.2f}, {us:.2f}] of "
+                 f"{len(h_m)} / {len(h_s)} injected limbs; median frames {fm:g} vs {fs:g}")
 
 
 SCENES = ("arm-clutter", "body-pivot-clutter", "body-complex-dark")
+# The limbs claim 6 flips (and `simbench bench flips`): the arm that moves in depth, both arms of the body.
+ARM_FLIP_LIMBS = (("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist"))
+BODY_FLIP_LIMBS = (("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"), ("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist"))
 BODY_SCENES = ("body-pivot-clutter", "body-complex-dark")
 
 CLAIMS: tuple[Claim, ...] = (
@@ -426,14 +431,14 @@ CLAIMS: tuple[Claim, ...] = (
         "problems, sample-based Bayesian trackers often get trapped into following incorrect local minima, and "
         "some form of explicit local (but not too local) search must be included to rescue them.",
         ("arm-clutter", "body-pivot-clutter"), ("css", "css-kj") + SINGLE_MODE,
-        "flip-injection trials (arm-clutter: upper arm and forearm; body-pivot-clutter: both upper arms and "
-        "forearms, put on the wrong side in depth at frame 0, on the suite's first two seeds): css and css-kj "
+        "flip-injection trials (arm-clutter: upper arm and forearm, at frames 0, 50, 100 and 150; "
+        "body-pivot-clutter: both upper arms and forearms, at frames 0, 20, 40 and 60; put on the wrong side "
+        "in depth in the tracker's own estimate there, on the suite's first four seeds, all of them when it has fewer): css and css-kj "
         "each recover a larger fraction of the injected limbs within the suite's recover_window than each "
         "single-mode tracker (or as many, sooner)",
         _flip_checks,
-        (FlipSpec("arm-clutter", (("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")), ("css", "css-kj") + SINGLE_MODE, 2),
-         FlipSpec("body-pivot-clutter", (("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"), ("r_shoulder", "r_elbow"),
-                                         ("r_elbow", "r_wrist")), ("css", "css-kj") + SINGLE_MODE, 2))),
+        (FlipSpec("arm-clutter", ARM_FLIP_LIMBS, ("css", "css-kj") + SINGLE_MODE, 4, (0, 50, 100, 150)),
+         FlipSpec("body-pivot-clutter", BODY_FLIP_LIMBS, ("css", "css-kj") + SINGLE_MODE, 4, (0, 20, 40, 60)))),
 )
 
 

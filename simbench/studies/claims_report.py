@@ -18,7 +18,7 @@ from simbench.atomic import write_bytes
 from simbench.studies.claims import (CLAIMS, EARLY_FRACTION, SAME_BUDGET_SLACK, TURN_ERROR_RATIO, WHOLE_TRACKED_FRAC,
                              Claim, Verdict, VerdictStatus)
 from simbench.studies.claims_results import EVIDENCE, StudyResults
-from simbench.studies.flip_injection import FlipOutcome
+from simbench.studies.flip_injection import FlipOutcome, RecoverySummary, recovery_summary
 from simbench.generation.posecheck import INTERPENETRATION_TOL_M
 from simbench.stats import Stat
 from simbench.suite import SuiteSpec
@@ -101,11 +101,17 @@ def _budget_table(res: StudyResults) -> list[str]:
     return lines
 
 
+def _ci(summary: RecoverySummary) -> str:
+    lo, hi = summary.rate_ci
+    return f"{summary.rate:.2f} [{lo:.2f}, {hi:.2f}]" if summary.trialled else "-"
+
+
 def _flip_table(res: StudyResults) -> list[str]:
     if not res.flips:
         return ["No flip-injection trial has been run.", ""]
-    lines = ["| scene | variant | trials (seeds) | injected limbs | recovered within window | median frames to recover |"
-             " not trialled (limb: why) |", "|---|---|---:|---:|---:|---:|---|"]
+    lines = ["| scene | variant | trials (seeds x frames) | injected limbs | recovered within window | "
+             "median frames to recover | recovery rate [95 % CI] | motion share | frozen baseline rate | "
+             "not trialled (limb: why) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for scene, variant in sorted({(f.scene, f.variant) for f in res.flips}):
         recs = [f for f in res.flips if f.scene == scene and f.variant == variant]
         limbs = [l for f in recs for l in f.limbs]
@@ -116,7 +122,10 @@ def _flip_table(res: StudyResults) -> list[str]:
         other = sorted({f"{'-'.join(l.limb)}: {(l.start if l.outcome is FlipOutcome.NO_TRIAL else l.outcome).value}"
                         for l in limbs if l not in trial})
         median = f"{np.median(rec):g}" if rec else "-"
+        summ = recovery_summary(limbs)
+        share = (lambda x: f"{x:.2f}") if summ.trialled else (lambda x: "-")
         lines.append(f"| {scene} | {variant} | {len(recs)} | {len(trial)} | {in_window}/{len(trial)} | {median} | "
+                     f"{_ci(summ)} | {share(summ.motion_share)} | {share(summ.frozen_rate)} | "
                      f"{', '.join(other) or '-'} |")
     return lines + [""]
 
@@ -156,9 +165,13 @@ def render_claims_report(res: StudyResults, verdicts: Sequence[Verdict], claims:
               "the ground-truth subject's model).", ""]
     lines += _budget_table(res)
     lines += ["## Flip-injection trials", "",
-              f"Each trial starts the tracker with the listed limbs put on the wrong side in depth at frame 0 "
-              f"(simbench.studies.flip_injection) and counts the frames until each limb's depth sign is right again; "
-              f"window: {res.recover_window} frames.", ""]
+              f"Each trial puts the listed limbs of the tracker's estimate at one frame (0 or later) on the wrong "
+              f"side in depth, tracks on from there (simbench.studies.flip_injection) and counts the frames until "
+              f"each limb's depth sign is right again for min_hold frames; window: {res.recover_window} frames. "
+              "Recovery rate: recovered / (recovered + motion + not recovered) over the injected limbs through the "
+              "end of the sequence, with its Wilson 95 % interval; motion: right again no sooner than the flipped "
+              "state held still (the motion's doing, not the tracker's); frozen baseline rate: the fraction of "
+              "those limbs whose flipped state held still ever comes right.", ""]
     lines += _flip_table(res)
     lines += ["## Thresholds", "",
               f"- early loss: first lost frame within the first {EARLY_FRACTION:.2f} of the sequence",

@@ -17,7 +17,7 @@ import numpy as np
 from simbench.evaluation.evaluation import METRICS_FILE, read_metrics
 from simbench.studies.flip_injection import FLIP_FILE, FlipOutcome, LimbRecovery
 from simbench.studies.interpenetration import Penetration, read_penetration
-from simbench.layout import CLAIMS_DIR, FLIP_DIR, job_files, parse_job_dir, penetration_path
+from simbench.layout import flip_files, penetration_path
 from simbench.runner import JobStatus, ResultRow, load_results
 from simbench.stats import Stat
 from tracker.errors import InputError
@@ -69,12 +69,13 @@ class JobView:
 
 @dataclass(frozen=True)
 class FlipRecord:
-    """A finished flip-injection trial read from its flip_trial.json."""
+    """A finished flip-injection trial read from its flip_trial.json; at_frame: the injection frame."""
 
     scene: str
     seed: int
     variant: str
     limbs: tuple[LimbRecovery, ...]
+    at_frame: int = 0
 
 
 @dataclass(frozen=True)
@@ -106,17 +107,16 @@ def _series(values: list) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], float)
 
 
-def _flip_records(suite_root: Path) -> tuple[FlipRecord, ...]:
+def flip_records(suite_root: Path) -> tuple[FlipRecord, ...]:
+    """Every finished flip-injection trial under results/<suite>/claims/ (simbench.layout)."""
     out = []
-    base = suite_root / CLAIMS_DIR / FLIP_DIR
-    for path in job_files(base, FLIP_FILE):
+    for place, path in flip_files(suite_root, FLIP_FILE):
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
             limbs = tuple(LimbRecovery.from_json(l) for l in doc["limbs"])
-            place = parse_job_dir(base, path.parent)
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             raise InputError(path, "file", "a flip_trial.json written by `simbench claims`") from None
-        out.append(FlipRecord(place.scene, place.seed, place.variant, limbs))
+        out.append(FlipRecord(place.job.scene, place.job.seed, place.job.variant, limbs, place.frame))
     return tuple(out)
 
 
@@ -133,7 +133,7 @@ def load_study(suite_root: str | Path, recover_window: int) -> StudyResults:
         jobs.append(JobView(r.scene, r.seed, r.variant, r.metrics,
                             _series(doc.get("per_frame", {}).get("mpjpe_root_mm", [])), pen))
     scenes = {r.scene for r in rows}
-    flips = _flip_records(suite_root)
+    flips = flip_records(suite_root)
     scenes |= {f.scene for f in flips}
     return StudyResults(suite_root.name, tuple(jobs), tuple(r for r in rows if r.status is not JobStatus.OK),
                         flips, {s: scene_timing(s) for s in sorted(scenes)}, int(recover_window))

@@ -3,7 +3,7 @@
 After the suite's jobs (simbench.runner.run_suite), the claims need two more things, both stored
 under results/<suite>/claims/ so that the job folders stay as the runner wrote them:
 - flip-injection trials (simbench.studies.flip_injection.run_flip_trial) for each claim with a FlipSpec,
-  one folder per (scene, seed, variant), written through a staging folder (complete or absent);
+  one folder per (scene, seed, variant, injection frame), written through a staging folder (complete or absent);
   a finished trial is skipped on a rerun;
 - self-interpenetration measurements of the tracked modes (simbench.studies.interpenetration.track_penetration),
   cached per job and redone only when the job was rerun.
@@ -29,7 +29,8 @@ from tracker.errors import InputError
 
 @dataclass(frozen=True)
 class FlipJob:
-    """One flip-injection trial to run (plain values: it travels to a worker process)."""
+    """One flip-injection trial to run (plain values: it travels to a worker process); at_frame:
+    the injection frame."""
 
     scene: str
     seed: int
@@ -39,6 +40,7 @@ class FlipJob:
     out_dir: Path
     overrides: Mapping
     eval: EvalConfig
+    at_frame: int = 0
 
 
 @dataclass(frozen=True)
@@ -52,14 +54,16 @@ class FlipRun:
 
 def flip_jobs(suite: SuiteSpec, suite_root: Path, sequences: Path, claims: Sequence[Claim] = CLAIMS
               ) -> tuple[FlipJob, ...]:
-    """The trials the claims ask for: each FlipSpec's variants on the suite's first seeds."""
+    """The trials the claims ask for: each FlipSpec's variants and injection frames on the suite's
+    first seeds."""
     out = []
     for spec in (f for claim in claims for f in claim.flips):
         for seed in suite.seeds[:spec.num_seeds]:
             for v in spec.variants:
-                out.append(FlipJob(spec.scene, seed, v, spec.limbs, sequence_dir(sequences, spec.scene, seed),
-                                   flip_dir(suite_root, spec.scene, seed, v), dict(suite.overrides.get(v, {})),
-                                   suite.eval))
+                for k in spec.frames:
+                    out.append(FlipJob(spec.scene, seed, v, spec.limbs, sequence_dir(sequences, spec.scene, seed),
+                                       flip_dir(suite_root, spec.scene, seed, v, k), dict(suite.overrides.get(v, {})),
+                                       suite.eval, k))
     return tuple(out)
 
 
@@ -68,7 +72,7 @@ def run_flip_job(job: FlipJob) -> str | None:
     the error line of a failing trial (None: done) rather than raising it, as the runner's jobs do."""
     try:
         with staging_dir(job.out_dir, force=True) as tmp:
-            run_flip_trial(job.seq_dir, job.variant, job.limbs, tmp, seed=job.seed,
+            run_flip_trial(job.seq_dir, job.variant, job.limbs, tmp, seed=job.seed, at_frame=job.at_frame,
                            overrides=dict(job.overrides) or None, eval_config=job.eval)
     except Exception as exc:  # a failing trial is reported, the others go on
         return error_line(exc)

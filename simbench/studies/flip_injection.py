@@ -1,20 +1,25 @@
-"""The flip-injection trial: start a tracker with chosen limbs reflected in depth, measure recovery.
+"""The flip-injection trial: put chosen limbs of a tracker's estimate on the wrong side in depth, measure recovery.
 
 Monocular projection cannot tell a limb sloped towards the camera from its mirror image sloped away
-(the paper's kinematic-jump ambiguity). The trial takes the tracker's own initialization (what the
-user's first-frame clicks give) and puts each chosen limb on the wrong side of the ground truth in
-depth: a limb the initialization has right is flipped about its parent joint with
-tracker.depth_flip.flip_limb (same image projection, other depth sign); one it already
-has wrong is left so. The sequence is then tracked from there with the variant's usual seeds and
-scored: for each limb, how many frames the tracker took to bring its depth sign back and hold it
-for min_hold scored frames. The same start held still is scored alike: a limb whose true depth sign
-changes as it swings through the image plane comes "back" whatever the tracker does, so a recovery
-no sooner than the frozen start's is the motion's (FlipOutcome.MOTION), not the tracker's. (The
-ground truth only chooses the start and scores it; the tracker never sees it.)
+(the paper's kinematic-jump ambiguity). The trial injects the error at frame k (`at_frame`): the
+variant tracks frames 0..k as `simbench track` does (same seed streams; at k = 0 its start is the
+initialization's best hypothesis), and in its estimate at frame k each chosen limb it has right is
+flipped about its parent joint with tracker.depth_flip.flip_limb (same image projection, other depth
+sign); one it already has wrong is left so. A fresh tracker of the variant, started from that state
+(with the initialization's covariance, no alternatives), tracks frames k..T-1
+(ImageTrackingProblem.from_frame; its own seed stream, named for the trial). The track written covers
+the whole sequence (frames before k from the unflipped steps) and is scored as usual; recovery is
+counted from frame k: for each limb, how many frames after k the tracker took to bring its depth
+sign back and hold it for min_hold scored frames. The flipped state held still from frame k on is
+scored alike: a limb whose true depth sign changes as it swings through the image plane comes
+"back" whatever the tracker does, so a recovery no sooner than the frozen state's is the motion's
+(FlipOutcome.MOTION), not the tracker's. (The ground truth only chooses which limbs to flip and
+scores; the tracker never sees it.)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +31,7 @@ from simbench.atomic import write_json, write_npz
 from simbench.evaluation.evaluation import EvalConfig, EvalResult, evaluate
 from simbench.evaluation.metrics import depth_flips, depth_sign_right, scored_limbs
 from simbench.seeding import rng as seeded_rng
+from simbench.stats import wilson_interval
 from tracker.errors import InputError
 
 SCHEMA_VERSION = 1
@@ -33,12 +39,12 @@ FLIP_FILE = "flip_trial.json"  # a trial's record, beside its track.npz
 
 
 class FlipStart(str, enum.Enum):
-    """How a chosen limb was put on the wrong side at frame 0."""
+    """How a chosen limb was put on the wrong side at the injection frame."""
 
-    INJECTED = "injected"                # the initialization had it right: flipped
-    ALREADY_FLIPPED = "already_flipped"  # the initialization had it wrong already: left so
+    INJECTED = "injected"                # the tracker's estimate had it right: flipped (or swung by a flipped parent)
+    ALREADY_FLIPPED = "already_flipped"  # the estimate had it wrong already: left so
     IMPOSSIBLE = "impossible"            # no flip within the joint limits (or in front of the camera)
-    IN_IMAGE_PLANE = "in_image_plane"    # the GT limb is near the image plane at frame 0: no wrong side
+    IN_IMAGE_PLANE = "in_image_plane"    # the GT limb is near the image plane at that frame: no wrong side
 
 
 class FlipOutcome(str, enum.Enum):
@@ -53,7 +59,8 @@ class FlipOutcome(str, enum.Enum):
 
 @dataclass(frozen=True)
 class LimbRecovery:
-    """One chosen limb. first_scored: first frame where its GT depth sign counts (None: never);
+    """One chosen limb; frames count from the injection frame (0: the injection frame itself).
+    first_scored: first frame where its GT depth sign counts (None: never);
     frames_to_recover: the first frame of the first run of min_hold scored frames whose estimate has
     the right depth sign (0: the first frame's search already fixed it; None unless right again);
     frozen_frames_to_recover: the same for the flipped start held still, whose "recoveries" are the
@@ -84,7 +91,8 @@ class LimbRecovery:
 class FlipTrial:
     """A flip-injection trial: per-limb recovery and the whole track's evaluation.
 
-    start_joints_cam: (J, 3) joints of the state the tracker started from, metres, camera frame.
+    at_frame: the injection frame k; start_joints_cam: (J, 3) joints of the flipped state the fresh
+    tracker started from at frame k, metres, camera frame.
     """
 
     variant: str
@@ -92,12 +100,14 @@ class FlipTrial:
     limbs: tuple[LimbRecovery, ...]
     start_joints_cam: np.ndarray
     evaluation: EvalResult
+    at_frame: int = 0
 
     def to_json(self) -> dict:
         return {
             "schema_version": SCHEMA_VERSION,
             "variant": self.variant,
             "seed": self.seed,
+            "at_frame": self.at_frame,
             "limbs": [l.to_json() for l in self.limbs],
             "start_joints_cam": np.round(self.start_joints_cam, 5).tolist(),
             "metrics": dict(self.evaluation.metrics),
@@ -143,15 +153,61 @@ def _limb_index(ev: EvalResult, limbs: Sequence[tuple[str, str]]) -> np.ndarray:
     return np.array([[names.index(p), names.index(c)] for p, c in limbs], int).reshape(-1, 2)
 
 
+# Injected limbs whose outcome says something about the tracker or the motion: the denominator of a
+# recovery rate (NOT_SCORED and NO_TRIAL limbs say nothing).
+TRIALLED = (FlipOutcome.RECOVERED, FlipOutcome.MOTION, FlipOutcome.NOT_RECOVERED)
+
+
+@dataclass(frozen=True)
+class RecoverySummary:
+    """Recovery of the injected limbs of some trials (FlipStart.INJECTED, outcome in TRIALLED).
+
+    rate = recovered / trialled and rate_ci its Wilson 95 % interval; motion_share: the fraction
+    that came right no sooner than the frozen state (FlipOutcome.MOTION); frozen_rate: the fraction
+    whose flipped state held still ever holds the right sign (the motion's recoveries);
+    median_frames: frames from the injection to the tracker's recovery, over the recovered limbs
+    (NaN if none). Rates are NaN when nothing was trialled.
+    """
+
+    trialled: int
+    recovered: int
+    motion: int
+    rate: float
+    rate_ci: tuple[float, float]
+    motion_share: float
+    frozen_rate: float
+    median_frames: float
+
+
+def recovery_summary(limbs: Sequence[LimbRecovery]) -> RecoverySummary:
+    """The RecoverySummary of `limbs` (pure)."""
+    tried = [l for l in limbs if l.start is FlipStart.INJECTED and l.outcome in TRIALLED]
+    n = len(tried)
+    rec = [l for l in tried if l.outcome is FlipOutcome.RECOVERED]
+    motion = sum(l.outcome is FlipOutcome.MOTION for l in tried)
+    frozen = sum(l.frozen_frames_to_recover is not None for l in tried)
+    share = (lambda k: k / n) if n else (lambda k: float("nan"))
+    frames = [l.frames_to_recover for l in rec if l.frames_to_recover is not None]
+    return RecoverySummary(n, len(rec), motion, share(len(rec)), wilson_interval(len(rec), n), share(motion),
+                           share(frozen), float(np.median(frames)) if frames else float("nan"))
+
+
+def _shifted(frames: Sequence, k: int) -> list:
+    """FrameEstimates or StepStats of a problem that starts at sequence frame k, renumbered to it."""
+    return [dataclasses.replace(f, t=f.t + k) for f in frames]
+
+
 def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str, str]], out_dir: str | Path,
-                   *, seed: int, overrides: Mapping | None = None,
+                   *, seed: int, at_frame: int = 0, overrides: Mapping | None = None,
                    eval_config: EvalConfig = EvalConfig()) -> FlipTrial:
-    """Track `seq_dir` with `variant` from its initialization with `limbs` (parent, child joint names,
-    from meta.json's limbs) flipped in depth; writes track.npz and flip_trial.json into `out_dir`."""
+    """Track `seq_dir` with `variant`, with `limbs` (parent, child joint names, from meta.json's
+    limbs) of its estimate at frame `at_frame` flipped in depth (see the module docstring); writes
+    track.npz and flip_trial.json into `out_dir`."""
     from simbench.sequence import load_ground_truth
     from simbench.track_output import image_problem, track_arrays
     from tracker.depth_flip import flip_limb
     from tracker.problem import InitialState
+    from tracker.search.base import TrackResult
     from tracker.sequence_input import load_sequence_input
     from tracker.variants import build_tracker, load_variant
 
@@ -161,42 +217,63 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     for l in limbs:
         if tuple(l) not in names:
             raise InputError("--limbs", "limb", f"pairs of meta.json's limbs ({', '.join('-'.join(n) for n in names)})")
-    # The same streams as track_output.run_variant, so that no flip reproduces `simbench track`.
+    k = int(at_frame)
+    if not 0 <= k < sequence.num_frames:
+        raise InputError("at_frame", "at_frame", f"a frame of the sequence, 0..{sequence.num_frames - 1}")
+    # The same streams as track_output.run_variant, so that the frames before k reproduce `simbench track`.
     problem = image_problem(sequence, config.objective, seed=seed)
     init = problem.initial_state()
     lower, upper = problem.bounds
-    gt0 = load_ground_truth(seq_dir).joints_cam[:1]
-    x = np.array(init.x, float)
+    before: list = []
+    if k == 0:
+        x = np.array(init.x, float)
+    else:
+        unflipped = build_tracker(config, problem, seeded_rng(seed, "tracker"))
+        before = [unflipped.step(t) for t in range(k + 1)]
+        x = np.array(before[-1].estimate_x, float)
+    gt = load_ground_truth(seq_dir).joints_cam
+    gtk = gt[k:k + 1]
+    estimate = problem.joints_cam(x)[None]
     starts = []
     for parent, child in limbs:
         pair = np.array([[sequence.joint_names.index(parent), sequence.joint_names.index(child)]])
-        if not scored_limbs(gt0, pair, eval_config.min_dz_frac)[0, 0]:
+        if not scored_limbs(gtk, pair, eval_config.min_dz_frac)[0, 0]:
             starts.append(FlipStart.IN_IMAGE_PLANE)
             continue
-        if not depth_sign_right(problem.joints_cam(x)[None], gt0, pair)[0, 0]:
+        if not depth_sign_right(estimate, gtk, pair)[0, 0]:
             starts.append(FlipStart.ALREADY_FLIPPED)
+            continue
+        # Flipping a parent limb swings its children with it: one the tracker had right that an
+        # earlier flip put on the wrong side is injected as it is.
+        if not depth_sign_right(problem.joints_cam(x)[None], gtk, pair)[0, 0]:
+            starts.append(FlipStart.INJECTED)
             continue
         flipped = flip_limb(problem, x, tuple(pair[0]), lower, upper)
         # The inverse kinematics stops at the joint limits: a flip it cannot reach does not count.
-        if flipped is None or depth_sign_right(problem.joints_cam(flipped)[None], gt0, pair)[0, 0]:
+        if flipped is None or depth_sign_right(problem.joints_cam(flipped)[None], gtk, pair)[0, 0]:
             starts.append(FlipStart.IMPOSSIBLE)
             continue
         starts.append(FlipStart.INJECTED)
         x = flipped
-    tracker = build_tracker(config, problem.with_initial_state(InitialState(x, init.cov)), seeded_rng(seed, "tracker"))
-    result = tracker.run()
+    # Frame 0's trial keeps the run's own stream (its tracks predate mid-sequence trials); a later
+    # one gets a stream of its own, so that no trial's draws depend on another's.
+    rng = seeded_rng(seed, "tracker") if k == 0 else seeded_rng(seed, "tracker", "flip", f"frame-{k}")
+    after = build_tracker(config, problem.from_frame(k, InitialState(x, init.cov)), rng)
+    rest = after.run()
+    prefix_stats = list(unflipped.stats[:k]) if k else []
+    result = TrackResult(tuple(before[:k] + _shifted(rest.frames, k)),
+                         tuple(prefix_stats + _shifted(rest.stats, k)))
     out_dir = Path(out_dir)
     write_npz(out_dir / "track.npz", **track_arrays(result, config))
     ev = evaluate(seq_dir, out_dir / "track.npz", eval_config)
-    # The flipped start held still, scored the same way: what the motion alone does to the signs.
-    gt = load_ground_truth(seq_dir).joints_cam
-    frozen = depth_flips(np.repeat(problem.joints_cam(x)[None], len(gt), axis=0), gt, _limb_index(ev, limbs),
-                         eval_config.min_dz_frac, eval_config.min_hold).state
+    # The flipped state held still from frame k on, scored the same way: what the motion alone does.
+    frozen = depth_flips(np.repeat(problem.joints_cam(x)[None], len(gt) - k, axis=0), gt[k:],
+                         _limb_index(ev, limbs), eval_config.min_dz_frac, eval_config.min_hold).state
     recoveries = tuple(
-        limb_recovery(ev.flips.state[:, list(ev.limbs).index(tuple(l))], tuple(l), start,
-                      min_hold=eval_config.min_hold, frozen_state=frozen[:, k])
-        for k, (l, start) in enumerate(zip(limbs, starts))
+        limb_recovery(ev.flips.state[k:, list(ev.limbs).index(tuple(l))], tuple(l), start,
+                      min_hold=eval_config.min_hold, frozen_state=frozen[:, i])
+        for i, (l, start) in enumerate(zip(limbs, starts))
     )
-    trial = FlipTrial(config.name, seed, recoveries, problem.joints_cam(x), ev)
+    trial = FlipTrial(config.name, seed, recoveries, problem.joints_cam(x), ev, k)
     write_json(out_dir / FLIP_FILE, trial.to_json())
     return trial
