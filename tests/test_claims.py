@@ -5,6 +5,7 @@ Folders here hold what `simbench run` writes (job.json, metrics.json with per-fr
 chosen values, for the real paper scenes (whose clocks the claims read from the scene specs).
 """
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -16,12 +17,14 @@ from simbench.atomic import write_json, write_npz
 from simbench.studies.claims import CLAIMS, Check, CheckStatus, VerdictStatus, decide, evaluate_claims
 from simbench.studies.claims_report import render_claims_report
 from simbench.studies.claims_results import load_study
-from simbench.studies.claims_study import FlipJob, run_flip_trials
+from simbench.studies.claims import FlipSpec
+from simbench.studies.claims_study import FlipJob, flip_jobs, run_flip_trials
 from simbench.evaluation.evaluation import EvalConfig
-from simbench.studies.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery
+from simbench.studies.flip_injection import FLIP_FILE, FlipOutcome, FlipStart, LimbRecovery, recovery_summary
 from simbench.studies.interpenetration import Penetration, track_penetration, write_penetration
 from simbench.layout import CLAIMS_DIR, FLIP_DIR, flip_dir, penetration_path
 from simbench.runner import Outcome
+from simbench.stats import wilson_interval
 from simbench.sequence import GroundTruth, meta_json, write_ground_truth
 from tracker.errors import InputError
 from tracker.skeleton import SEGMENT_GROUPS, SKELETONS, Proportions
@@ -301,6 +304,36 @@ def test_flip_trials_skip_finished_ones_and_report_a_failing_one(tmp_path):
     assert runs[1].error.startswith("InputError: ") and "\n" not in runs[1].error
     assert seen == [(1, 2), (2, 2)]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["done", "seq"]  # no trial folder, no staging left
+
+
+def test_flip_jobs_one_per_seed_variant_and_injection_frame(tmp_path):
+    from simbench.suite import load_suite
+    suite_file = tmp_path / "paper.toml"
+    suite_file.write_text(SUITE)
+    suite = load_suite(suite_file)
+    spec = FlipSpec("arm-clutter", (("r_shoulder", "r_elbow"),), ("css", "robust-single"), 4, (0, 50))
+    claim = next(c for c in CLAIMS if c.flips)
+    jobs = flip_jobs(suite, tmp_path / "res", tmp_path / "seqs", (dataclasses.replace(claim, flips=(spec,)),))
+    # the suite has two seeds: all of them, each with both variants at both frames
+    assert [(j.seed, j.variant, j.at_frame) for j in jobs] == [
+        (s, v, k) for s in (0, 1) for v in ("css", "robust-single") for k in (0, 50)]
+    assert jobs[1].out_dir == flip_dir(tmp_path / "res", "arm-clutter", 0, "css", 50)
+    assert len({j.out_dir for j in jobs}) == len(jobs)
+
+
+def test_recovery_summary_counts_injected_limbs_only():
+    def limb(start, outcome, frames=None, frozen=None):
+        return LimbRecovery(("r_elbow", "r_wrist"), FlipStart(start), FlipOutcome(outcome), 0, frames, frozen)
+    limbs = [limb("injected", "recovered", 4, 9), limb("injected", "recovered", 2), limb("injected", "motion", 7, 5),
+             limb("injected", "not_recovered", None, 3), limb("already_flipped", "recovered", 1),
+             limb("injected", "not_scored"), limb("impossible", "no_trial")]
+    s = recovery_summary(limbs)
+    # 4 trialled (R, R, M, NR): rate 2/4, motion 1/4, frozen right in 3 of 4, median of (4, 2)
+    assert (s.trialled, s.recovered, s.motion) == (4, 2, 1)
+    assert (s.rate, s.motion_share, s.frozen_rate, s.median_frames) == (0.5, 0.25, 0.75, 3.0)
+    assert s.rate_ci == pytest.approx(wilson_interval(2, 4))
+    empty = recovery_summary(limbs[-3:])
+    assert empty.trialled == 0 and np.isnan(empty.rate) and np.isnan(empty.median_frames)
 
 
 # ---- report and CLI -------------------------------------------------------------------------------

@@ -273,6 +273,67 @@ def test_flip_injection_trial_on_ci_arm(ci_arm_sequences, tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
+def test_problem_from_frame_reads_the_sequence_from_frame_k(ci_arm_sequences):
+    """from_frame(k): frame t is the sequence's frame k + t; a tracker's first frame is the given start."""
+    from simbench.layout import sequence_dir
+    from simbench.seeding import rng as seeded_rng
+    from simbench.track_output import image_problem
+    from tracker.problem import InitialState
+    from tracker.sequence_input import load_sequence_input
+    from tracker.variants import build_tracker, load_variant
+
+    config = load_variant("robust-single-limits")
+    problem = image_problem(load_sequence_input(sequence_dir(ci_arm_sequences, "ci-arm", 0)), config.objective, seed=0)
+    init = problem.initial_state()
+    start = InitialState(init.x + 0.01, init.cov)
+    k = 7
+    later = problem.from_frame(k, start)
+    assert (later.num_frames, later.first_frame, later.initial_state()) == (problem.num_frames - k, k, start)
+    assert later.with_initial_state(init).first_frame == k and later.from_frame(2, start).first_frame == k + 2
+    for t in (0, 1, 5):
+        a, b = later.features(t), problem.features(k + t)
+        assert np.array_equal(a.flow, b.flow) and np.array_equal(a.edge, b.edge)
+        x = init.x + 0.02 * t
+        assert later.objective(t, init.x).cost(x) == problem.objective(k + t, init.x).cost(x)
+    assert not np.array_equal(problem.features(k).flow, problem.features(k + 1).flow)
+    first = build_tracker(config, later, seeded_rng(0, "tracker")).step(0)
+    assert np.array_equal(first.estimate_x, start.x)
+    with pytest.raises(ValueError):
+        problem.from_frame(problem.num_frames, start)
+
+
+@pytest.mark.slow
+def test_flip_injected_mid_sequence_on_ci_arm(ci_arm_sequences, tmp_path):
+    """A flip at frame k: frames before k are the unflipped run's, the estimate at k has the limb wrong."""
+    from simbench.layout import sequence_dir
+    from simbench.studies.flip_injection import FlipOutcome, FlipStart, run_flip_trial
+    from simbench.track_output import track_to_file
+    seq = sequence_dir(ci_arm_sequences, "ci-arm", 0)
+    limbs = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
+    k = 3
+    trial = run_flip_trial(seq, "robust-single-limits", limbs, tmp_path / "trial", seed=0, at_frame=k,
+                           eval_config=EvalConfig(min_dz_frac=0.02))
+    normal = np.load(track_to_file(seq, "robust-single-limits", tmp_path / "normal.npz", seed=0))
+    flipped = np.load(tmp_path / "trial" / "track.npz")
+    assert flipped["joints_cam"].shape == normal["joints_cam"].shape  # the whole sequence
+    assert np.array_equal(flipped["joints_cam"][:k], normal["joints_cam"][:k])
+    assert np.array_equal(flipped["cost_evals"][:k], normal["cost_evals"][:k])
+    assert np.array_equal(flipped["joints_cam"][k], trial.start_joints_cam)
+    assert json.loads((tmp_path / "trial" / "flip_trial.json").read_text())["at_frame"] == k
+    gt = np.load(seq / "gt.npz")["joints_cam"]
+    names = trial.evaluation.joint_names
+    injected = [rec for rec in trial.limbs if rec.start is FlipStart.INJECTED]
+    assert injected  # the upper arm, which robust-single-limits has right at frame 3 on this sequence
+    for rec in injected:
+        p, c = names.index(rec.limb[0]), names.index(rec.limb[1])
+        est, true = flipped["joints_cam"][k], gt[k]
+        assert np.sign(est[c, 2] - est[p, 2]) != np.sign(true[c, 2] - true[p, 2])
+        assert np.sign(normal["joints_cam"][k][c, 2] - normal["joints_cam"][k][p, 2]) == np.sign(true[c, 2] - true[p, 2])
+        state = trial.evaluation.flips.state[k:, list(trial.evaluation.limbs).index(rec.limb)]
+        if rec.outcome in (FlipOutcome.RECOVERED, FlipOutcome.MOTION):  # counted from frame k
+            assert state[rec.frames_to_recover] == 0 and state[0] == 1
+
+
 # --- faults: dead workers, a second runner, stale staging, a wrong cached sequence ---------------
 
 def _job(root: Path, key: str) -> dict:

@@ -33,16 +33,17 @@ from simbench.runner import Outcome
 
 DESCRIPTION = "flip-injection trials at several frames and seeds: recovery rate with a 95 % CI vs the frozen baseline"
 RESULTS_FILE = "results/flip_recovery.md"
-# scene: (limbs flipped, injection frames); arm-clutter has 200 frames, body-pivot-clutter 88. Claim 6
-# asks for four frames each; two keep the benchmark near 25 min on two shared cores (every trial,
-# whatever its frame, tracks the whole sequence, and condensation's 1500 evaluations per frame
-# dominate).
+VARIANTS = ("css", "css-kj", "robust-single-limits", "condensation")
+# scene: (limbs flipped, injection frames, variants); arm-clutter has 200 frames, body-pivot-clutter 88.
+# Every trial tracks the whole sequence whatever its frame, so one mid-sequence frame per scene, and
+# condensation (1500 evaluations per frame, ~10 min per arm-clutter trial on two shared cores at
+# load 12) only on the shorter scene, keep the run near half an hour here; claim 6 asks for four
+# frames per scene.
 SCENES = {
-    "arm-clutter": (ARM_FLIP_LIMBS, (0, 100)),
-    "body-pivot-clutter": (BODY_FLIP_LIMBS, (0, 40)),
+    "arm-clutter": (ARM_FLIP_LIMBS, (100,), VARIANTS[:3]),
+    "body-pivot-clutter": (BODY_FLIP_LIMBS, (40,), VARIANTS),
 }
 SEEDS = (0, 1, 2, 3)
-VARIANTS = ("css", "css-kj", "robust-single-limits", "condensation")
 WORKERS = 2
 SEQUENCES_DIR = Path("runs/sequences")      # the runner's default sequence cache
 TRIALS_DIR = Path("runs/bench-flips")       # a results folder of its own: trials under claims/flip-injection/
@@ -53,7 +54,8 @@ def jobs() -> tuple[FlipJob, ...]:
     """Every trial of the benchmark, seed by seed (an interrupted run has whole seeds done)."""
     return tuple(FlipJob(scene, seed, v, limbs, sequence_dir(SEQUENCES_DIR, scene, seed),
                          flip_dir(TRIALS_DIR, scene, seed, v, k), {}, EVAL, k)
-                 for seed in SEEDS for scene, (limbs, frames) in SCENES.items() for v in VARIANTS for k in frames)
+                 for seed in SEEDS for scene, (limbs, frames, variants) in SCENES.items() for v in variants
+                 for k in frames)
 
 
 def _f(x: float, digits: int = 2) -> str:
@@ -68,11 +70,13 @@ def run(repeats: int) -> str:
     load_after = os.getloadavg()
     failed = [r for r in runs if r.outcome is Outcome.FAILED]
     reused = sum(r.outcome is Outcome.SKIPPED for r in runs)
-    flips = flip_records(TRIALS_DIR)
+    wanted = {(j.scene, j.seed, j.variant, j.at_frame) for j in jobs()}
+    flips = [f for f in flip_records(TRIALS_DIR) if (f.scene, f.seed, f.variant, f.at_frame) in wanted]
     lines = [
         "# Flip recovery: depth flips injected mid-sequence", "",
         "Command: `simbench bench flips`. " + __doc__.split("\n\n", 1)[1].split("Trials are kept")[0].strip(), "",
-        f"Scenes and injection frames: {'; '.join(f'{s} at {list(f)}' for s, (_, f) in SCENES.items())}; "
+        f"Scenes, injection frames and variants: "
+        f"{'; '.join(f'{s} at {list(f)}: {list(v)}' for s, (_, f, v) in SCENES.items())}; "
         f"sequence seeds {list(SEEDS)}; {len(runs)} trials ({reused} reused from an earlier run, "
         f"{len(failed)} failed), {WORKERS} workers, {wall:.0f} s wall; load average (1, 5, 15 min) "
         f"{', '.join(f'{x:.1f}' for x in load_before)} before, {', '.join(f'{x:.1f}' for x in load_after)} after.",
@@ -81,8 +85,8 @@ def run(repeats: int) -> str:
         "median frames to recover | frozen baseline rate |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for scene in SCENES:
-        for v in VARIANTS:
+    for scene, (_, _, variants) in SCENES.items():
+        for v in variants:
             recs = [f for f in flips if f.scene == scene and f.variant == v]
             s = recovery_summary([l for f in recs for l in f.limbs])
             ci = f"{_f(s.rate)} [{_f(s.rate_ci[0])}, {_f(s.rate_ci[1])}]" if s.trialled else "-"
@@ -90,13 +94,13 @@ def run(repeats: int) -> str:
                          f"{_f(s.median_frames, 1)} | {_f(s.frozen_rate)} |")
     lines += ["", "Per injection frame: recovered / injected limbs (over the seeds).", "",
               "| scene | frame | " + " | ".join(VARIANTS) + " |", "|---|---:|" + "---:|" * len(VARIANTS)]
-    for scene, (_, frames) in SCENES.items():
+    for scene, (_, frames, variants) in SCENES.items():
         for k in frames:
             cells = []
             for v in VARIANTS:
                 recs = [f for f in flips if f.scene == scene and f.variant == v and f.at_frame == k]
                 s = recovery_summary([l for f in recs for l in f.limbs])
-                cells.append(f"{s.recovered}/{s.trialled}")
+                cells.append(f"{s.recovered}/{s.trialled}" if v in variants else "not run")
             lines.append(f"| {scene} | {k} | " + " | ".join(cells) + " |")
     if failed:
         lines += ["", "Failed trials:", ""] + [f"- {r.job.scene} seed {r.job.seed} {r.job.variant} frame "

@@ -41,8 +41,8 @@ FLIP_FILE = "flip_trial.json"  # a trial's record, beside its track.npz
 class FlipStart(str, enum.Enum):
     """How a chosen limb was put on the wrong side at the injection frame."""
 
-    INJECTED = "injected"                # the tracker's estimate had it right: flipped (or swung by a flipped parent)
-    ALREADY_FLIPPED = "already_flipped"  # the estimate had it wrong already: left so
+    INJECTED = "injected"                # put on the wrong side: flipped, or swung there by a flipped parent
+    ALREADY_FLIPPED = "already_flipped"  # the tracker's estimate had it wrong already (and still has): left so
     IMPOSSIBLE = "impossible"            # no flip within the joint limits (or in front of the camera)
     IN_IMAGE_PLANE = "in_image_plane"    # the GT limb is near the image plane at that frame: no wrong side
 
@@ -225,11 +225,13 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     init = problem.initial_state()
     lower, upper = problem.bounds
     before: list = []
+    before_stats: list = []
     if k == 0:
         x = np.array(init.x, float)
     else:
         unflipped = build_tracker(config, problem, seeded_rng(seed, "tracker"))
         before = [unflipped.step(t) for t in range(k + 1)]
+        before_stats = list(unflipped.stats)
         x = np.array(before[-1].estimate_x, float)
     gt = load_ground_truth(seq_dir).joints_cam
     gtk = gt[k:k + 1]
@@ -240,13 +242,11 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
         if not scored_limbs(gtk, pair, eval_config.min_dz_frac)[0, 0]:
             starts.append(FlipStart.IN_IMAGE_PLANE)
             continue
-        if not depth_sign_right(estimate, gtk, pair)[0, 0]:
-            starts.append(FlipStart.ALREADY_FLIPPED)
-            continue
-        # Flipping a parent limb swings its children with it: one the tracker had right that an
-        # earlier flip put on the wrong side is injected as it is.
+        # Flipping a parent limb swings its children with it: what counts is where the limb is now,
+        # and whether the tracker had put it there or an earlier flip of this trial did.
         if not depth_sign_right(problem.joints_cam(x)[None], gtk, pair)[0, 0]:
-            starts.append(FlipStart.INJECTED)
+            tracker_wrong = not depth_sign_right(estimate, gtk, pair)[0, 0]
+            starts.append(FlipStart.ALREADY_FLIPPED if tracker_wrong else FlipStart.INJECTED)
             continue
         flipped = flip_limb(problem, x, tuple(pair[0]), lower, upper)
         # The inverse kinematics stops at the joint limits: a flip it cannot reach does not count.
@@ -260,9 +260,8 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     rng = seeded_rng(seed, "tracker") if k == 0 else seeded_rng(seed, "tracker", "flip", f"frame-{k}")
     after = build_tracker(config, problem.from_frame(k, InitialState(x, init.cov)), rng)
     rest = after.run()
-    prefix_stats = list(unflipped.stats[:k]) if k else []
     result = TrackResult(tuple(before[:k] + _shifted(rest.frames, k)),
-                         tuple(prefix_stats + _shifted(rest.stats, k)))
+                         tuple(before_stats[:k] + _shifted(rest.stats, k)))
     out_dir = Path(out_dir)
     write_npz(out_dir / "track.npz", **track_arrays(result, config))
     ev = evaluate(seq_dir, out_dir / "track.npz", eval_config)
