@@ -2,7 +2,7 @@
 results/flip_recovery.md.
 
 Claim 6's flip-injection trials (simbench.studies.flip_injection, run as `simbench claims` runs them:
-simbench.studies.claims_study on the runner's local pool, WORKERS processes) on the paper's scenes,
+simbench.studies.claims_study on the runner's local pool, two processes) on the paper's scenes,
 each generated per sequence seed by the project's generator into the runner's sequence cache: the
 limbs claim 6 flips (arm-clutter: right upper arm and forearm; body-pivot-clutter: both upper arms
 and forearms) put on the wrong side in depth in the variant's own estimate at each injection frame
