@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from simbench.skin_mesh import SkinMesh
@@ -63,14 +64,28 @@ def garment_shell(spec: SkeletonSpec, body: SkinMesh, semi_axes: np.ndarray, nor
 def sway(targets: np.ndarray, normals: np.ndarray, offsets: np.ndarray, fps: float) -> np.ndarray:
     """(T, G, 3) garment vertices over a trajectory: targets (T, G, 3) the skinned shell per frame,
     normals (T, G, 3) its unit outward normals there, offsets (G,) its rest offsets (metres)."""
-    keep = np.exp(-1.0 / (fps * LAG_S))
+    targets, normals = np.ascontiguousarray(targets, float), np.ascontiguousarray(normals, float)
     out = np.empty_like(targets)
-    out[0] = targets[0]
-    for t in range(1, len(targets)):
-        d = keep * (out[t - 1] - targets[t])
-        norm = np.linalg.norm(d, axis=1, keepdims=True)
-        d *= np.minimum(1.0, SWAY_M / np.maximum(norm, 1e-12))
-        inward = np.einsum("gi,gi->g", d, normals[t])
-        d += np.maximum(0.0, -INWARD_FRACTION * offsets - inward)[:, None] * normals[t]
-        out[t] = targets[t] + d
+    _sway_kernel(targets, normals, np.ascontiguousarray(offsets, float), np.exp(-1.0 / (fps * LAG_S)), out)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _sway_kernel(targets, normals, offsets, keep, out) -> None:
+    """out[t] <- targets[t] + the lagging displacement d: keep times the last frame's, clipped to
+    SWAY_M, then pushed back out along the normal to no more than INWARD_FRACTION of the offset."""
+    out[0] = targets[0]
+    for t in range(1, targets.shape[0]):
+        for g in range(targets.shape[1]):
+            dx = keep * (out[t - 1, g, 0] - targets[t, g, 0])
+            dy = keep * (out[t - 1, g, 1] - targets[t, g, 1])
+            dz = keep * (out[t - 1, g, 2] - targets[t, g, 2])
+            s = min(1.0, SWAY_M / max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-12))
+            dx, dy, dz = dx * s, dy * s, dz * s
+            nx, ny, nz = normals[t, g, 0], normals[t, g, 1], normals[t, g, 2]
+            # Summed in the order numpy's einsum used here before (x, z, then y): the same bits.
+            inward = (dx * nx + dz * nz) + dy * ny
+            push = max(0.0, -INWARD_FRACTION * offsets[g] - inward)
+            out[t, g, 0] = targets[t, g, 0] + (dx + push * nx)
+            out[t, g, 1] = targets[t, g, 1] + (dy + push * ny)
+            out[t, g, 2] = targets[t, g, 2] + (dz + push * nz)

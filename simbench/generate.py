@@ -305,14 +305,14 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
                     visible[t] = joint_visibility(frame.depth, cam.K, joints_cam[t], centers, rots, plan.semi_axes,
                                                   front)
                 else:
-                    visible[t] = mesh_joint_visibility(frame.depth, cam.K, joints_cam[t], cam.world_to_cam(frame.vertices),
+                    visible[t] = mesh_joint_visibility(frame.depth, cam.K, joints_cam[t], frame.vertices_cam,
                                                        renderer.faces, renderer.face_part, front, renderer.closed_faces)
                 noise = _PixelNoise(scene.noise.sigma, seed, t) if scene.noise.sigma > 0 else None
                 writer.write_frame(t, rgb, depth=frame.depth, parts=frame.parts, postprocess=noise)
                 if want_flow and skin is not None and t > 0:
                     # The skinned surface's flow of frame t-1's pixels to t needs both frames' vertices.
-                    writer.write_flow(t, lambda tri=prev.triangles, a=prev.vertices, b=frame.vertices: skinned_flow(
-                        tri, cam.K, cam.world_to_cam(a), cam.world_to_cam(b), renderer.faces, rays))
+                    writer.write_flow(t, lambda tri=prev.triangles, a=prev.vertices_cam, b=frame.vertices_cam: skinned_flow(
+                        tri, cam.K, a, b, renderer.faces, rays))
                 prev = frame
                 if want_flow and skin is None and t + 1 < T:
                     # The flow of frame t's pixels to t + 1 (flow/ file t + 1), computed in a writer

@@ -51,13 +51,15 @@ class FrameRender:
     """One rendered frame. rgb: (H, W, 3) uint8; depth: (H, W) float32 metres, camera z, 0 = empty;
     parts: (H, W) int16 index into the subject's bodies (-1 = not the subject), or None. A skinned
     subject (simbench.skin_render) also gives triangles: (H, W) int32 face of its mesh seen at each
-    subject pixel (-1 elsewhere), and vertices: (V, 3) its mesh's world vertices this frame."""
+    subject pixel (-1 elsewhere), and vertices / vertices_cam: (V, 3) its mesh's vertices this
+    frame, metres, in the world and in the camera frame."""
 
     rgb: np.ndarray
     depth: np.ndarray
     parts: np.ndarray | None
     triangles: np.ndarray | None = None
     vertices: np.ndarray | None = None
+    vertices_cam: np.ndarray | None = None
 
 
 class _SampleCountRenderer(pyrender.renderer.Renderer):
@@ -78,6 +80,37 @@ class _SampleCountRenderer(pyrender.renderer.Renderer):
             super()._configure_main_framebuffer()
         finally:
             pyrender.renderer.glRenderbufferStorageMultisample = real
+
+    def _read_main_framebuffer(self, scene, flags):
+        """pyrender's read-back, minus two full-frame copies when nothing is multisampled.
+
+        pyrender blits its (multisampled) render buffer into a second one before reading; with
+        0 samples that blit is an exact copy, so the pixels are read from the render buffer
+        itself, and depth is linearised with pyrender's float32 arithmetic on the whole frame
+        (no boolean gathers): the same values. A SEG pass returns only the red channel,
+        (H, W, 1), the body index, and no depth.
+        """
+        RF = pyrender.RenderFlags
+        if self.samples or flags & (RF.DEPTH_ONLY | RF.RGBA):
+            return super()._read_main_framebuffer(scene, flags)
+        width, height = self._main_fb_dims
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
+        if flags & RF.SEG:
+            red = GL.glReadPixels(0, 0, width, height, GL.GL_RED, GL.GL_UNSIGNED_BYTE)
+            return np.frombuffer(red, np.uint8).reshape(height, width, 1)[::-1], None
+        raw = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT),
+                            np.float32).reshape(height, width)[::-1]
+        cam = scene.main_camera_node.camera
+        zn, zf = cam.znear, cam.zfar
+        ndc = np.float32(2.0) * raw - np.float32(1.0)
+        if zf is None:
+            with np.errstate(divide="ignore"):                  # the far plane's pixels, zeroed below
+                depth = np.float32(2 * zn) / (np.float32(1.0) - ndc)
+        else:
+            depth = np.float32(2.0 * zn * zf) / (np.float32(zf + zn) - ndc * np.float32(zf - zn))
+        depth[raw == 1.0] = 0.0
+        rgb = GL.glReadPixels(0, 0, width, height, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+        return np.frombuffer(rgb, np.uint8).reshape(height, width, 3)[::-1], depth
 
 
 _RENDERERS: dict[tuple[int, int, int], pyrender.OffscreenRenderer] = {}
@@ -329,13 +362,21 @@ class SceneRenderer:
         """(rgb, depth, subject mask or None): the posed subject rendered, z-composited over the
         cached clutter layer when there is one (the mask then says which pixels the subject won)."""
         rgb, depth = self.renderer.render(self.scene, self.flags)
-        subject = None
-        if self._background is not None:
-            bg_rgb, bg_depth = self._background
-            subject = (depth > 0) & ((bg_depth == 0) | (depth < bg_depth))
-            rgb = np.where(subject[..., None], rgb, bg_rgb)
-            depth = np.where(subject, depth, bg_depth)
-        return rgb, depth, subject
+        if self._background is None:
+            return rgb, depth, None
+        bg_rgb, bg_depth = self._background
+        out_rgb, out_depth, subject = bg_rgb.copy(), bg_depth.copy(), np.zeros(depth.shape, bool)
+        # Only the box around the subject's pixels can differ from the cached layer.
+        hit = depth > 0
+        rows, cols = np.flatnonzero(hit.any(axis=1)), np.flatnonzero(hit.any(axis=0))
+        if rows.size:
+            box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+            d, bg = depth[box], bg_depth[box]
+            won = (d > 0) & ((bg == 0) | (d < bg))
+            subject[box] = won
+            np.copyto(out_rgb[box], rgb[box], where=won[..., None])
+            np.copyto(out_depth[box], d, where=won)
+        return out_rgb, out_depth, subject
 
 
 # --- ground-truth visibility ---------------------------------------------------------------------

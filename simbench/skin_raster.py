@@ -97,15 +97,18 @@ def _crossings(dirs, v, faces, depth, face) -> None:
     eps = 1e-12
     # Each vertex's ray direction (x / z, y / z): a face can hold a ray only if the ray's direction
     # lies inside the box of its vertices' directions (all vertices are in front of the camera).
+    # Faces are the outer loop, so each face's box is found once for all the rays; a ray still
+    # meets its faces in index order.
     nx = v[:, 0] / v[:, 2]
     ny = v[:, 1] / v[:, 2]
-    for j in range(dirs.shape[0]):
-        n = 0
-        dx, dy, dz = dirs[j, 0], dirs[j, 1], dirs[j, 2]
-        for f in range(faces.shape[0]):
-            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-            if (dx < min(nx[a], min(nx[b], nx[c])) or dx > max(nx[a], max(nx[b], nx[c]))
-                    or dy < min(ny[a], min(ny[b], ny[c])) or dy > max(ny[a], max(ny[b], ny[c]))):
+    count = np.zeros(dirs.shape[0], np.int64)
+    for f in range(faces.shape[0]):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        x0, x1 = min(nx[a], min(nx[b], nx[c])), max(nx[a], max(nx[b], nx[c]))
+        y0, y1 = min(ny[a], min(ny[b], ny[c])), max(ny[a], max(ny[b], ny[c]))
+        for j in range(dirs.shape[0]):
+            dx, dy, dz = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+            if dx < x0 or dx > x1 or dy < y0 or dy > y1:
                 continue
             e1x, e1y, e1z = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
             e2x, e2y, e2z = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
@@ -122,10 +125,11 @@ def _crossings(dirs, v, faces, depth, face) -> None:
             if vv < 0.0 or u + vv > 1.0:
                 continue
             s = (e2x * qx + e2y * qy + e2z * qz) / det
+            n = count[j]
             if s > 0.0 and n < depth.shape[1]:
                 depth[j, n] = s
                 face[j, n] = f
-                n += 1
+                count[j] = n + 1
 
 
 def ray_crossings(dirs: np.ndarray, vertices_cam: np.ndarray, faces: np.ndarray,

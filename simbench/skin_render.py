@@ -41,13 +41,18 @@ class _Group:
         self.primitive = pyrender.Primitive(
             positions=pos.astype(np.float32), normals=np.tile(np.float32([0, 0, 1]), (len(pos), 1)),
             texcoord_0=self.uv, indices=local.reshape(-1, 3).astype(np.uint32), material=material)
+        # The vertex buffer as pyrender lays it out (position, normal, uv per vertex), kept so that
+        # a frame rewrites only positions and normals.
+        self._data = np.zeros((len(pos), 8), np.float32)
+        self._data[:, 6:] = self.uv
 
     def update(self, vertices: np.ndarray, normals: np.ndarray) -> None:
-        p, n = vertices[self.source].astype(np.float32), normals[self.source].astype(np.float32)
-        prim = self.primitive
-        prim.positions, prim.normals = p, n
+        """Rewrite the buffer with the mesh's vertices and unit normals (V, 3) float32."""
+        data, prim = self._data, self.primitive
+        data[:, 0:3] = vertices[self.source]
+        data[:, 3:6] = normals[self.source]
+        prim.positions, prim.normals = data[:, 0:3], data[:, 3:6]
         if prim._vaid is not None:                           # already uploaded: rewrite its buffer
-            data = np.ascontiguousarray(np.hstack([p, n, self.uv]))
             GL.glBindBuffer(GL.GL_ARRAY_BUFFER, prim._buffers[0])
             GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
             GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
@@ -81,33 +86,38 @@ class SkinnedSceneRenderer(SceneRenderer):
             tex_of_face = np.array([slot[id(t)] for t in body_textures])[m.face_part]
             self.groups += [(k, _Group(m, np.flatnonzero(tex_of_face == g), mat))
                             for g, mat in enumerate(materials.values()) if np.any(tex_of_face == g)]
-        self.body_nodes = [self.scene.add(pyrender.Mesh([g.primitive]), pose=np.eye(4)) for _, g in self.groups]
+        # One node holding every primitive: pyrender draws a mesh's primitives in list order, while
+        # nodes at the same distance come in the order of a set (which changes from run to run and,
+        # where two surfaces tie in depth, which of them a pixel shows).
+        self.body_nodes = [self.scene.add(pyrender.Mesh([g.primitive for _, g in self.groups]), pose=np.eye(4))]
 
     def render(self, geom_pos: np.ndarray, geom_rot: np.ndarray, *, parts: bool = False,
                garment: np.ndarray | None = None) -> FrameRender:
         """Render the subject skinned to these flesh-geom poses (the garment's vertices (G, 3) world
         given, or skinned too); parts also gives the triangle map."""
-        verts = [deform(m, geom_pos, geom_rot) for m in self.meshes]
-        if garment is not None:
-            verts[1] = np.asarray(garment, float)
-        normals = [vertex_normals(v, m.faces) for v, m in zip(verts, self.meshes)]
+        verts = [np.asarray(garment, float) if k == 1 and garment is not None else deform(m, geom_pos, geom_rot)
+                 for k, m in enumerate(self.meshes)]
+        # float32 once per mesh (what the vertex buffer holds), before each group gathers its vertices
+        normals = [vertex_normals(v, m.faces).astype(np.float32) for v, m in zip(verts, self.meshes)]
+        verts32 = [v.astype(np.float32) for v in verts]
         self.renderer._platform.make_current()
         try:
             for k, g in self.groups:
-                g.update(verts[k], normals[k])
+                g.update(verts32[k], normals[k])
         finally:
             self.renderer._platform.make_uncurrent()
-        vertices = np.concatenate(verts)
         rgb, depth, subject = self._render_composited()
-        if not parts:
-            return FrameRender(rgb, depth, None, None, vertices)
         cam = self.camera
-        tri, zbuf = rasterize(cam.world_to_cam(vertices), self.faces, cam.K, cam.image_size, 1e-3)
+        vertices = np.concatenate(verts)
+        vertices_cam = cam.world_to_cam(vertices)
+        if not parts:
+            return FrameRender(rgb, depth, None, None, vertices, vertices_cam)
+        tri, zbuf = rasterize(vertices_cam, self.faces, cam.K, cam.image_size, 1e-3)
         if subject is None:
             subject = (tri >= 0) & (depth > 0) & (np.abs(zbuf - depth) < _DEPTH_MATCH_M)
         tri = triangles_on_mask(tri, subject)
         part_map = np.where(tri >= 0, self.face_part[np.maximum(tri, 0)], -1).astype(np.int16)
-        return FrameRender(rgb, depth, part_map, tri, vertices)
+        return FrameRender(rgb, depth, part_map, tri, vertices, vertices_cam)
 
 
 def mesh_joint_visibility(depth: np.ndarray, K: np.ndarray, joints_cam: np.ndarray, vertices_cam: np.ndarray,

@@ -6,12 +6,14 @@ pyrender render (subject + clutter, every frame) per frame, the obvious renderer
 generator's own render step (the subject z-composited over a once-rendered clutter layer) so the
 report shows where the time goes. The scene's skinned twin (body-pivot-clutter-skinned, the same
 subject, motion, camera and clutter with one skinned mesh: simbench.skin_mesh) is timed end to end
-in the same runs, against the geoms scene. Each timing is repeated and the median taken; the first
-generate of the process (GL context creation, shader compilation) is a warm-up and not timed.
-What that leaves out, a user's `simbench generate` pays: its start-up (interpreter, imports, scene,
-motion plan, GL context, until its first frame is done) is timed on the command itself, run as a
-fresh process, with its whole run. Wall time and process CPU time are both reported: on a shared
-machine only the latter is stable.
+in the same runs, against the geoms scene, with its own render step (skinning, the GL render with
+its garment, the part and triangle maps) and, for both subjects, the set-up before the first frame
+(plan_sequence: subject, motion, camera, clutter, and the twin's mesh, weights and garment sway).
+Each timing is repeated and the median taken; the first generate of the process (GL context
+creation, shader compilation) is a warm-up and not timed. What that leaves out, a user's
+`simbench generate` pays: its start-up (interpreter, imports, scene, motion plan, GL context, until
+its first frame is done) is timed on the command itself, run as a fresh process, with its whole run.
+Wall time and process CPU time are both reported: on a shared machine only the latter is stable.
 """
 
 from __future__ import annotations
@@ -73,16 +75,19 @@ def startup(argv: list[str]) -> tuple[float, float, float]:
     return first, wall, (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
 
 
-def _render_loop(renderer, plan) -> None:
+def _render_loop(renderer, plan, parts: bool = False) -> None:
+    """Every frame's render (with the part map, and a skinned subject's triangle map, if `parts`),
+    a swaying garment's vertices given."""
     for t in range(plan.qpos.shape[0]):
-        renderer.render(plan.kin.geom_pos[t], plan.kin.geom_rot[t])
+        cloth = {} if plan.garment_track is None else {"garment": plan.garment_track[t]}
+        renderer.render(plan.kin.geom_pos[t], plan.kin.geom_rot[t], parts=parts, **cloth)
 
 
 def run(repeats: int = 3) -> str:
     scene, skinned = load_scene(SCENE), load_scene(SKINNED_SCENE)
     T = scene.sequence.num_frames
     w, h = scene.sequence.image_size
-    e2e, bare, ours, e2e_skin, fresh = [], [], [], [], []
+    e2e, bare, ours, e2e_skin, fresh, setup, setup_skin, ours_skin = [], [], [], [], [], [], [], []
     with tempfile.TemporaryDirectory(prefix="bench-generate-") as tmp:
         out = Path(tmp) / "seq"
         command = [sys.executable, "-m", "simbench.cli", "generate", SCENE, "--out", str(Path(tmp) / "cli-seq"),
@@ -92,14 +97,19 @@ def run(repeats: int = 3) -> str:
         for _ in range(repeats):
             e2e.append(_timed(lambda: generate(scene, out, SEED, force=True, progress=False)))
             e2e_skin.append(_timed(lambda: generate(skinned, out, SEED, force=True, progress=False)))
-            plan = plan_sequence(scene, SEED)
+            setup.append(_timed(lambda: plan_sequence(scene, SEED)))
+            setup_skin.append(_timed(lambda: plan_sequence(skinned, SEED)))
+            plan, plan_skin = plan_sequence(scene, SEED), plan_sequence(skinned, SEED)
             full = build_renderer(plan, composite=False)
             bare.append(_timed(lambda: _render_loop(full, plan)))
             renderer = build_renderer(plan)
             ours.append(_timed(lambda: _render_loop(renderer, plan)))
+            renderer_skin = build_renderer(plan_skin)
+            ours_skin.append(_timed(lambda: _render_loop(renderer_skin, plan_skin, parts=True)))
             fresh.append(startup(command))
-    (e2e_s, e2e_c), (bare_s, bare_c), (ours_s, ours_c), (skin_s, skin_c) = (
-        np.median(np.array(v), axis=0) for v in (e2e, bare, ours, e2e_skin))
+    (e2e_s, e2e_c), (bare_s, bare_c), (ours_s, ours_c), (skin_s, skin_c), (set_s, set_c), (sets_s, sets_c), \
+        (ourss_s, ourss_c) = (np.median(np.array(v), axis=0)
+                              for v in (e2e, bare, ours, e2e_skin, setup, setup_skin, ours_skin))
     first_s, cli_s, cli_c = np.median(np.array(fresh), axis=0)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     info = renderer.info
@@ -107,7 +117,11 @@ def run(repeats: int = 3) -> str:
         ("end to end (generate)", e2e_s, e2e_c),
         ("bare pyrender render, full scene per frame", bare_s, bare_c),
         ("generator render step (subject over cached clutter)", ours_s, ours_c),
+        ("set-up before the first frame (plan_sequence)", set_s, set_c),
         (f"end to end, skinned twin (`{SKINNED_SCENE}`)", skin_s, skin_c),
+        ("generator render step, skinned twin (skinning, garment; part and triangle maps, as the flow needs)",
+         ourss_s, ourss_c),
+        ("set-up, skinned twin (plan_sequence: mesh, weights, garment sway too)", sets_s, sets_c),
         ("`simbench generate` as a fresh process, start-up included", cli_s, cli_c),
     ]
     lines = [
@@ -129,7 +143,9 @@ def run(repeats: int = 3) -> str:
         f"render step: {e2e_s / ours_s:.2f} (the cost of set-up, ground truth, noise and PNG writing).",
         f"Skinned subject: **{T / skin_s:.1f}** frames/s end to end (target >= 20), "
         f"{skin_s / e2e_s:.2f} x the geoms scene's wall time and {skin_c / e2e_c:.2f} x its CPU time "
-        "(mesh set-up, skinning, triangle rasterisation for parts and flow, mesh visibility included).",
+        "(mesh set-up, skinning, triangle rasterisation for parts and flow, mesh visibility included); "
+        f"of its {1000 * skin_c / T:.0f} CPU ms / frame, {1000 * ourss_c / T:.0f} are its render step and "
+        f"{1000 * sets_c / T:.0f} its set-up (amortised over the {T} frames).",
         f"A fresh `simbench generate` process: **{first_s:.2f} s** from its start to its first frame "
         "(interpreter, imports, scene, motion plan, GL context), "
         f"**{T / cli_s:.1f}** frames/s over its whole run.",
