@@ -123,6 +123,37 @@ def test_composited_frames_equal_full_renders(ci_body_plan):
 
 
 @pytest.mark.render
+def test_direct_read_back_equals_pyrenders_blit_and_read(ci_body_plan):
+    """The renderer reads its single-sample buffer directly (no blit, the SEG pass's red channel
+    only); pyrender's own read-back of the same frame (blit, then read) gives the same colour,
+    depth (0 where nothing was hit: the subject alone is drawn over the cached clutter) and body
+    indices."""
+    import pyrender
+
+    from simbench.generate import build_renderer
+
+    plan = ci_body_plan
+    r = build_renderer(plan)
+    r._pose_bodies(plan.kin.geom_pos[10], plan.kin.geom_rot[10])
+    off, base = r.renderer, pyrender.renderer.Renderer._read_main_framebuffer
+    for flags, seg_map in ((r.flags, None), (pyrender.RenderFlags.SEG, r._seg_map)):
+        ours = off.render(r.scene, flags, seg_map)
+        off._platform.make_current()
+        try:
+            theirs = base(off._renderer, r.scene, flags | pyrender.RenderFlags.OFFSCREEN)
+        finally:
+            off._platform.make_uncurrent()
+        if flags & pyrender.RenderFlags.SEG:
+            assert ours[1] is None and ours[0].shape[2] == 1
+            np.testing.assert_array_equal(ours[0][..., 0], theirs[0][..., 0])
+            assert len(np.unique(ours[0])) > 10                    # background and the bodies seen
+        else:
+            np.testing.assert_array_equal(ours[0], theirs[0])
+            np.testing.assert_array_equal(ours[1], theirs[1])
+            assert ours[1].dtype == theirs[1].dtype == np.float32 and 0 < np.mean(ours[1] > 0) < 1
+
+
+@pytest.mark.render
 def test_visible_gt_joints_fall_on_the_rendered_subject(ci_body_plan):
     """Visible joints inside flesh project onto the subject mask; surface keypoints outside every
     ellipsoid (toe tips) project within a few pixels of it."""
