@@ -20,6 +20,7 @@ within the stated ranges, from the generator passed in.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -193,18 +194,27 @@ def _body_fields(parts, x: np.ndarray, n_bodies: int) -> np.ndarray:
     return out
 
 
+def _near_term(v, lo: np.ndarray, shape: tuple[int, int, int], h: float, margin: float):
+    """(i0, i1, term): volume v's smooth-minimum term exp(-min(field, margin) / BLEND_M) on the
+    grid cells i0 <= index < i1 (3,) around it (its bounds plus margin)."""
+    c0, c1 = v.bounds()
+    i0 = np.clip(np.floor((c0 - margin - lo) / h).astype(int), 0, np.array(shape) - 1)
+    i1 = np.clip(np.ceil((c1 + margin - lo) / h).astype(int) + 1, 0, np.array(shape))
+    axes = [lo[d] + h * np.arange(i0[d], i1[d]) for d in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    f = v.field(pts).reshape(i1 - i0)
+    return i0, i1, np.exp(-np.minimum(f, margin) / BLEND_M)
+
+
 def _blended_grid(parts, lo: np.ndarray, shape: tuple[int, int, int], h: float) -> np.ndarray:
     """The smooth-minimum field on the grid lo + h * index, each volume evaluated near itself only."""
     acc = np.zeros(shape)
     margin = 6 * BLEND_M + 2 * h
-    for v in parts:
-        c0, c1 = v.bounds()
-        i0 = np.clip(np.floor((c0 - margin - lo) / h).astype(int), 0, np.array(shape) - 1)
-        i1 = np.clip(np.ceil((c1 + margin - lo) / h).astype(int) + 1, 0, np.array(shape))
-        axes = [lo[d] + h * np.arange(i0[d], i1[d]) for d in range(3)]
-        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        f = v.field(pts).reshape(i1 - i0)
-        acc[i0[0]:i1[0], i0[1]:i1[1], i0[2]:i1[2]] += np.exp(-np.minimum(f, margin) / BLEND_M)
+    # numpy's array loops release the GIL: the terms are computed two at a time and summed in
+    # the volumes' order, so the sum is the same as one thread's.
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for i0, i1, term in pool.map(lambda v: _near_term(v, lo, shape, h, margin), parts):
+            acc[i0[0]:i1[0], i0[1]:i1[1], i0[2]:i1[2]] += term
     return -BLEND_M * np.log(np.maximum(acc, 1e-300))
 
 
