@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
 from scipy.special import ndtri
 from tqdm import tqdm
@@ -265,11 +266,21 @@ class _PixelNoise:
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         u = rng(self.seed, "noise", "pixels", str(self.t)).integers(0, 65536, rgb.shape, dtype=np.uint16)
-        x = _GAUSS_QUANTILES[u]
-        x *= np.float32(self.sigma)
-        x += rgb
-        x += np.float32(0.5)  # round to nearest when truncating to uint8
-        return np.clip(x, 0, 255, out=x).astype(np.uint8)
+        out = np.empty(rgb.shape, np.uint8)
+        _noise_kernel(np.ascontiguousarray(rgb, dtype=np.uint8), u, _GAUSS_QUANTILES, np.float32(self.sigma), out)
+        return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _noise_kernel(rgb, u, quantiles, sigma, out) -> None:
+    """out <- rgb + sigma * quantiles[u], rounded to nearest and clipped to 0..255, in float32
+    one step at a time (the same roundings as the array expression it replaces)."""
+    a, b, o = rgb.reshape(-1), u.reshape(-1), out.reshape(-1)
+    for i in range(a.size):
+        x = quantiles[b[i]] * sigma
+        x += np.float32(a[i])
+        x += np.float32(0.5)                    # round to nearest when truncating to uint8
+        o[i] = np.uint8(min(max(x, np.float32(0.0)), np.float32(255.0)))
 
 
 def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool = False,
