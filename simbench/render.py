@@ -9,7 +9,8 @@ was hit) and, when asked, a part map (index of the body seen at each pixel, -1 e
 EGL is the default platform (Mesa llvmpipe works on CPU-only machines). Multisampling and shadows
 are off unless the scene asks: pyrender always renders into a 4x multisampled framebuffer, which
 doubles the CPU render time, so `_SampleCountRenderer` allocates that framebuffer with the sample
-count the scene wants. Every camera conversion goes through tracker.camera.
+count the scene wants, and reads a single-sampled frame straight from it (pyrender would first
+copy it whole into a second buffer). Every camera conversion goes through tracker.camera.
 
 `joint_visibility` is the ground-truth visibility rule (see its docstring).
 """
