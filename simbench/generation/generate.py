@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
 from scipy.special import ndtri
 from tqdm import tqdm
@@ -265,11 +266,21 @@ class _PixelNoise:
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         u = rng(self.seed, "noise", "pixels", str(self.t)).integers(0, 65536, rgb.shape, dtype=np.uint16)
-        x = _GAUSS_QUANTILES[u]
-        x *= np.float32(self.sigma)
-        x += rgb
-        x += np.float32(0.5)  # round to nearest when truncating to uint8
-        return np.clip(x, 0, 255, out=x).astype(np.uint8)
+        out = np.empty(rgb.shape, np.uint8)
+        _noise_kernel(np.ascontiguousarray(rgb, dtype=np.uint8), u, _GAUSS_QUANTILES, np.float32(self.sigma), out)
+        return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _noise_kernel(rgb, u, quantiles, sigma, out) -> None:
+    """out <- rgb + sigma * quantiles[u], rounded to nearest and clipped to 0..255, in float32
+    one step at a time (the same roundings as the array expression it replaces)."""
+    a, b, o = rgb.reshape(-1), u.reshape(-1), out.reshape(-1)
+    for i in range(a.size):
+        x = quantiles[b[i]] * sigma
+        x += np.float32(a[i])
+        x += np.float32(0.5)                    # round to nearest when truncating to uint8
+        o[i] = np.uint8(min(max(x, np.float32(0.0)), np.float32(255.0)))
 
 
 def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool = False,
@@ -305,14 +316,14 @@ def generate(scene_spec: SceneSpec, out_dir: str | Path, seed: int, force: bool 
                     visible[t] = joint_visibility(frame.depth, cam.K, joints_cam[t], centers, rots, plan.semi_axes,
                                                   front)
                 else:
-                    visible[t] = mesh_joint_visibility(frame.depth, cam.K, joints_cam[t], cam.world_to_cam(frame.vertices),
+                    visible[t] = mesh_joint_visibility(frame.depth, cam.K, joints_cam[t], frame.vertices_cam,
                                                        renderer.faces, renderer.face_part, front, renderer.closed_faces)
                 noise = _PixelNoise(scene.noise.sigma, seed, t) if scene.noise.sigma > 0 else None
                 writer.write_frame(t, rgb, depth=frame.depth, parts=frame.parts, postprocess=noise)
                 if want_flow and skin is not None and t > 0:
                     # The skinned surface's flow of frame t-1's pixels to t needs both frames' vertices.
-                    writer.write_flow(t, lambda tri=prev.triangles, a=prev.vertices, b=frame.vertices: skinned_flow(
-                        tri, cam.K, cam.world_to_cam(a), cam.world_to_cam(b), renderer.faces, rays))
+                    writer.write_flow(t, lambda tri=prev.triangles, a=prev.vertices_cam, b=frame.vertices_cam: skinned_flow(
+                        tri, cam.K, a, b, renderer.faces, rays))
                 prev = frame
                 if want_flow and skin is None and t + 1 < T:
                     # The flow of frame t's pixels to t + 1 (flow/ file t + 1), computed in a writer
