@@ -86,3 +86,8 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def missing_as_nan(values: Sequence[float | None]) -> np.ndarray:
+    """(n,) float array of `values` with None (a frame or run without a value) as NaN."""
+    return np.array([np.nan if v is None else v for v in values], float)

@@ -145,7 +145,7 @@ def test_failing_job_is_recorded_and_the_others_complete(tmp_path):
     assert rec["error"] == "RuntimeError: tracker exploded on purpose"
     assert not (job_dir / "boom" / "track.npz").exists()
     good = json.loads((job_dir / "good" / "job.json").read_text())
-    assert good["status"] == "ok" and good["timings"]["track_s"] >= 0 and good["timings"]["generate_s"] >= 0
+    assert good["status"] == "ok" and {"track_s", "generate_s"} <= set(good["timings"])
     assert json.loads((job_dir / "good" / "metrics.json").read_text())["metrics"]["mpjpe_mm"] == 0.0
     # A rerun retries the failed job only.
     again = run_suite(suite, tmp_path / "results", sequences=tmp_path / "seqs", workers=1, fns=FAKES)

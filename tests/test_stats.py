@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from simbench.stats import Stat, clearly_lower, wilson_interval
+from simbench.stats import Stat, clearly_lower, missing_as_nan, wilson_interval
 
 
 def test_stat_drops_undefined_values():
@@ -54,3 +54,11 @@ def test_wilson_interval_of_no_trials_is_undefined_and_bad_counts_are_refused():
     assert all(math.isnan(x) for x in wilson_interval(0, 0))
     with pytest.raises(ValueError):
         wilson_interval(3, 2)
+
+
+def test_missing_as_nan_keeps_values_and_order():
+    out = missing_as_nan([1.5, None, 0.0, None])
+    assert out.dtype == np.float64 and out.shape == (4,)
+    np.testing.assert_array_equal(np.isnan(out), [False, True, False, True])
+    assert out[0] == 1.5 and out[2] == 0.0
+    assert missing_as_nan([]).shape == (0,)

@@ -19,7 +19,7 @@ from simbench.studies.flip_injection import FLIP_FILE, FlipOutcome, LimbRecovery
 from simbench.studies.interpenetration import Penetration, read_penetration
 from simbench.layout import flip_files, penetration_path
 from simbench.runner import JobStatus, ResultRow, load_results
-from simbench.stats import Stat
+from simbench.stats import Stat, missing_as_nan
 from tracker.errors import InputError
 
 TURN_MOTIONS = ("turn", "pivot")  # motion primitives whose segment is "the turn"
@@ -103,10 +103,6 @@ class StudyResults:
         return tuple(sorted({j.variant for j in self.jobs} | {r.variant for r in self.failed}))
 
 
-def _series(values: list) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in values], float)
-
-
 def flip_records(suite_root: Path) -> tuple[FlipRecord, ...]:
     """Every finished flip-injection trial under results/<suite>/claims/ (simbench.layout)."""
     out = []
@@ -131,7 +127,7 @@ def load_study(suite_root: str | Path, recover_window: int) -> StudyResults:
         doc = read_metrics(r.job_dir / METRICS_FILE)
         pen = read_penetration(penetration_path(suite_root, r.scene, r.seed, r.variant), r.record.get("finished_at"))
         jobs.append(JobView(r.scene, r.seed, r.variant, r.metrics,
-                            _series(doc.get("per_frame", {}).get("mpjpe_root_mm", [])), pen))
+                            missing_as_nan(doc.get("per_frame", {}).get("mpjpe_root_mm", [])), pen))
     scenes = {r.scene for r in rows}
     flips = flip_records(suite_root)
     scenes |= {f.scene for f in flips}

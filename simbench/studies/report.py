@@ -21,7 +21,7 @@ from simbench.atomic import write_bytes
 from simbench.evaluation.evaluation import METRICS, METRICS_FILE, read_metrics
 from simbench.runner import TRACK_FILE, JobStatus, ResultRow, load_results
 from simbench.skeleton_drawing import edge_rgb, skeleton_edges
-from simbench.stats import Stat
+from simbench.stats import Stat, missing_as_nan
 from tracker.camera import project_cam
 from tracker.sequence_input import FRAMES_DIR, frame_name, read_meta
 from tracker.skeleton import skeleton
@@ -97,17 +97,13 @@ def _metrics_doc(row: ResultRow) -> dict:
     return read_metrics(row.job_dir / METRICS_FILE)
 
 
-def _series(values: list) -> np.ndarray:
-    return np.array([np.nan if v is None else v for v in values], float)
-
-
 def plot_error_over_time(scene: str, rows: Sequence[ResultRow], fps: float | None) -> bytes:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(8, 4), layout="constrained")
     ax = fig.add_subplot()
     for v in sorted({r.variant for r in rows}):
-        runs = [_series(_metrics_doc(r)["per_frame"]["mpjpe_root_mm"]) for r in rows if r.variant == v]
+        runs = [missing_as_nan(_metrics_doc(r)["per_frame"]["mpjpe_root_mm"]) for r in rows if r.variant == v]
         T = min(len(s) for s in runs)
         e = np.stack([s[:T] for s in runs])
         t = np.arange(T) / fps if fps else np.arange(T)
