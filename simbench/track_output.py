@@ -23,7 +23,7 @@ from tracker.image_problem import ImageTrackingProblem, feature_stream, initial_
 from tracker.initialization import initialize
 from tracker.objective import ObjectiveConfig
 from tracker.problem import InitialState
-from tracker.search.base import TrackResult
+from tracker.search.base import Tracker, TrackResult
 from tracker.sequence_input import SequenceInput, load_sequence_input
 from tracker.skeleton import skeleton
 from tracker.variants import VariantConfig, build_tracker, load_variant
@@ -75,22 +75,30 @@ def image_problem(sequence: SequenceInput, config: ObjectiveConfig, *, seed: int
     return ImageTrackingProblem(sequence, config, features, init.model, initial_state(init))
 
 
-def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False,
-                oracle: tuple[str, ...] = (), start_at: np.ndarray | None = None) -> TrackResult:
-    """Track the sequence in `seq_dir` with the resolved variant `config`. Diagnostics only:
-    `oracle`, ground-truth features to feed it instead of the measured ones (simbench.oracle);
-    `start_at`, a state (D,) to start from instead of the initialization's hypotheses (with the
-    initialization's covariance; the body model is still the one fitted to the clicks)."""
-    sequence = load_sequence_input(seq_dir)
-    rng = seeded_rng(seed, "tracker")
-    problem = image_problem(sequence, config.objective, seed=seed, oracle=feature_oracle(seq_dir, oracle))
+def variant_tracker(sequence: SequenceInput, config: VariantConfig, *, seed: int, oracle=None,
+                    prefetch: bool = True, start_at: np.ndarray | None = None) -> Tracker:
+    """The variant's image problem and tracker, built together from one resolved config, as a normal
+    run builds them: the problem from config.objective (image_problem, the 'tracker', 'initialization'
+    stream of `seed`), the tracker from the rest of the config on the 'tracker' stream of `seed`; the
+    problem is `tracker.problem`. Diagnostics only: `oracle` (see image_problem); `start_at`, a state
+    (D,) to start from instead of the initialization's hypotheses (with the initialization's
+    covariance; the body model is still the one fitted to the clicks)."""
+    problem = image_problem(sequence, config.objective, seed=seed, oracle=oracle, prefetch=prefetch)
     if start_at is not None:
         problem = problem.with_initial_state(InitialState(np.asarray(start_at, float), problem.initial_state().cov))
-    tracker = build_tracker(config, problem, rng)
+    return build_tracker(config, problem, seeded_rng(seed, "tracker"))
+
+
+def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False,
+                oracle: tuple[str, ...] = (), start_at: np.ndarray | None = None) -> TrackResult:
+    """Track the sequence in `seq_dir` with the resolved variant `config` (variant_tracker; `oracle`:
+    ground-truth features to feed it instead of the measured ones, simbench.oracle)."""
+    tracker = variant_tracker(load_sequence_input(seq_dir), config, seed=seed,
+                              oracle=feature_oracle(seq_dir, oracle), start_at=start_at)
     if not progress:
         return tracker.run()
     from tqdm import tqdm
-    with tqdm(total=problem.num_frames, unit="frame", desc=f"track {config.name}") as bar:
+    with tqdm(total=tracker.problem.num_frames, unit="frame", desc=f"track {config.name}") as bar:
         return tracker.run(progress=lambda stats: bar.update(1))
 
 

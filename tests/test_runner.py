@@ -273,6 +273,28 @@ def test_flip_injection_trial_on_ci_arm(ci_arm_sequences, tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
+def test_variant_tracker_builds_problem_and_tracker_from_one_config(ci_arm_sequences):
+    """The variant's objective settings reach its problem, its algorithm's tracker runs on it, and a
+    start state replaces the initialization's best hypothesis only."""
+    from simbench.layout import sequence_dir
+    from simbench.track_output import variant_tracker
+    from tracker.search import ALGORITHMS
+    from tracker.sequence_input import load_sequence_input
+    from tracker.variants import load_variant
+
+    seq = load_sequence_input(sequence_dir(ci_arm_sequences, "ci-arm", 0))
+    config = load_variant("css", {"objective": {"flow_sigma": 3.0}})
+    tracker = variant_tracker(seq, config, seed=0, prefetch=False)
+    assert type(tracker) is ALGORITHMS[config.algorithm].tracker
+    assert tracker.problem.config == config.objective and tracker.problem.config.flow_sigma == 3.0
+    init = tracker.problem.initial_state()
+    start = init.x + 0.01
+    started = variant_tracker(seq, config, seed=0, prefetch=False, start_at=start)
+    assert np.array_equal(started.problem.initial_state().x, start)
+    np.testing.assert_array_equal(started.problem.initial_state().cov, init.cov)
+    assert np.array_equal(started.step(0).estimate_x, start)
+
+
 def test_problem_from_frame_reads_the_sequence_from_frame_k(ci_arm_sequences):
     """from_frame(k): frame t is the sequence's frame k + t; a tracker's first frame is the given start."""
     from simbench.layout import sequence_dir

@@ -124,6 +124,8 @@ def _build(cls, values: Mapping, source, table: str, start=None):
 
 
 def build_tracker(config: VariantConfig, problem: TrackingProblem, rng: np.random.Generator) -> Tracker:
-    """The variant's tracker over `problem` (the problem must have been built with config.objective)."""
+    """The variant's tracker over `problem`, which must have been built with config.objective: a
+    normal run builds both together (simbench.track_output.variant_tracker); a problem derived from
+    that one (with_initial_state, from_frame) keeps its objective."""
     tracker_cls = ALGORITHMS[config.algorithm].tracker
     return tracker_cls(problem, config.search, config.dynamics, config.budget, rng)

@@ -91,19 +91,16 @@ def _job(args) -> tuple:
     scene, seed, row, seq_dir, out_dir = args
     from simbench.atomic import write_npz
     from simbench.evaluation.evaluation import evaluate
-    from simbench.seeding import rng
     from simbench.sequence import load_flow, load_ground_truth
-    from simbench.track_output import image_problem, track_arrays
-    from tracker.problem import InitialState
+    from simbench.track_output import track_arrays, variant_tracker
     from tracker.sequence_input import load_sequence_input
-    from tracker.variants import build_tracker, load_variant
+    from tracker.variants import load_variant
 
     config = load_variant(VARIANT)
     mix = ROWS[row]
     oracle = None if mix is None else MixedFlowOracle(lambda t: load_flow(seq_dir, t), mix)
-    problem = image_problem(load_sequence_input(seq_dir), config.objective, seed=seed, oracle=oracle)
-    start = InitialState(load_ground_truth(seq_dir).qpos[0], problem.initial_state().cov)
-    result = build_tracker(config, problem.with_initial_state(start), rng(seed, "tracker")).run()
+    result = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, oracle=oracle,
+                             start_at=load_ground_truth(seq_dir).qpos[0]).run()
     path = Path(out_dir) / f"{scene}-{seed}-{list(ROWS).index(row)}.npz"
     write_npz(path, **track_arrays(result, config, () if mix is None else ("flow",)))
     m = evaluate(seq_dir, path).metrics

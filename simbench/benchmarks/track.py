@@ -45,18 +45,16 @@ class Timing:
 def _measure_once(seq_dir: Path, name: str, overrides, prefetch: bool) -> tuple[list, list, list, float]:
     """One fresh tracker over the scene's frames: (step seconds, evaluations, tried seeds) of frames
     1.. and the initialization's seconds."""
-    from simbench.seeding import rng
-    from simbench.track_output import image_problem
+    from simbench.track_output import variant_tracker
     from tracker.sequence_input import load_sequence_input
-    from tracker.variants import build_tracker, load_variant
+    from tracker.variants import load_variant
 
     config = load_variant(name, overrides)
     seq = load_sequence_input(seq_dir)
     start = time.perf_counter()
-    problem = image_problem(seq, config.objective, seed=0, prefetch=prefetch)
+    tracker = variant_tracker(seq, config, seed=0, prefetch=prefetch)   # the initialization runs here
     init_s = time.perf_counter() - start
-    tracker = build_tracker(config, problem, rng(0, "tracker"))
-    for t in range(min(FRAMES, problem.num_frames)):
+    for t in range(min(FRAMES, tracker.problem.num_frames)):
         tracker.step(t)
     stats = tracker.stats[1:]
     return [s.time_s for s in stats], [s.cost_evals for s in stats], [s.samples for s in stats], init_s

@@ -204,7 +204,7 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     limbs) of its estimate at frame `at_frame` flipped in depth (see the module docstring); writes
     track.npz and flip_trial.json into `out_dir`."""
     from simbench.sequence import load_ground_truth
-    from simbench.track_output import image_problem, track_arrays
+    from simbench.track_output import track_arrays, variant_tracker
     from tracker.depth_flip import flip_limb
     from tracker.problem import InitialState
     from tracker.search.base import TrackResult
@@ -221,7 +221,8 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     if not 0 <= k < sequence.num_frames:
         raise InputError("at_frame", "at_frame", f"a frame of the sequence, 0..{sequence.num_frames - 1}")
     # The same streams as track_output.run_variant, so that the frames before k reproduce `simbench track`.
-    problem = image_problem(sequence, config.objective, seed=seed)
+    unflipped = variant_tracker(sequence, config, seed=seed)
+    problem = unflipped.problem
     init = problem.initial_state()
     lower, upper = problem.bounds
     before: list = []
@@ -229,7 +230,6 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     if k == 0:
         x = np.array(init.x, float)
     else:
-        unflipped = build_tracker(config, problem, seeded_rng(seed, "tracker"))
         before = [unflipped.step(t) for t in range(k + 1)]
         before_stats = list(unflipped.stats)
         x = np.array(before[-1].estimate_x, float)
