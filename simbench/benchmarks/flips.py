@@ -65,12 +65,13 @@ def _f(x: float, digits: int = 2) -> str:
 def run(repeats: int) -> str:
     load_before = os.getloadavg()
     start = time.perf_counter()
-    runs = run_flip_trials(jobs(), workers=WORKERS)
+    todo = jobs()
+    runs = run_flip_trials(todo, workers=WORKERS)
     wall = time.perf_counter() - start
     load_after = os.getloadavg()
     failed = [r for r in runs if r.outcome is Outcome.FAILED]
     reused = sum(r.outcome is Outcome.SKIPPED for r in runs)
-    wanted = {(j.scene, j.seed, j.variant, j.at_frame) for j in jobs()}
+    wanted = {(j.scene, j.seed, j.variant, j.at_frame) for j in todo}
     flips = [f for f in flip_records(TRIALS_DIR) if (f.scene, f.seed, f.variant, f.at_frame) in wanted]
     lines = [
         "# Flip recovery: depth flips injected mid-sequence", "",

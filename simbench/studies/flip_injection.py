@@ -265,14 +265,15 @@ def run_flip_trial(seq_dir: str | Path, variant: str, limbs: Sequence[tuple[str,
     out_dir = Path(out_dir)
     write_npz(out_dir / "track.npz", **track_arrays(result, config))
     ev = evaluate(seq_dir, out_dir / "track.npz", eval_config)
+    start_joints = problem.joints_cam(x)
     # The flipped state held still from frame k on, scored the same way: what the motion alone does.
-    frozen = depth_flips(np.repeat(problem.joints_cam(x)[None], len(gt) - k, axis=0), gt[k:],
+    frozen = depth_flips(np.repeat(start_joints[None], len(gt) - k, axis=0), gt[k:],
                          _limb_index(ev, limbs), eval_config.min_dz_frac, eval_config.min_hold).state
     recoveries = tuple(
         limb_recovery(ev.flips.state[k:, list(ev.limbs).index(tuple(l))], tuple(l), start,
                       min_hold=eval_config.min_hold, frozen_state=frozen[:, i])
         for i, (l, start) in enumerate(zip(limbs, starts))
     )
-    trial = FlipTrial(config.name, seed, recoveries, problem.joints_cam(x), ev, k)
+    trial = FlipTrial(config.name, seed, recoveries, start_joints, ev, k)
     write_json(out_dir / FLIP_FILE, trial.to_json())
     return trial
