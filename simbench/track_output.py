@@ -19,6 +19,7 @@ from simbench.atomic import write_npz
 from simbench.oracle import feature_oracle, oracle_name, split_oracle, with_oracle_overrides
 from simbench.seeding import rng as seeded_rng
 from tracker.body_model import BodyModel
+from tracker.features import FeatureConfig
 from tracker.image_problem import ImageTrackingProblem, feature_stream, initial_state
 from tracker.initialization import initialize
 from tracker.objective import ObjectiveConfig
@@ -64,26 +65,30 @@ def track_arrays(result: TrackResult, config: VariantConfig, oracle: tuple[str, 
 
 
 def image_problem(sequence: SequenceInput, config: ObjectiveConfig, *, seed: int, oracle=None,
-                  prefetch: bool = True) -> ImageTrackingProblem:
+                  prefetch: bool = True, features: FeatureConfig | None = None) -> ImageTrackingProblem:
     """The tracking problem of `sequence` as a normal run starts it: frame 0's features and the
     clicks initialize the subject's body model and the first mixture (section 5; the 'tracker',
     'initialization' stream of `seed`). oracle: a tracker.feature_stream.FeatureOracle for
-    diagnostic runs only (None: every feature measured)."""
-    features = feature_stream(sequence, config, prefetch=prefetch, oracle=oracle)
+    diagnostic runs only (None: every feature measured). features: the feature extraction's settings
+    (None: the defaults, as every normal run; benchmarks compare others)."""
+    features = feature_stream(sequence, config, prefetch=prefetch, oracle=oracle, features=features)
     init = initialize(BodyModel(skeleton(sequence.body_model)), sequence.camera, sequence.init, features.get(0),
                       rng=seeded_rng(seed, "tracker", "initialization"))
     return ImageTrackingProblem(sequence, config, features, init.model, initial_state(init))
 
 
 def variant_tracker(sequence: SequenceInput, config: VariantConfig, *, seed: int, oracle=None,
-                    prefetch: bool = True, start_at: np.ndarray | None = None) -> Tracker:
+                    prefetch: bool = True, start_at: np.ndarray | None = None,
+                    features: FeatureConfig | None = None) -> Tracker:
     """The variant's image problem and tracker, built together from one resolved config, as a normal
     run builds them: the problem from config.objective (image_problem, the 'tracker', 'initialization'
     stream of `seed`), the tracker from the rest of the config on the 'tracker' stream of `seed`; the
     problem is `tracker.problem`. Diagnostics only: `oracle` (see image_problem); `start_at`, a state
     (D,) to start from instead of the initialization's hypotheses (with the initialization's
-    covariance; the body model is still the one fitted to the clicks)."""
-    problem = image_problem(sequence, config.objective, seed=seed, oracle=oracle, prefetch=prefetch)
+    covariance; the body model is still the one fitted to the clicks); `features`, other feature
+    extraction settings (see image_problem)."""
+    problem = image_problem(sequence, config.objective, seed=seed, oracle=oracle, prefetch=prefetch,
+                            features=features)
     if start_at is not None:
         problem = problem.with_initial_state(InitialState(np.asarray(start_at, float), problem.initial_state().cov))
     return build_tracker(config, problem, seeded_rng(seed, "tracker"))

@@ -21,7 +21,7 @@ def test_registered():
 def test_true_flow_marks_undefined_pixels():
     flow, bad = fo.true_flow(TRUE, MEASURED, OUTLIER)
     assert bad.tolist() == [[False, True], [False, False]]
-    assert flow[0, 1].tolist() == [0.0, 0.0] and flow[1, 0].tolist() == [4.0, 0.0]
+    assert np.isnan(flow[0, 1]).all() and flow[1, 0].tolist() == [4.0, 0.0]
 
 
 def test_shortened_scales_the_true_motion():
@@ -31,7 +31,9 @@ def test_shortened_scales_the_true_motion():
 
 def test_measured_outliers_join_the_undefined_ones():
     flow, bad = fo.with_measured_outliers(TRUE, MEASURED, OUTLIER)
-    assert bad.tolist() == [[False, True], [True, False]] and flow[1, 0].tolist() == [4.0, 0.0]
+    assert bad.tolist() == [[False, True], [True, False]]
+    # No motion measurement where the measured flow failed its checks, whether or not a variant rejects outliers.
+    assert np.isnan(flow[1, 0]).all() and np.isnan(flow[0, 1]).all() and flow[0, 0].tolist() == [1.0, 2.0]
 
 
 def test_measured_where_valid_takes_the_truth_only_where_the_measurement_failed():

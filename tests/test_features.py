@@ -95,6 +95,28 @@ def test_outliers_and_motion_boundaries_at_an_occlusion():
     assert w[rows, 40:200].mean() < w[uncovered].mean()  # edges on motion boundaries weigh more
 
 
+def test_matched_backward_flow_does_not_flag_a_thin_limb_for_its_speed():
+    """A textured bar 10 px wide (a limb at the CI scenes' size) slides 2 px over a static
+    photograph. The forward flow follows most of its motion, but a coarse backward flow ('ultrafast',
+    the default) sees the background's zero motion there, so |f + b| is about the speed itself
+    and the check flags the moving bar; the backward flow configured as the forward one agrees with
+    it, so only the covered and uncovered strips at the bar's ends remain."""
+    bg = photo("astronaut")
+    bar = cv2.resize(photo("chelsea"), (10, 200))
+    y0, x0, dx = 140, 300, 2
+    prev, cur = bg.copy(), bg.copy()
+    prev[y0:y0 + 200, x0:x0 + 10] = bar
+    cur[y0:y0 + 200, x0 + dx:x0 + dx + 10] = bar
+    interior = (slice(y0 + 20, y0 + 180), slice(x0 + 3, x0 + 7))
+    flagged = {}
+    for preset in ("ultrafast", "matched"):
+        f = FeatureExtractor(FeatureConfig(backward_preset=preset), image_size=SIZE).extract(prev, cur)
+        flagged[preset] = f.flow_outlier[interior].mean()
+        assert np.median(f.flow[interior][..., 0]) > 0.5 * dx      # the forward flow is the same
+    assert flagged["ultrafast"] > 0.5
+    assert flagged["matched"] < 0.5 * flagged["ultrafast"]
+
+
 @pytest.mark.parametrize("bad,field", [
     (np.zeros((240, 320, 3), np.uint8), "image_size"),
     (np.zeros((480, 640, 3), np.uint16), "dtype"),
@@ -127,6 +149,7 @@ def test_previous_frame_must_match_size_without_a_fixed_size():
     (dict(flow_finest_scale=7), "flow_finest_scale"),
     (dict(flow_patch_stride=9), "flow_patch_stride"),
     (dict(flow_descent_iterations=0), "flow_descent_iterations"),
+    (dict(backward_preset="exact"), "backward_preset"),
 ])
 def test_bad_config_raises_input_error(kwargs, field):
     with pytest.raises(InputError, match=field):

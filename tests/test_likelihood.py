@@ -54,7 +54,7 @@ def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", motion="f
     if q_prev is not None:
         prev = state_at(model, cam, q_prev)
         if "flow" in motion:
-            flow = flow_targets(cam, feats, prev.positions, prev.labels)
+            flow = flow_targets(cam, feats, prev.positions, prev.labels, reject_outliers=True)
         if "photometric" in motion:
             photometric = photometric_templates(cam, feats, prev.positions, prev.labels)
     return ObservationLikelihood(cam, feats, model.tree.ancestor, params, flow, photometric)
@@ -241,13 +241,46 @@ def test_edges_outside_the_window_are_not_matched():
 def test_flow_targets_follow_a_known_translation(scene):
     model, cam, q, feats = scene
     prev = state_at(model, cam, q)
-    ft = flow_targets(cam, feats, prev.positions, prev.labels)
+    ft = flow_targets(cam, feats, prev.positions, prev.labels, reject_outliers=True)
     uv = prev.positions @ cam.K.T
     uv = uv[:, :2] / uv[:, 2:3]
     assert ft.valid.sum() > 0.3 * len(uv)
     assert not ft.valid[prev.labels == NodeLabel.BACK_FACING].any()
     shift = ft.target[ft.valid] - uv[ft.valid]
     assert np.median(np.abs(shift - [2.0, 1.0])) < 0.1
+
+
+def test_flow_targets_reject_outliers_only_when_asked_and_never_undefined_flow(scene):
+    """'reject' drops the nodes whose flow failed the checks; 'robust' keeps them; a NaN flow (an
+    oracle's undefined motion) or a target off the image is never a measurement."""
+    model, cam, q, feats = scene
+    prev = state_at(model, cam, q)
+    uv = prev.positions @ cam.K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    seen = flow_targets(cam, feats, prev.positions, prev.labels, reject_outliers=False).valid
+    px = np.rint(uv[seen]).astype(int)
+    # Mark half of the seen nodes' pixels as outliers and make the flow undefined at a few others.
+    outlier = np.zeros_like(feats.flow_outlier)
+    flagged, undefined = px[::2], px[1::8]
+    outlier[flagged[:, 1], flagged[:, 0]] = True
+    flow = feats.flow.copy()
+    flow[undefined[:, 1], undefined[:, 0]] = np.nan
+    marked = replace(feats, flow=flow, flow_outlier=outlier)
+    robust = flow_targets(cam, marked, prev.positions, prev.labels, reject_outliers=False)
+    reject = flow_targets(cam, marked, prev.positions, prev.labels, reject_outliers=True)
+    idx = np.nonzero(seen)[0]
+    assert not robust.valid[idx[1::8]].any() and not reject.valid[idx[1::8]].any()
+    # The flagged nodes whose bilinear sample touches no undefined pixel.
+    x0, y0 = np.floor(uv[idx[::2]]).astype(int).T
+    clean = np.isfinite(flow[y0, x0]).all(1) & np.isfinite(flow[y0, x0 + 1]).all(1) & \
+        np.isfinite(flow[y0 + 1, x0]).all(1) & np.isfinite(flow[y0 + 1, x0 + 1]).all(1)
+    kept = idx[::2][clean]
+    assert kept.size > 0.3 * idx[::2].size
+    assert robust.valid[kept].all() and not reject.valid[kept].any()
+    assert np.isfinite(robust.target).all()
+    # A flow that carries every node off the image leaves none measured, in either mode.
+    off = replace(feats, flow=np.full_like(feats.flow, 10.0 * SIZE[0]))
+    assert not flow_targets(cam, off, prev.positions, prev.labels, reject_outliers=False).valid.any()
 
 
 def test_photometric_templates_are_the_previous_brightness_at_the_previous_projections(scene):

@@ -54,7 +54,7 @@ def test_feature_oracle_replaces_only_what_it_has():
     truth = np.zeros((h, w, 2), np.float32)
     truth[2, 3] = np.nan
     out = FeatureOracle(flow=lambda t: truth).apply(1, measured)
-    assert out.flow[2, 3].tolist() == [0.0, 0.0] and out.flow_outlier[2, 3] and out.flow_outlier.sum() == 1
+    assert np.isnan(out.flow[2, 3]).all() and out.flow_outlier[2, 3] and out.flow_outlier.sum() == 1
     assert np.all(out.flow[~out.flow_outlier] == 0.0)
     assert out.edge is measured.edge and out.motion_potential is measured.motion_potential
     edges = FeatureOracle(edges=lambda t: (np.zeros((h, w)), np.ones((h, w)))).apply(1, measured)

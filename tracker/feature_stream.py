@@ -33,7 +33,7 @@ class FeatureOracle:
     """Stand-ins for measured features, for diagnostic (oracle) runs only: the normal pipeline never
     builds one, and the tracker does not know where they come from (simbench.oracle builds them from
     a sequence's ground truth). flow(t): (H, W, 2) float32 forward flow t-1 -> t on frame t-1's grid
-    (NaN where undefined: marked as flow outliers); edges(t): (edge energy (H, W) in [0, 1), gradient
+    (NaN where undefined: kept NaN, so no motion term reads it, and marked as flow outliers); edges(t): (edge energy (H, W) in [0, 1), gradient
     direction (H, W) radians). None keeps the measured feature."""
 
     flow: Callable[[int], np.ndarray] | None = None
@@ -45,7 +45,7 @@ class FeatureOracle:
         if self.flow is not None and features.has_flow:
             flow = np.asarray(self.flow(t), np.float32)
             bad = ~np.isfinite(flow).all(axis=2)
-            out = dataclasses.replace(out, flow=np.where(bad[..., None], np.float32(0), flow), flow_outlier=bad)
+            out = dataclasses.replace(out, flow=np.where(bad[..., None], np.float32(np.nan), flow), flow_outlier=bad)
         if self.edges is not None:
             edge, edge_dir = self.edges(t)
             out = dataclasses.replace(out, edge=np.asarray(edge, np.float32), edge_dir=np.asarray(edge_dir, np.float32))

@@ -29,6 +29,9 @@ import numpy as np
 from tracker.errors import InputError
 from tracker.sequence_input import validate_frame
 
+MATCHED = "matched"
+"""FeatureConfig.backward_preset: the backward flow configured as the forward one."""
+
 _DIS_PRESETS = {
     "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
     "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -54,7 +57,19 @@ class FeatureConfig:
     edge_scale: contrast-normalised gradient n = |grad| / (local RMS + floor) at which the edge
         energy n / sqrt(n^2 + edge_scale^2) reaches 1/sqrt(2).
     flow_preset: DIS preset of the forward flow, 'ultrafast' | 'fast' | 'medium'.
-    backward_preset: DIS preset of the half-resolution backward flow (the consistency check).
+    backward_preset: DIS preset of the half-resolution backward flow (the consistency check), or
+        'matched': the forward flow's preset and settings (finest level one below the forward's, on
+        the half-resolution images, as the forward runs there). The coarse default sees little of a
+        thin limb's motion, so |f + b| grows with the speed itself and the check flags the fastest
+        nodes: on the moving nodes of ci-body and body-pivot-clutter (seeds 0-1, 12 frame pairs) it
+        flags 42 / 56 % of them, whose flow is about as good as the rest's (median end-point error
+        0.75 / 1.08 px against 0.66 / 0.81) and longer (measured / true 0.69 / 0.73 against 0.33 /
+        0.51); 'matched' flags 22 / 24 %, the worse ones (0.77 / 1.33 px against 0.68 / 0.85). On
+        ci-arm's fast arm (7-8 px a frame) the fast vectors are wrong (3.6 px), and 'matched', whose
+        backward flow errs as the forward one does, lets more of them through. End to end
+        (results/flow_checks.md, css over 6 seeds) 'matched' lowers the error on the full-body
+        scenes by 12-20 mm from the truth and by 8-14 mm from the clicks (ci-body: +2), and raises
+        ci-arm's by about 30 mm (± 27-30), so the default stays.
     flow_finest_scale: finest pyramid level of the forward flow (0: full resolution; -1: the
         preset's, level 2 for 'fast', where patches of a quarter-resolution image miss most of a
         pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter
@@ -118,9 +133,11 @@ class FeatureConfig:
         fs = self.flow_finest_scale
         if not (isinstance(fs, int) and -1 <= fs <= 4):
             raise InputError(src, "flow_finest_scale", f"an integer in [-1, 4], got {fs!r}")
-        for name in ("flow_preset", "backward_preset"):
-            if getattr(self, name) not in _DIS_PRESETS:
-                raise InputError(src, name, f"one of {', '.join(_DIS_PRESETS)}, got {getattr(self, name)!r}")
+        if self.flow_preset not in _DIS_PRESETS:
+            raise InputError(src, "flow_preset", f"one of {', '.join(_DIS_PRESETS)}, got {self.flow_preset!r}")
+        if self.backward_preset not in (*_DIS_PRESETS, MATCHED):
+            raise InputError(src, "backward_preset",
+                             f"one of {', '.join((*_DIS_PRESETS, MATCHED))}, got {self.backward_preset!r}")
 
 
 @dataclass(frozen=True)
@@ -130,7 +147,8 @@ class FrameFeatures:
     edge: (H, W) edge energy in [0, 1), the normalised Sobel magnitude.
     edge_dir: (H, W) direction of the intensity gradient, radians in [0, 2 pi), image axes.
     flow: (H, W, 2) pixels, forward flow from the previous frame to this one, on the *previous*
-        frame's grid: a point at x in frame t-1 is at x + flow[x] in frame t. None for a first frame.
+        frame's grid: a point at x in frame t-1 is at x + flow[x] in frame t (NaN where an oracle's
+        flow is undefined; a measured flow is finite everywhere). None for a first frame.
     flow_outlier: (H, W) bool on the previous frame's grid, True where the flow failed the
         forward-backward or the brightness-constancy check or leaves the image (checked at half
         resolution, each value covering a 2x2 block). None for a first frame.
@@ -183,20 +201,30 @@ class FeatureExtractor:
     def __init__(self, config: FeatureConfig | None = None, image_size: tuple[int, int] | None = None):
         self.config = config or FeatureConfig()
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
-        self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.flow_preset])
         # A finest level k >= 1 runs DIS on the half-resolution images (which the backward flow
         # needs anyway) with finest level k - 1, then upsamples as DIS itself does: for k = 1 this
         # equals DIS on the full images to the bit (tests/test_features.py) and skips DIS's own
         # full-resolution pyramid level.
         fs = self.config.flow_finest_scale
         self._forward_on_half = fs >= 1
-        if fs >= 0:
-            self._dis.setFinestScale(fs - 1 if self._forward_on_half else fs)
-        self._dis.setGradientDescentIterations(self.config.flow_descent_iterations)
-        self._dis.setVariationalRefinementIterations(self.config.flow_refinement_iterations)
-        self._dis.setPatchStride(self.config.flow_patch_stride)
-        self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
+        self._dis = self._configured_dis(fs - 1 if self._forward_on_half else fs)
+        if self.config.backward_preset == MATCHED:
+            self._dis_back = self._configured_dis(max(fs - 1, 0) if fs >= 0 else fs)
+        else:
+            self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward-flow")
+
+    def _configured_dis(self, finest: int):
+        """A DIS instance with the forward flow's preset, iterations and stride, at finest level
+        `finest` (-1: the preset's)."""
+        c = self.config
+        dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[c.flow_preset])
+        if finest >= 0:
+            dis.setFinestScale(finest)
+        dis.setGradientDescentIterations(c.flow_descent_iterations)
+        dis.setVariationalRefinementIterations(c.flow_refinement_iterations)
+        dis.setPatchStride(c.flow_patch_stride)
+        return dis
 
     def extract(self, prev_rgb: np.ndarray | None, rgb: np.ndarray, source: str = "frame", *,
                 concurrent: bool = True) -> FrameFeatures:

@@ -18,6 +18,8 @@ the evaluations and often ending farther from the true pose.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from tracker.body_model import BodyModel
@@ -33,13 +35,15 @@ from tracker.sequence_input import SequenceInput
 
 
 def feature_stream(sequence: SequenceInput, config: ObjectiveConfig, *, prefetch: bool = True,
-                   oracle: FeatureOracle | None = None) -> FeatureStream:
+                   oracle: FeatureOracle | None = None, features: FeatureConfig | None = None) -> FeatureStream:
     """The features of `sequence`'s frames, computed once each, in order, the next frame's ahead when
     `prefetch` (the results are the same either way). oracle: ground-truth stand-ins for diagnostic
-    runs (None: every feature measured)."""
+    runs (None: every feature measured). features: the extraction settings (None: FeatureConfig's
+    defaults; benchmarks compare others); `intensity` always follows `config`."""
     # The brightness images are only read by the photometric motion term.
     intensity = "photometric" in config.motion_terms
-    extractor = FeatureExtractor(FeatureConfig(intensity=intensity), sequence.camera.image_size)
+    features = dataclasses.replace(features if features is not None else FeatureConfig(), intensity=intensity)
+    extractor = FeatureExtractor(features, sequence.camera.image_size)
     return FeatureStream(sequence.frame, sequence.num_frames, extractor, prefetch=prefetch, oracle=oracle)
 
 

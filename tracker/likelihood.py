@@ -195,11 +195,14 @@ def _seen_projections(camera: Camera, image_size: tuple[int, int], prev_position
 
 
 def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
-                 prev_labels: np.ndarray) -> FlowTargets:
+                 prev_labels: np.ndarray, *, reject_outliers: bool) -> FlowTargets:
     """Flow-transported previous projections u_prev + flow(u_prev) of nodes seen at the previous pose.
 
     prev_positions_cam: (N, 3) camera-frame node positions at the previous pose, prev_labels (N,)
-    their labels. Requires features with flow (a frame that has a predecessor).
+    their labels. Requires features with flow (a frame that has a predecessor). A node has a target
+    where the flow sampled at its previous projection is defined (finite: an oracle's flow is NaN
+    where it has none) and carries it inside the image; with `reject_outliers`, also only where
+    features.flow_outlier (the flow's forward-backward and brightness checks) passes there.
     """
     if not features.has_flow:
         raise ValueError("flow_targets needs features computed with a previous frame")
@@ -214,8 +217,12 @@ def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np
         f = features.flow
         flow = ((1 - ay) * ((1 - ax) * f[y0, x0] + ax * f[y0, x0 + 1])
                 + ay * ((1 - ax) * f[y0 + 1, x0] + ax * f[y0 + 1, x0 + 1]))
-        target[valid] = uv[valid] + flow
-        ok = ~features.flow_outlier[np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
+        moved = uv[valid] + flow
+        ok = np.isfinite(moved).all(axis=1)
+        ok &= (moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1)
+        if reject_outliers:
+            ok &= ~features.flow_outlier[np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
+        target[valid] = np.where(ok[:, None], moved, 0.0)
         valid[np.nonzero(valid)[0][~ok]] = False
     return FlowTargets(target, valid)
 

@@ -53,6 +53,15 @@ class ObjectiveConfig(Settings):
     k_occ: float = setting(1.2, "occluded-node cost, in units of nu (> 1)", min=1.0)
     k_unmeasured: float = setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
                                    "no valid flow), in units of nu", min=0.0)
+    # Whether the flagged flow vectors are dropped: measured end to end by bench flow-checks (css,
+    # 6 seeds of five scenes, from the truth and from the clicks). Using them too helps where the
+    # check flags right vectors (full-body scenes: it flags the fastest, tracker.features
+    # FeatureConfig.backward_preset) and hurts where they are wrong (fast arms), so the paper's
+    # rejection stays the default.
+    flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
+                                 "the flow's forward-backward and brightness checks; 'robust', every one that is "
+                                 "defined and lands in the image (the robust potential bounds a wrong one's cost)",
+                                 choices=("reject", "robust"))
     flow_sigma: float = setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     search_window_px: int = setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
@@ -175,7 +184,8 @@ class FrameObjective:
             place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
             prev_labels = self._labels(prev, prev_parts)
             if "flow" in config.motion_terms:
-                flow = flow_targets(camera, features, prev.positions, prev_labels)
+                flow = flow_targets(camera, features, prev.positions, prev_labels,
+                                    reject_outliers=config.flow_outliers == "reject")
             if "photometric" in config.motion_terms:
                 photometric = photometric_templates(camera, features, prev.positions, prev_labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,

@@ -25,6 +25,7 @@ TARGETS: dict[str, str] = {
     "fit": "simbench.benchmarks.fit",
     "flips": "simbench.benchmarks.flips",
     "flow": "simbench.benchmarks.flow",
+    "flow-checks": "simbench.benchmarks.flow_checks",
     "flow-oracle": "simbench.benchmarks.flow_oracle",
     "generate": "simbench.benchmarks.generate",
     "subject": "simbench.benchmarks.subject",

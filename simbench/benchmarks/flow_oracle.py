@@ -41,9 +41,9 @@ MEASURED = "measured"
 
 
 def true_flow(true: np.ndarray, measured_flow: np.ndarray, measured_outlier: np.ndarray):
-    """The true motion as it is: (flow (H, W, 2), outlier (H, W)), outliers where it is undefined."""
+    """The true motion as it is: (flow (H, W, 2), NaN where it is undefined; outlier (H, W), there)."""
     bad = ~np.isfinite(true).all(axis=2)
-    return np.where(bad[..., None], np.float32(0), true).astype(np.float32), bad
+    return np.where(bad[..., None], np.float32(np.nan), true).astype(np.float32), bad
 
 
 def shortened(true, measured_flow, measured_outlier):
@@ -53,7 +53,8 @@ def shortened(true, measured_flow, measured_outlier):
 
 def with_measured_outliers(true, measured_flow, measured_outlier):
     flow, bad = true_flow(true, measured_flow, measured_outlier)
-    return flow, bad | measured_outlier
+    # NaN: no motion measurement at all there, whichever ObjectiveConfig.flow_outliers the variant uses.
+    return np.where(measured_outlier[..., None], np.float32(np.nan), flow), bad | measured_outlier
 
 
 def measured_where_valid(true, measured_flow, measured_outlier):

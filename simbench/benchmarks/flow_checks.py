@@ -1,0 +1,123 @@
+"""`simbench bench flow-checks`: which flow vectors css should trust, judged by tracking.
+
+css runs on arm and full-body scenes, sequence seeds 0-5, tracker seed = sequence seed, once per row
+and protocol (bench accuracy's two): started at the true pose of frame 0 (the body model fitted to
+the clicks, the initialization's covariance), and from the clicks (a normal run). The rows differ
+only in how the measured flow's outliers are found and used (tracker.features.FeatureConfig.
+backward_preset, the forward-backward check's backward flow; tracker.objective.ObjectiveConfig.
+flow_outliers, whether the motion term drops the flagged vectors). No run reads the ground truth
+but for the truth protocol's start and the score.
+
+Cells: mean ± SD over the seeds of the root-aligned MPJPE (mm) and of the tracked fraction, and the
+mean paired difference to the first row (the default) with its standard error (negative: lower).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from simbench.stats import mean_sd_cell
+
+DESCRIPTION = "css with the flow's outlier check as it is, with a matched backward flow, and without rejection"
+RESULTS_FILE = "results/flow_checks.md"
+SCENES = ("ci-arm", "ci-body", "ci-body-skinned", "arm-clutter", "body-pivot-clutter")
+SEEDS = (0, 1, 2, 3, 4, 5)
+VARIANT = "css"
+# Row label -> (FeatureConfig overrides, ObjectiveConfig overrides); the first row is the reference.
+ROWS: dict[str, tuple[dict, dict]] = {
+    "coarse backward flow ('ultrafast'), flagged vectors dropped (default)": ({}, {}),
+    "matched backward flow, flagged vectors dropped": ({"backward_preset": "matched"}, {}),
+    "coarse backward flow, every vector used ('robust')": ({}, {"flow_outliers": "robust"}),
+}
+# Where css starts: the true pose of frame 0, or the initialization from the clicks (a normal run).
+PROTOCOLS = ("truth", "clicks")
+
+
+def _job(args) -> tuple:
+    """One (scene, seed, row, protocol) run; its root-aligned MPJPE and tracked fraction."""
+    scene, seed, row, protocol, seq_dir, out_dir = args
+    from simbench.atomic import write_npz
+    from simbench.evaluation.evaluation import evaluate
+    from simbench.sequence import load_ground_truth
+    from simbench.track_output import track_arrays, variant_tracker
+    from tracker.features import FeatureConfig
+    from tracker.sequence_input import load_sequence_input
+    from tracker.variants import load_variant
+
+    features, objective = ROWS[row]
+    config = load_variant(VARIANT, {"objective": objective} if objective else None)
+    start = load_ground_truth(seq_dir).qpos[0] if protocol == "truth" else None
+    result = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, features=FeatureConfig(**features),
+                             start_at=start).run()
+    path = Path(out_dir) / f"{scene}-{seed}-{list(ROWS).index(row)}-{protocol}.npz"
+    write_npz(path, **track_arrays(result, config, ()))
+    m = evaluate(seq_dir, path).metrics
+    return scene, seed, row, protocol, m["mpjpe_root_mm"], m["tracked_frac"]
+
+
+def study(scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), protocols=PROTOCOLS, *, workers: int = 2) -> dict:
+    """{(protocol, scene, row): {seed: (mpjpe_root_mm, tracked_frac)}}."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
+
+    with tempfile.TemporaryDirectory(prefix="bench-flow-checks-") as tmp:
+        jobs = []
+        for scene in scenes:
+            for seed in seeds:
+                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
+                jobs += [(scene, seed, row, p, seq, tmp) for p in protocols for row in rows]
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            done = list(pool.map(_job, jobs))
+    table: dict = {}
+    for scene, seed, row, protocol, mpjpe, tracked in done:
+        table.setdefault((protocol, scene, row), {})[seed] = (mpjpe, tracked)
+    return table
+
+
+def paired_cell(values: dict, reference: dict) -> str:
+    """Mean ± standard error of values[seed] - reference[seed] over the seeds both hold ('-' for none)."""
+    diff = np.array([values[k] - reference[k] for k in values if k in reference], float)
+    if diff.size == 0:
+        return "-"
+    se = diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else float("nan")
+    return f"{diff.mean():+.1f} ± {se:.1f}"
+
+
+def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), protocols=PROTOCOLS) -> str:
+    first = rows[0]
+    lines = [
+        "# Which flow vectors css trusts: the outlier check, judged by tracking",
+        "",
+        f"Command: `simbench bench flow-checks`. {VARIANT}, sequence seeds {seeds[0]}-{seeds[-1]}, tracker seed = "
+        "sequence seed, started at the true pose of frame 0 (truth) or from the clicks; rows differ only in the "
+        "backward flow of the forward-backward check (FeatureConfig.backward_preset) and in whether the motion "
+        "term drops the flagged vectors (ObjectiveConfig.flow_outliers). Cells: mean ± SD over the seeds; MPJPE "
+        "root-aligned, mm; paired: the mean over seeds of the row's MPJPE minus the default row's, ± its standard "
+        "error (negative: lower error than the default).",
+        "",
+        "| start | scene | flow check | MPJPE mm | paired vs default mm | tracked |",
+        "|---|---|---|---:|---:|---:|",
+    ]
+    for protocol in protocols:
+        for scene in scenes:
+            ref = {k: v[0] for k, v in table[protocol, scene, first].items()}
+            for row in rows:
+                cells = table[protocol, scene, row]
+                mpjpe = mean_sd_cell([c[0] for c in cells.values()])
+                tracked = mean_sd_cell([c[1] for c in cells.values()])
+                paired = "-" if row == first else paired_cell({k: v[0] for k, v in cells.items()}, ref)
+                lines.append(f"| {protocol} | {scene} | {row} | {mpjpe} | {paired} | {tracked} |")
+    return "\n".join(lines) + "\n"
+
+
+def run(repeats: int = 3) -> str:
+    """`repeats` is unused: the sequence seeds are the repeats (the metrics are not timings)."""
+    del repeats
+    return report(study())
