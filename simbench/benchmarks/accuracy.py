@@ -18,14 +18,12 @@ has the limb's depth sign right), from simbench.evaluation.evaluation; and secon
 
 from __future__ import annotations
 
-import multiprocessing
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from simbench.benchmarks.seed_runs import map_over_sequences
 from simbench.stats import mean_sd_cell
 
 DESCRIPTION = "tracker variants from the clicks and from the truth, six seeds: MPJPE, tracked, best mode, coverage"
@@ -103,20 +101,10 @@ def _job(args) -> tuple:
 def run(repeats: int = 3) -> str:
     """`repeats` is unused: the sequence seeds are the repeats (the metrics are not timings)."""
     del repeats
-    import os
-
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generation.generate import generate
-    from simbench.generation.scenes import load_scene
-
-    with tempfile.TemporaryDirectory(prefix="bench-accuracy-") as tmp:
-        jobs = []
-        for scene in SCENES:
-            for seed in SEEDS:
-                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
-                jobs += [(p, scene, seed, v, seq, tmp) for p in PROTOCOLS for v in VARIANTS]
-        with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-            done = list(pool.map(_job, jobs))
+    done = map_over_sequences("bench-accuracy-", SCENES, SEEDS,
+                              lambda scene, seed, seq, tmp: [(p, scene, seed, v, seq, tmp)
+                                                             for p in PROTOCOLS for v in VARIANTS],
+                              _job)
     table: dict[tuple, list] = {}
     for protocol, scene, seed, variant, metrics, spf in done:
         table.setdefault((protocol, scene, variant), []).append((metrics, spf))

@@ -14,14 +14,11 @@ mean paired difference to the first row (the default) with its standard error (n
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from simbench.benchmarks.seed_runs import map_over_sequences
 from simbench.stats import mean_sd_cell
 
 DESCRIPTION = "css with the flow's outlier check as it is, with a matched backward flow, and without rejection"
@@ -63,18 +60,10 @@ def _job(args) -> tuple:
 
 def study(scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), protocols=PROTOCOLS, *, workers: int = 2) -> dict:
     """{(protocol, scene, row): {seed: (mpjpe_root_mm, tracked_frac)}}."""
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generation.generate import generate
-    from simbench.generation.scenes import load_scene
-
-    with tempfile.TemporaryDirectory(prefix="bench-flow-checks-") as tmp:
-        jobs = []
-        for scene in scenes:
-            for seed in seeds:
-                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
-                jobs += [(scene, seed, row, p, seq, tmp) for p in protocols for row in rows]
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            done = list(pool.map(_job, jobs))
+    done = map_over_sequences("bench-flow-checks-", scenes, seeds,
+                              lambda scene, seed, seq, tmp: [(scene, seed, row, p, seq, tmp)
+                                                             for p in protocols for row in rows],
+                              _job, workers=workers)
     table: dict = {}
     for scene, seed, row, protocol, mpjpe, tracked in done:
         table.setdefault((protocol, scene, row), {})[seed] = (mpjpe, tracked)

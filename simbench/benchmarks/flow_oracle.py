@@ -20,15 +20,12 @@ mean ± SD over the seeds of the root-aligned MPJPE (mm) and the tracked fractio
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing
-import os
-import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from simbench.benchmarks.seed_runs import map_over_sequences
 from simbench.stats import mean_sd_cell
 
 DESCRIPTION = "css from the truth with the measured flow, the true flow, and the true flow degraded one way at a time"
@@ -110,18 +107,9 @@ def _job(args) -> tuple:
 
 def study(scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), *, workers: int = 2) -> dict:
     """{(scene, row): [(mpjpe_root_mm, tracked_frac) per seed]}."""
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from simbench.generation.generate import generate
-    from simbench.generation.scenes import load_scene
-
-    with tempfile.TemporaryDirectory(prefix="bench-flow-oracle-") as tmp:
-        jobs = []
-        for scene in scenes:
-            for seed in seeds:
-                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
-                jobs += [(scene, seed, row, seq, tmp) for row in rows]
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            done = list(pool.map(_job, jobs))
+    done = map_over_sequences("bench-flow-oracle-", scenes, seeds,
+                              lambda scene, seed, seq, tmp: [(scene, seed, row, seq, tmp) for row in rows],
+                              _job, workers=workers)
     table: dict = {}
     for scene, row, mpjpe, tracked in done:
         table.setdefault((scene, row), []).append((mpjpe, tracked))

@@ -1,0 +1,36 @@
+"""Tracker runs over generated sequences: the frame shared by the benchmarks that score over seeds.
+
+Each (scene, seed) of a built-in scene is generated once into a temporary folder; the caller's job
+function then runs over the jobs the caller builds for each sequence, in spawned worker processes
+(each imports the tracker afresh and shares nothing with the others), and the results come back in
+job order. The folder is gone when the call returns: jobs write what they need to keep into it and
+return plain values.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+
+def map_over_sequences(prefix: str, scenes: Sequence[str], seeds: Sequence[int],
+                       jobs_of: Callable[[str, int, Path, str], Iterable[tuple]], job: Callable[[tuple], object],
+                       *, workers: int = 2) -> list:
+    """[job(j) for every j in jobs_of(scene, seed, sequence folder, temporary folder)], over the
+    scenes and then the seeds, in `workers` processes. `job` must be a module-level function."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from simbench.generation.generate import generate
+    from simbench.generation.scenes import load_scene
+
+    with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
+        jobs: list[tuple] = []
+        for scene in scenes:
+            for seed in seeds:
+                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
+                jobs += list(jobs_of(scene, seed, seq, tmp))
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            return list(pool.map(job, jobs))
