@@ -33,8 +33,9 @@ class FeatureOracle:
     """Stand-ins for measured features, for diagnostic (oracle) runs only: the normal pipeline never
     builds one, and the tracker does not know where they come from (simbench.oracle builds them from
     a sequence's ground truth). flow(t): (H, W, 2) float32 forward flow t-1 -> t on frame t-1's grid
-    (NaN where undefined: kept NaN, so no motion term reads it, and marked as flow outliers); edges(t): (edge energy (H, W) in [0, 1), gradient
-    direction (H, W) radians). None keeps the measured feature."""
+    (NaN where undefined: kept NaN, so no motion term reads it, and marked as flow outliers);
+    edges(t): (edge energy (H, W) in [0, 1), gradient direction (H, W) radians). None keeps the
+    measured feature."""
 
     flow: Callable[[int], np.ndarray] | None = None
     edges: Callable[[int], tuple[np.ndarray, np.ndarray]] | None = None
