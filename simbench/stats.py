@@ -71,6 +71,15 @@ def mean_sd_cell(values: Sequence[float | None]) -> str:
     return f"{np.nanmean(v):.{digits}f} ± {sd:.{digits}f}"
 
 
+def paired_difference_cell(values: dict, reference: dict) -> str:
+    """'mean ± standard error' of values[k] - reference[k] over the keys (seeds) both hold, for a
+    benchmark table ('-' when they share none; 'nan' SE for one)."""
+    diff = Stat.of([values[k] - reference[k] for k in values if k in reference])
+    if not diff.values:
+        return "-"
+    return f"{diff.mean:+.1f} ± {diff.sd / math.sqrt(diff.n):.1f}"
+
+
 Z_95 = 1.959963984540054  # the two-sided 95 % quantile of the standard normal
 
 

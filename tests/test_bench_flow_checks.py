@@ -1,7 +1,5 @@
 """simbench.benchmarks.flow_checks: its rows are valid settings and its paired differences are right."""
 
-import math
-
 import pytest
 
 from simbench.benchmarks import TARGETS, load_target
@@ -28,13 +26,6 @@ def test_the_rows_differ_and_the_default_row_is_the_default():
     settings = [(tuple(sorted(f.items())), tuple(sorted(o.items()))) for f, o in fc.ROWS.values()]
     assert len(set(settings)) == len(settings)
     assert ((), ()) in settings
-
-
-def test_paired_cell_is_the_mean_difference_with_its_standard_error():
-    # differences 2, 4, 6 (seed 3 has no reference): mean 4, SD 2, SE 2 / sqrt 3.
-    cell = fc.paired_cell({0: 12.0, 1: 14.0, 2: 16.0, 3: 99.0}, {0: 10.0, 1: 10.0, 2: 10.0})
-    assert cell == f"+4.0 ± {2 / math.sqrt(3):.1f}"
-    assert fc.paired_cell({0: 1.0}, {1: 1.0}) == "-"
 
 
 def test_report_has_a_row_per_protocol_scene_and_check():

@@ -68,15 +68,22 @@ def test_flow_recovers_a_known_translation():
     assert np.mean(err < 0.5) > 0.9
 
 
+def slid(background, patch, y0, x0, dx):
+    """(previous, current) frames: `patch` pasted on `background` at (y0, x0), then dx px right."""
+    h, w = patch.shape[:2]
+    prev, cur = background.copy(), background.copy()
+    prev[y0:y0 + h, x0:x0 + w] = patch
+    cur[y0:y0 + h, x0 + dx:x0 + dx + w] = patch
+    return prev, cur
+
+
 def test_outliers_and_motion_boundaries_at_an_occlusion():
     """A textured square slides 8 px right over a static photograph: the covered and uncovered
     strips fail the forward-backward check, and the motion potential dips along the square's sides."""
     bg = photo("astronaut")
     patch = cv2.resize(photo("chelsea"), (160, 160))
     y0, x0, dx = 160, 240, 8
-    prev, cur = bg.copy(), bg.copy()
-    prev[y0:y0 + 160, x0:x0 + 160] = patch
-    cur[y0:y0 + 160, x0 + dx:x0 + dx + 160] = patch
+    prev, cur = slid(bg, patch, y0, x0, dx)
     f = FeatureExtractor(image_size=SIZE).extract(prev, cur)
     rows = slice(y0 + 20, y0 + 140)
     covered = f.flow_outlier[rows, x0 + 160:x0 + 160 + dx]      # background hidden in the new frame
@@ -104,9 +111,7 @@ def test_matched_backward_flow_does_not_flag_a_thin_limb_for_its_speed():
     bg = photo("astronaut")
     bar = cv2.resize(photo("chelsea"), (10, 200))
     y0, x0, dx = 140, 300, 2
-    prev, cur = bg.copy(), bg.copy()
-    prev[y0:y0 + 200, x0:x0 + 10] = bar
-    cur[y0:y0 + 200, x0 + dx:x0 + dx + 10] = bar
+    prev, cur = slid(bg, bar, y0, x0, dx)
     interior = (slice(y0 + 20, y0 + 180), slice(x0 + 3, x0 + 7))
     flagged = {}
     for preset in ("ultrafast", "matched"):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from simbench.stats import Stat, clearly_lower, missing_as_nan, wilson_interval
+from simbench.stats import Stat, clearly_lower, missing_as_nan, paired_difference_cell, wilson_interval
 
 
 def test_stat_drops_undefined_values():
@@ -62,3 +62,10 @@ def test_missing_as_nan_keeps_values_and_order():
     np.testing.assert_array_equal(np.isnan(out), [False, True, False, True])
     assert out[0] == 1.5 and out[2] == 0.0
     assert missing_as_nan([]).shape == (0,)
+
+
+def test_paired_difference_cell_is_the_mean_difference_with_its_standard_error():
+    # differences 2, 4, 6 (seed 3 has no reference): mean 4, SD 2, SE 2 / sqrt 3.
+    cell = paired_difference_cell({0: 12.0, 1: 14.0, 2: 16.0, 3: 99.0}, {0: 10.0, 1: 10.0, 2: 10.0})
+    assert cell == f"+4.0 ± {2 / math.sqrt(3):.1f}"
+    assert paired_difference_cell({0: 1.0}, {1: 1.0}) == "-"

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.benchmarks.seed_runs import map_over_sequences
+from simbench.benchmarks.seed_runs import map_over_sequences, score_track
 from simbench.stats import mean_sd_cell
 
 DESCRIPTION = "tracker variants from the clicks and from the truth, six seeds: MPJPE, tracked, best mode, coverage"
@@ -83,17 +83,14 @@ def measure(seq_dir: str | Path, variant: str, *, seed: int, evals_per_frame: in
 def _job(args) -> tuple:
     """One (protocol, scene, seed, variant) run, tracked, written and evaluated; returns its metrics."""
     protocol, scene, seed, variant, seq_dir, out_dir = args
-    from simbench.evaluation.evaluation import evaluate
-    from simbench.atomic import write_npz
     from simbench.sequence import load_ground_truth
-    from simbench.track_output import run_variant, track_arrays
+    from simbench.track_output import run_variant
 
     config, oracle = _config(variant, EVALS_PER_FRAME)
     start = load_ground_truth(seq_dir).qpos[0] if protocol == "truth" else None
     result = run_variant(seq_dir, config, seed=seed, oracle=oracle, start_at=start)
     path = Path(out_dir) / f"{protocol}-{scene}-{seed}-{variant}.npz"
-    write_npz(path, **track_arrays(result, config, oracle))
-    m = evaluate(seq_dir, path).metrics
+    m = score_track(seq_dir, result, config, path, oracle)
     times = [s.time_s for s in result.stats[1:]]
     return protocol, scene, seed, variant, {k: m[k] for k in METRICS}, float(np.median(times))
 

@@ -16,10 +16,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
-from simbench.benchmarks.seed_runs import map_over_sequences
-from simbench.stats import mean_sd_cell
+from simbench.benchmarks.seed_runs import map_over_sequences, score_track
+from simbench.stats import mean_sd_cell, paired_difference_cell
 
 DESCRIPTION = "css with the flow's outlier check as it is, with a matched backward flow, and without rejection"
 RESULTS_FILE = "results/flow_checks.md"
@@ -39,10 +37,8 @@ PROTOCOLS = ("truth", "clicks")
 def _job(args) -> tuple:
     """One (scene, seed, row, protocol) run; its root-aligned MPJPE and tracked fraction."""
     scene, seed, row, protocol, seq_dir, out_dir = args
-    from simbench.atomic import write_npz
-    from simbench.evaluation.evaluation import evaluate
     from simbench.sequence import load_ground_truth
-    from simbench.track_output import track_arrays, variant_tracker
+    from simbench.track_output import variant_tracker
     from tracker.features import FeatureConfig
     from tracker.sequence_input import load_sequence_input
     from tracker.variants import load_variant
@@ -53,8 +49,7 @@ def _job(args) -> tuple:
     result = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, features=FeatureConfig(**features),
                              start_at=start).run()
     path = Path(out_dir) / f"{scene}-{seed}-{list(ROWS).index(row)}-{protocol}.npz"
-    write_npz(path, **track_arrays(result, config, ()))
-    m = evaluate(seq_dir, path).metrics
+    m = score_track(seq_dir, result, config, path)
     return scene, seed, row, protocol, m["mpjpe_root_mm"], m["tracked_frac"]
 
 
@@ -68,15 +63,6 @@ def study(scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), protocols=PROTOCOLS, *, 
     for scene, seed, row, protocol, mpjpe, tracked in done:
         table.setdefault((protocol, scene, row), {})[seed] = (mpjpe, tracked)
     return table
-
-
-def paired_cell(values: dict, reference: dict) -> str:
-    """Mean ± standard error of values[seed] - reference[seed] over the seeds both hold ('-' for none)."""
-    diff = np.array([values[k] - reference[k] for k in values if k in reference], float)
-    if diff.size == 0:
-        return "-"
-    se = diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else float("nan")
-    return f"{diff.mean():+.1f} ± {se:.1f}"
 
 
 def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), protocols=PROTOCOLS) -> str:
@@ -101,7 +87,7 @@ def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), protocols=
                 cells = table[protocol, scene, row]
                 mpjpe = mean_sd_cell([c[0] for c in cells.values()])
                 tracked = mean_sd_cell([c[1] for c in cells.values()])
-                paired = "-" if row == first else paired_cell({k: v[0] for k, v in cells.items()}, ref)
+                paired = "-" if row == first else paired_difference_cell({k: v[0] for k, v in cells.items()}, ref)
                 lines.append(f"| {protocol} | {scene} | {row} | {mpjpe} | {paired} | {tracked} |")
     return "\n".join(lines) + "\n"
 

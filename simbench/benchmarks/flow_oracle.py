@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from simbench.benchmarks.seed_runs import map_over_sequences
+from simbench.benchmarks.seed_runs import map_over_sequences, score_track
 from simbench.stats import mean_sd_cell
 
 DESCRIPTION = "css from the truth with the measured flow, the true flow, and the true flow degraded one way at a time"
@@ -87,10 +87,8 @@ class MixedFlowOracle:
 def _job(args) -> tuple:
     """One (scene, seed, row) run from the truth; returns its root-aligned MPJPE and tracked fraction."""
     scene, seed, row, seq_dir, out_dir = args
-    from simbench.atomic import write_npz
-    from simbench.evaluation.evaluation import evaluate
     from simbench.sequence import load_flow, load_ground_truth
-    from simbench.track_output import track_arrays, variant_tracker
+    from simbench.track_output import variant_tracker
     from tracker.sequence_input import load_sequence_input
     from tracker.variants import load_variant
 
@@ -100,8 +98,7 @@ def _job(args) -> tuple:
     result = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, oracle=oracle,
                              start_at=load_ground_truth(seq_dir).qpos[0]).run()
     path = Path(out_dir) / f"{scene}-{seed}-{list(ROWS).index(row)}.npz"
-    write_npz(path, **track_arrays(result, config, () if mix is None else ("flow",)))
-    m = evaluate(seq_dir, path).metrics
+    m = score_track(seq_dir, result, config, path, () if mix is None else ("flow",))
     return scene, row, m["mpjpe_root_mm"], m["tracked_frac"]
 
 

@@ -4,7 +4,8 @@ Each (scene, seed) of a built-in scene is generated once into a temporary folder
 function then runs over the jobs the caller builds for each sequence, in spawned worker processes
 (each imports the tracker afresh and shares nothing with the others), and the results come back in
 job order. The folder is gone when the call returns: jobs write what they need to keep into it and
-return plain values.
+return plain values. `score_track` is the step every such job ends with: the run written as
+track.npz and scored against the truth.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 
 def map_over_sequences(prefix: str, scenes: Sequence[str], seeds: Sequence[int],
@@ -34,3 +35,14 @@ def map_over_sequences(prefix: str, scenes: Sequence[str], seeds: Sequence[int],
                 jobs += list(jobs_of(scene, seed, seq, tmp))
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             return list(pool.map(job, jobs))
+
+
+def score_track(seq_dir: str | Path, result, config, path: str | Path, oracle: tuple[str, ...] = ()) -> Mapping:
+    """Write a run's track.npz to `path` (atomically; `oracle`: the ground-truth features it was fed,
+    recorded and labelled) and return its metrics against the sequence's gt.npz (simbench.evaluation)."""
+    from simbench.atomic import write_npz
+    from simbench.evaluation.evaluation import evaluate
+    from simbench.track_output import track_arrays
+
+    write_npz(path, **track_arrays(result, config, oracle))
+    return evaluate(seq_dir, path).metrics
