@@ -23,7 +23,8 @@ from simbench.generation.bodies import load_model
 from simbench.generation.generate import skin_mesh
 from simbench.generation.gt_flow import skinned_flow
 from simbench.generation.scenes import load_scene, scene_names, scene_path
-from simbench.generation.skin_mesh import (BELLY_RANGE, CHEST_RANGE, GIRTH_RANGE, TAPER_RANGE, bind_qpos, draw_build)
+from simbench.generation.skin_mesh import (BELLY_RANGE, CHEST_RANGE, GIRTH_RANGE, GRID_SPACING_M, TAPER_RANGE,
+                                          bind_qpos, draw_build)
 from simbench.generation.skin_raster import rasterize, ray_crossings
 from simbench.generation.skinning import deform, quat_from_matrix
 from tracker.camera import intrinsics_from_fovy, project_cam
@@ -114,11 +115,34 @@ def test_bind_mesh_does_not_intersect_itself(subject):
     examined, hits = _self_crossings(v, f)
     assert examined > 10 * len(f) and hits == 0
     if subject.spec.name == "arm8":
-        # The check sees intersections: the hand overlapped with a copy of itself 5 mm away does.
+        # The check sees intersections: the hand overlapped with a copy of itself 5 mm away does,
+        # at dozens of edges (97 on this mesh; the count grows with the mesh's resolution).
         hand = f[subject.mesh.face_part == len(subject.spec.bodies) - 1]
         both = np.concatenate([v, v + [0.005, 0.0, 0.0]])
-        assert _self_crossings(both, np.concatenate([hand, hand + len(v)]))[1] > 100
+        assert _self_crossings(both, np.concatenate([hand, hand + len(v)]))[1] > 50
 
+
+
+@pytest.mark.parametrize("body", ["r_forearm", "l_shin"])
+def test_limb_cross_sections_are_round(body):
+    """The mesh cut by the plane through the middle of a forearm or shin, across its long axis, is a
+    ring of more than 10 sides (no gap between cut points as wide as 36 degrees seen from the axis)
+    whose radius varies by under 5 % (the flesh section is near-circular): a round limb, not a
+    faceted box (4 to 8 sides, radius varying by 20 % or more)."""
+    s = _Subject("body34")
+    m, i = s.mesh, [b.name for b in s.spec.bodies].index(body)
+    k = int(np.argmax(s.model.geom_size[s.geoms[i]]))
+    centre, axis = m.bind_pos[i], m.bind_rot[i][:, k]
+    across = m.bind_rot[i][:, [j for j in range(3) if j != k]]
+    e = np.unique(_edges(m.faces[m.face_part == i]), axis=0)
+    d = (m.vertices - centre) @ axis
+    e = e[np.sign(d[e[:, 0]]) != np.sign(d[e[:, 1]])]
+    t = d[e[:, 0]] / (d[e[:, 0]] - d[e[:, 1]])
+    cut = (m.vertices[e[:, 0]] + t[:, None] * (m.vertices[e[:, 1]] - m.vertices[e[:, 0]]) - centre) @ across
+    radius = np.linalg.norm(cut, axis=1)
+    angle = np.sort(np.arctan2(cut[:, 1], cut[:, 0]))
+    assert np.degrees(np.diff(np.concatenate([angle, angle[:1] + 2 * np.pi])).max()) < 36
+    assert (radius.max() - radius.min()) / radius.mean() < 0.05
 
 def test_weights_blend_smoothly_across_joints(subject):
     m = subject.mesh
@@ -183,13 +207,14 @@ def test_a_twisted_shoulder_keeps_its_girth():
 def test_every_joint_at_each_limit_tears_nothing_and_keeps_the_volume(subject):
     """Each non-root DOF to its lower and upper limit (the others at the bind pose). The mesh keeps
     its connectivity, so a crack would show as skin pulled apart between neighbouring vertices of
-    different weights: no edge grows past 5 cm (bind edges are at most a grid cell diagonal, 2.2 cm) nor past 7 times its
-    bind length (floored at 4 mm; the largest, 5.6, is the outer shoulder at full abduction, where
-    skin must stretch over the joint), and the volume stays within 3 %."""
+    different weights: no edge grows past 2.3 grid-cell diagonals (bind edges are at most one) nor
+    past 7 times its bind length (floored at 4 mm; the largest, 6.8, is at the outer shoulder at
+    full abduction, where skin must stretch over the joint), and the volume stays within 3 %."""
     s, m = subject, subject.mesh
     e = np.unique(_edges(m.faces), axis=0)
     rest_len = np.linalg.norm(m.vertices[e[:, 0]] - m.vertices[e[:, 1]], axis=1)
-    assert rest_len.max() < 0.022
+    diagonal = np.sqrt(3) * GRID_SPACING_M
+    assert rest_len.max() < diagonal
     rest_vol = _volume(m.vertices, m.faces)
     q0 = bind_qpos(s.spec)
     longest, stretch, dvol = 0.0, 0.0, 0.0
@@ -204,7 +229,7 @@ def test_every_joint_at_each_limit_tears_nothing_and_keeps_the_volume(subject):
             longest = max(longest, float(length.max()))
             stretch = max(stretch, float((length / np.maximum(rest_len, 0.004)).max()))
             dvol = max(dvol, abs(_volume(v, m.faces) / rest_vol - 1))
-    assert longest < 0.05, longest
+    assert longest < 2.3 * diagonal, longest
     assert stretch < 7.0, stretch
     assert dvol < 0.03, dvol
 
@@ -428,8 +453,11 @@ class _SkinTruth:
         self.subject.mesh = self.plan.skin
 
     def candidates(self) -> np.ndarray:
-        """(V + G,) bool: vertices that can be seen: the garment's and the skin it does not cover
-        (a few tenths of a millimetre can separate the two at a hem, less than the depth check)."""
+        """(V + G,) bool: vertices whose flow the depth check can single out: the skin the garment
+        does not cover (a few tenths of a millimetre can separate the two at a hem, less than the
+        depth check) and the garment's but for its hems (the vertices of its open edges, where the
+        pixels around one can show the skin just beneath, within the check's 3 mm, moving
+        without the cloth's sway)."""
         skin, garment = self.plan.skin, self.plan.garment
         out = np.ones(len(skin.vertices) + (0 if garment is None else len(garment.mesh.vertices)), bool)
         if garment is not None:
@@ -438,6 +466,8 @@ class _SkinTruth:
 
             clothed = np.array([GARMENT_OF_GROUP[b.group] in _CLOTH for b in self.plan.spec.bodies])
             out[np.unique(skin.faces[clothed[skin.face_part]])] = False
+            edges, count = np.unique(_edges(garment.mesh.faces), axis=0, return_counts=True)
+            out[len(skin.vertices) + np.unique(edges[count == 1])] = False
         return out
 
     def vertices_cam(self, t):

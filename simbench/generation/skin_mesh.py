@@ -36,7 +36,9 @@ BELLY_RANGE = (0.0, 0.15)      # extra torso depth (front-back), fraction
 TAPER_RANGE = (0.10, 0.30)     # limb radius at the proximal end over the distal one, minus 1
 
 MAX_INFLUENCES = 4
-GRID_SPACING_M = 0.0125        # marching-cubes cell size
+# Marching-cubes cell size. 2 cm keeps a forearm's cross-section round (more than 10 sides, radius
+# within 5 %) with 40 % of the triangles of 1.25 cm: llvmpipe's cost per frame grows with them.
+GRID_SPACING_M = 0.02
 BLEND_M = 0.012                # smooth-minimum width: how softly volumes merge
 WEIGHT_SOFTNESS_M = 0.03       # softmin width of the skinning weights
 _WEIGHT_SMOOTHING_STEPS = 8

@@ -5,7 +5,7 @@ vertex blends its influences' dual quaternions (signs aligned with its first inf
 blend takes the short way round), normalises, and applies the rigid motion that results. Unlike
 linear blend skinning this keeps a joint's cross-section when one side twists against the other
 (no candy-wrapper collapse at a shoulder or hip rotation). The per-vertex loops are compiled
-(numba): skinning and normals of ~18k vertices take about a millisecond each.
+(numba): skinning and normals of ~7k vertices take under a millisecond each.
 """
 
 from __future__ import annotations
