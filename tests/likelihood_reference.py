@@ -124,14 +124,17 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
         vis = np.nonzero((labels == NodeLabel.VISIBLE) & lik.flow.valid & front)[0]
         d = uv[vis] - lik.flow.target[vis]
         s = (d * d).sum(axis=1)
-        d1 = fpot.drho(s)
-        w_par = fpot.second_order_weight(s) if prm.second_order_hessian else d1
+        # Each vector's own scale: sqrt(sigma^2 + extra_var).
+        pots = [dataclasses.replace(fpot, sigma=float(np.sqrt(fpot.sigma**2 + v))) for v in lik.flow.extra_var[vis]]
+        rho = np.array([p.rho(si) for p, si in zip(pots, s)])
+        d1 = np.array([p.drho(si) for p, si in zip(pots, s)])
+        w_par = np.array([p.second_order_weight(si) for p, si in zip(pots, s)]) if prm.second_order_hessian else d1
         rn = np.sqrt(s)
         e = np.where(rn[:, None] > 0, d / np.where(rn > 0, rn, 1.0)[:, None], [1.0, 0.0])
         A = (w_par[:, None, None] * e[:, :, None] * e[:, None, :]
              + d1[:, None, None] * (np.eye(2)[None] - e[:, :, None] * e[:, None, :]))
         Jv = J[vis]
-        cost += 0.5 * fpot.rho(s).sum()
+        cost += 0.5 * rho.sum()
         g += np.einsum("n,ni,nid->d", d1, d, Jv)
         H += np.einsum("nid,nij,nje->de", Jv, A, Jv)
         measured[vis] = True

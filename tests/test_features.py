@@ -91,6 +91,11 @@ def test_outliers_and_motion_boundaries_at_an_occlusion():
     inside = f.flow_outlier[rows, x0 + 30:x0 + 130]
     assert covered.mean() > 0.3
     assert far.mean() < 0.1 and inside.mean() < 0.1
+    # The forward-backward error behind the check: the covered strip's is large, far away it is small.
+    e = f.flow_fb_error
+    assert e.shape == f.flow_outlier.shape and e.dtype == np.float32 and np.all(e >= 0)
+    assert e[rows, x0 + 160:x0 + 160 + dx].mean() > 2.0
+    assert np.median(e[rows, 40:200]) < 0.2 and np.median(e[rows, x0 + 30:x0 + 130]) < 0.2
     moving = f.flow[rows, x0 + 30:x0 + 130][~inside]
     assert np.median(np.abs(moving[:, 0] - dx)) < 0.5
     sp = f.motion_potential

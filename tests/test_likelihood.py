@@ -48,13 +48,13 @@ def state_at(model, cam, q, labels=None):
     return st if labels is None else replace(st, labels=labels)
 
 
-def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", motion="flow", **kw):
+def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", motion="flow", outliers="reject", **kw):
     params = ObservationParams(make_potential(name, 4.0, 1.0), **kw)
     flow = photometric = None
     if q_prev is not None:
         prev = state_at(model, cam, q_prev)
         if "flow" in motion:
-            flow = flow_targets(cam, feats, prev.positions, prev.labels, reject_outliers=True)
+            flow = flow_targets(cam, feats, prev.positions, prev.labels, outliers=outliers)
         if "photometric" in motion:
             photometric = photometric_templates(cam, feats, prev.positions, prev.labels)
     return ObservationLikelihood(cam, feats, model.tree.ancestor, params, flow, photometric)
@@ -79,11 +79,12 @@ def test_dof_structure_of_a_chain_and_a_fork():
         dof_structure(np.array([[1, 0], [1, 1], [0, 1]], dtype=bool))
 
 
-@pytest.mark.parametrize("motion", ["flow", "photometric", "flow+photometric"])
+@pytest.mark.parametrize("motion", ["flow", "photometric", "flow+photometric", "flow weighted"])
 @pytest.mark.parametrize("name", ["lorentzian", "leclerc", "gaussian"])
 def test_gradient_matches_finite_differences_with_fixed_matches(scene, name, motion):
     model, cam, q, feats = scene
-    lik = make_likelihood(model, cam, feats, q_prev=q - 0.01, name=name, motion=motion)
+    motion, _, outliers = motion.partition(" ")
+    lik = make_likelihood(model, cam, feats, q_prev=q - 0.01, name=name, motion=motion, outliers=outliers or "reject")
     st0 = state_at(model, cam, q)
     assoc = lik.associate(st0)
     assert assoc.n_match.sum() > 50, "the photograph should give many edge matches"
@@ -136,9 +137,12 @@ def test_second_order_hessian_is_weaker_for_outliers(scene):
 
 def test_kernel_agrees_with_numpy_reference(scene):
     model, cam, q, feats = scene
-    for q_prev, name, motion in ((q - 0.01, "lorentzian", "flow"), (None, "leclerc", "flow"),
-                                 (q - 0.01, "lorentzian", "photometric"), (q - 0.02, "leclerc", "flow+photometric")):
-        lik = make_likelihood(model, cam, feats, q_prev=q_prev, name=name, motion=motion,
+    for q_prev, name, motion, outliers in ((q - 0.01, "lorentzian", "flow", "reject"), (None, "leclerc", "flow", "reject"),
+                                           (q - 0.01, "lorentzian", "photometric", "reject"),
+                                           (q - 0.02, "leclerc", "flow+photometric", "reject"),
+                                           (q - 0.02, "lorentzian", "flow", "weighted"),
+                                           (q - 0.02, "leclerc", "flow", "weighted")):
+        lik = make_likelihood(model, cam, feats, q_prev=q_prev, name=name, motion=motion, outliers=outliers,
                               second_order_hessian=name == "leclerc")
         st = state_at(model, cam, q)
         f, g, H = lik.cost_grad_hess(st)
@@ -241,7 +245,7 @@ def test_edges_outside_the_window_are_not_matched():
 def test_flow_targets_follow_a_known_translation(scene):
     model, cam, q, feats = scene
     prev = state_at(model, cam, q)
-    ft = flow_targets(cam, feats, prev.positions, prev.labels, reject_outliers=True)
+    ft = flow_targets(cam, feats, prev.positions, prev.labels, outliers="reject")
     uv = prev.positions @ cam.K.T
     uv = uv[:, :2] / uv[:, 2:3]
     assert ft.valid.sum() > 0.3 * len(uv)
@@ -257,7 +261,7 @@ def test_flow_targets_reject_outliers_only_when_asked_and_never_undefined_flow(s
     prev = state_at(model, cam, q)
     uv = prev.positions @ cam.K.T
     uv = uv[:, :2] / uv[:, 2:3]
-    seen = flow_targets(cam, feats, prev.positions, prev.labels, reject_outliers=False).valid
+    seen = flow_targets(cam, feats, prev.positions, prev.labels, outliers="robust").valid
     px = np.rint(uv[seen]).astype(int)
     # Mark half of the seen nodes' pixels as outliers and make the flow undefined at a few others.
     outlier = np.zeros_like(feats.flow_outlier)
@@ -266,8 +270,8 @@ def test_flow_targets_reject_outliers_only_when_asked_and_never_undefined_flow(s
     flow = feats.flow.copy()
     flow[undefined[:, 1], undefined[:, 0]] = np.nan
     marked = replace(feats, flow=flow, flow_outlier=outlier)
-    robust = flow_targets(cam, marked, prev.positions, prev.labels, reject_outliers=False)
-    reject = flow_targets(cam, marked, prev.positions, prev.labels, reject_outliers=True)
+    robust = flow_targets(cam, marked, prev.positions, prev.labels, outliers="robust")
+    reject = flow_targets(cam, marked, prev.positions, prev.labels, outliers="reject")
     idx = np.nonzero(seen)[0]
     assert not robust.valid[idx[1::8]].any() and not reject.valid[idx[1::8]].any()
     # The flagged nodes whose bilinear sample touches no undefined pixel.
@@ -278,9 +282,21 @@ def test_flow_targets_reject_outliers_only_when_asked_and_never_undefined_flow(s
     assert kept.size > 0.3 * idx[::2].size
     assert robust.valid[kept].all() and not reject.valid[kept].any()
     assert np.isfinite(robust.target).all()
+    # 'weighted' measures what 'robust' does, each vector's squared scale grown by its own
+    # forward-backward error squared; the other rules add nothing.
+    error = np.zeros(feats.flow_outlier.shape, np.float32)
+    error[flagged[:, 1], flagged[:, 0]] = 3.0
+    weighted = flow_targets(cam, replace(marked, flow_fb_error=error), prev.positions, prev.labels, outliers="weighted")
+    np.testing.assert_array_equal(weighted.valid, robust.valid)
+    np.testing.assert_array_equal(weighted.target, robust.target)
+    assert np.all(weighted.extra_var[kept] == 9.0)
+    assert np.all(weighted.extra_var[weighted.valid & (weighted.extra_var != 9.0)] == 0.0)
+    assert not robust.extra_var.any() and not reject.extra_var.any()
+    with pytest.raises(ValueError, match="forward-backward"):
+        flow_targets(cam, replace(marked, flow_fb_error=None), prev.positions, prev.labels, outliers="weighted")
     # A flow that carries every node off the image leaves none measured, in either mode.
     off = replace(feats, flow=np.full_like(feats.flow, 10.0 * SIZE[0]))
-    assert not flow_targets(cam, off, prev.positions, prev.labels, reject_outliers=False).valid.any()
+    assert not flow_targets(cam, off, prev.positions, prev.labels, outliers="robust").valid.any()
 
 
 def test_photometric_templates_are_the_previous_brightness_at_the_previous_projections(scene):

@@ -46,7 +46,9 @@ class FeatureOracle:
         if self.flow is not None and features.has_flow:
             flow = np.asarray(self.flow(t), np.float32)
             bad = ~np.isfinite(flow).all(axis=2)
-            out = dataclasses.replace(out, flow=np.where(bad[..., None], np.float32(np.nan), flow), flow_outlier=bad)
+            # The true motion is exact: no forward-backward error where it is defined.
+            out = dataclasses.replace(out, flow=np.where(bad[..., None], np.float32(np.nan), flow), flow_outlier=bad,
+                                      flow_fb_error=np.zeros(bad.shape, np.float32))
         if self.edges is not None:
             edge, edge_dir = self.edges(t)
             out = dataclasses.replace(out, edge=np.asarray(edge, np.float32), edge_dir=np.asarray(edge_dir, np.float32))

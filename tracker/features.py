@@ -152,6 +152,9 @@ class FrameFeatures:
     flow_outlier: (H, W) bool on the previous frame's grid, True where the flow failed the
         forward-backward or the brightness-constancy check or leaves the image (checked at half
         resolution, each value covering a 2x2 block). None for a first frame.
+    flow_fb_error: (H, W) pixels on the previous frame's grid, the forward-backward error
+        |f(x) + b(x + f(x))| of that check (at half resolution, in full-resolution pixels, each value
+        covering a 2x2 block); 0 where the flow is exact (an oracle's). None for a first frame.
     motion_potential: (H, W) S_p in [0, 1]: 0 on motion boundaries, 1 far from them.
     intensity: (H, W) grey levels of this frame, Gaussian-smoothed (FeatureConfig.intensity_sigma_px);
         prev_intensity: (H, W) the previous frame smoothed alike (None for a first frame). The
@@ -166,6 +169,7 @@ class FrameFeatures:
     motion_potential: np.ndarray
     intensity: np.ndarray | None = None
     prev_intensity: np.ndarray | None = None
+    flow_fb_error: np.ndarray | None = None
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -249,9 +253,9 @@ class FeatureExtractor:
         forward = spawn(self._forward_flow, prev_grey, grey, prev_h, cur_h)
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
-        flow, outlier_prev, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
+        flow, outlier_prev, fb_error, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
-                             self._intensity(grey), self._intensity(prev_grey))
+                             self._intensity(grey), self._intensity(prev_grey), fb_error)
 
     def _forward_flow(self, prev_grey, grey, prev_h, cur_h) -> np.ndarray:
         """(H, W, 2) float32 forward flow at full resolution."""
@@ -286,9 +290,11 @@ class FeatureExtractor:
                           np.float32(c.edge_scale**2))
         return edge, cv2.phase(gx, gy)
 
-    def _flow(self, prev_h, cur_h, smooth, forward: Future, spawn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Forward flow (full resolution, `forward`'s result), its outliers on the previous grid (full
-        resolution, from a half-resolution check), and this frame's outliers at half resolution."""
+    def _flow(self, prev_h, cur_h, smooth, forward: Future, spawn) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                            np.ndarray]:
+        """Forward flow (full resolution, `forward`'s result), its outliers and forward-backward
+        errors on the previous grid (full resolution, from a half-resolution check), and this
+        frame's outliers at half resolution."""
         c = self.config
         h, w = smooth.shape
         bwd_h = self._dis_back.calc(cur_h, prev_h, None)
@@ -298,15 +304,17 @@ class FeatureExtractor:
         fwd = forward.result()
         fwd_h = _half(fwd) * np.float32(0.5)
         thr2 = 0.25 * c.fb_threshold_px**2
-        outlier_prev_h = np.empty(prev_h.shape, np.bool_)
+        outlier_prev_h, error_prev_h = np.empty(prev_h.shape, np.bool_), np.empty(prev_h.shape, np.float32)
         # The two checks are independent: when concurrent, one runs in the worker thread (nogil kernel).
         other = spawn(_flow_outliers, fwd_h, bwd_h, prev_sm, cur_sm, thr2, c.fb_relative,
-                      c.brightness_threshold, outlier_prev_h)
-        outlier_cur = np.empty(prev_h.shape, np.bool_)
-        _flow_outliers(bwd_h, fwd_h, cur_sm, prev_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_cur)
+                      c.brightness_threshold, outlier_prev_h, error_prev_h)
+        outlier_cur, error_cur = np.empty(prev_h.shape, np.bool_), np.empty(prev_h.shape, np.float32)
+        _flow_outliers(bwd_h, fwd_h, cur_sm, prev_sm, thr2, c.fb_relative, c.brightness_threshold, outlier_cur,
+                       error_cur)
         other.result()
         outlier_prev = cv2.resize(outlier_prev_h.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).view(np.bool_)
-        return fwd, outlier_prev, outlier_cur
+        error_prev = cv2.resize(error_prev_h * np.float32(2.0), (w, h), interpolation=cv2.INTER_NEAREST)
+        return fwd, outlier_prev, error_prev, outlier_cur
 
     def _motion_potential(self, outlier_half: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         c = self.config
@@ -329,8 +337,9 @@ def _half(a: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)
-def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
-    """out[y, x] = True where the flow f (H, W, 2) from image a to image b is unreliable.
+def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out, error) -> None:
+    """out[y, x] = True where the flow f (H, W, 2) from image a to image b is unreliable; error[y, x]
+    the forward-backward error |f + b| there (pixels of these images).
 
     Unreliable: x + f leaves the image; or b (the flow back) sampled at x + f does not undo f
     (|f + b|^2 > thr2 + rel (|f|^2 + |b|^2)); or brightness constancy fails,
@@ -357,7 +366,9 @@ def _flow_outliers(f, b, img_a, img_b, thr2, rel, brightness, out) -> None:
             i1 = img_b[y0 + 1, x0] + ax * (img_b[y0 + 1, x0 + 1] - img_b[y0 + 1, x0])
             bx, by = bx0 + ay * (bx1 - bx0), by0 + ay * (by1 - by0)
             ex, ey = fx + bx, fy + by
-            inconsistent = ex * ex + ey * ey > t2 + r * (fx * fx + fy * fy + bx * bx + by * by)
+            e2 = ex * ex + ey * ey
+            error[y, x] = np.sqrt(e2)
+            inconsistent = e2 > t2 + r * (fx * fx + fy * fy + bx * bx + by * by)
             mismatch = abs(i0 + ay * (i1 - i0) - img_a[y, x]) > br
             out[y, x] = inconsistent or mismatch or not inside
 

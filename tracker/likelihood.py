@@ -162,10 +162,12 @@ def node_state(view: NodeView, pose: Pose, node_body: np.ndarray, camera: Camera
 class FlowTargets:
     """Where each node should project in this frame according to the flow: target (N, 2) pixels,
     valid (N,) bool (the node was visible at the previous pose, inside the image, and the flow
-    there passed the forward-backward check)."""
+    there is defined and, where flagged vectors are rejected, passed the forward-backward check),
+    extra_var (N,) pixels^2 added to the flow residual's squared scale (0: the configured scale)."""
 
     target: np.ndarray
     valid: np.ndarray
+    extra_var: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -194,21 +196,31 @@ def _seen_projections(camera: Camera, image_size: tuple[int, int], prev_position
     return uv, seen & inside
 
 
+FLOW_OUTLIER_RULES = ("reject", "robust", "weighted")
+
+
 def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
-                 prev_labels: np.ndarray, *, reject_outliers: bool) -> FlowTargets:
+                 prev_labels: np.ndarray, *, outliers: str) -> FlowTargets:
     """Flow-transported previous projections u_prev + flow(u_prev) of nodes seen at the previous pose.
 
     prev_positions_cam: (N, 3) camera-frame node positions at the previous pose, prev_labels (N,)
     their labels. Requires features with flow (a frame that has a predecessor). A node has a target
     where the flow sampled at its previous projection is defined (finite: an oracle's flow is NaN
-    where it has none) and carries it inside the image; with `reject_outliers`, also only where
-    features.flow_outlier (the flow's forward-backward and brightness checks) passes there.
+    where it has none) and carries it inside the image. outliers (FLOW_OUTLIER_RULES): 'reject',
+    also only where features.flow_outlier (the flow's forward-backward and brightness checks)
+    passes there; 'robust', every such vector at the configured scale; 'weighted', every such
+    vector with its forward-backward error e (features.flow_fb_error) as an uncertainty of its
+    own: extra_var = e^2, so its residual's scale is sqrt(sigma^2 + e^2).
     """
+    if outliers not in FLOW_OUTLIER_RULES:
+        raise ValueError(f"outliers must be one of {FLOW_OUTLIER_RULES}, got {outliers!r}")
     if not features.has_flow:
         raise ValueError("flow_targets needs features computed with a previous frame")
+    if outliers == "weighted" and features.flow_fb_error is None:
+        raise ValueError("weighted flow targets need features with the forward-backward error")
     uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     w, h = features.image_size
-    target = np.zeros((len(uv), 2))
+    target, extra_var = np.zeros((len(uv), 2)), np.zeros(len(uv))
     if valid.any():
         x, y = uv[valid, 0], uv[valid, 1]
         x0 = np.minimum(x.astype(np.int64), w - 2)
@@ -220,11 +232,14 @@ def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np
         moved = uv[valid] + flow
         ok = np.isfinite(moved).all(axis=1)
         ok &= (moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1)
-        if reject_outliers:
-            ok &= ~features.flow_outlier[np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
+        xi, yi = np.rint(x).astype(np.int64), np.rint(y).astype(np.int64)
+        if outliers == "reject":
+            ok &= ~features.flow_outlier[yi, xi]
+        elif outliers == "weighted":
+            extra_var[valid] = np.where(ok, np.square(features.flow_fb_error[yi, xi], dtype=float), 0.0)
         target[valid] = np.where(ok[:, None], moved, 0.0)
         valid[np.nonzero(valid)[0][~ok]] = False
-    return FlowTargets(target, valid)
+    return FlowTargets(target, valid, extra_var)
 
 
 def photometric_templates(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
@@ -369,12 +384,13 @@ class ObservationLikelihood:
         return self._memo
 
     def motion_args(self, n: int) -> tuple:
-        """The kernel's motion arguments (flow target, flow valid, template, photometric valid,
-        intensity) for N = n nodes; a term that is absent is all invalid."""
+        """The kernel's motion arguments (flow target, flow valid, flow extra variance, template,
+        photometric valid, intensity) for N = n nodes; a term that is absent is all invalid."""
         if self._motion_args is None or len(self._motion_args[1]) != n:
             flow, photo = self.flow, self.photometric
             self._motion_args = (flow.target if flow else np.zeros((n, 2)),
                                  flow.valid if flow else np.zeros(n, dtype=bool),
+                                 flow.extra_var if flow else np.zeros(n),
                                  photo.template if photo else np.zeros(n),
                                  photo.valid if photo else np.zeros(n, dtype=bool),
                                  self.features.intensity if photo else np.zeros((2, 2), np.float32))

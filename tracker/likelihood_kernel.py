@@ -221,7 +221,8 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
 
 
 @numba.njit(cache=True, nogil=True)
-def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, template, photo_valid, intensity,
+def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_extra2, template, photo_valid,
+               intensity,
                n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set, moved,
                potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order,
@@ -230,7 +231,8 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, templat
 
     codes: (4,) label values (visible, contour, back-facing, occluded). The motion term of a visible
     interior node is the sum of what it has: with flow_valid (N,), the flow residual u - flow_target
-    (N, 2 pixels: the node's flow-transported previous position; scale flow_sigma2); with
+    (N, 2 pixels: the node's flow-transported previous position; squared scale flow_sigma2 plus the
+    vector's own flow_extra2 (N,) pixels^2); with
     photo_valid (N,), the brightness residual intensity(u) - template (N,) (grey levels; intensity
     (H, W) sampled bilinearly, with the exact derivative of that interpolant; scale photo_sigma2).
     Contour nodes with n_match > 0
@@ -288,7 +290,7 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, templat
                 du = u - flow_target[i, 0]
                 dv = v - flow_target[i, 1]
                 s = du * du + dv * dv
-                rho, d1, d2 = rho_terms(potential, s, flow_sigma2, nu)
+                rho, d1, d2 = rho_terms(potential, s, flow_sigma2 + flow_extra2[i], nu)
                 c += 0.5 * rho
                 if want_derivs and moved[b]:
                     # Split the 2x2 weight into the residual direction (curvature d1 + 2 s d2 when

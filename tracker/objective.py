@@ -35,8 +35,8 @@ from tracker.camera import Camera
 from tracker.evaluator import FrameEvaluator, PartFrames, place_pose, state_buffers
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
-from tracker.likelihood import (Associations, CostBreakdown, NodeState, ObservationLikelihood, ObservationParams,
-                                flow_targets, photometric_templates)
+from tracker.likelihood import (FLOW_OUTLIER_RULES, Associations, CostBreakdown, NodeState, ObservationLikelihood,
+                                ObservationParams, flow_targets, photometric_templates)
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.robust import POTENTIALS, make_potential
 from tracker.settings import Settings, setting
@@ -60,8 +60,9 @@ class ObjectiveConfig(Settings):
     # rejection stays the default.
     flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
                                  "the flow's forward-backward and brightness checks; 'robust', every one that is "
-                                 "defined and lands in the image (the robust potential bounds a wrong one's cost)",
-                                 choices=("reject", "robust"))
+                                 "defined and lands in the image (the robust potential bounds a wrong one's cost); "
+                                 "'weighted', every such one, its residual's scale grown by its own forward-backward "
+                                 "error e to sqrt(flow_sigma^2 + e^2)", choices=FLOW_OUTLIER_RULES)
     flow_sigma: float = setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     search_window_px: int = setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
@@ -184,8 +185,7 @@ class FrameObjective:
             place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
             prev_labels = self._labels(prev, prev_parts)
             if "flow" in config.motion_terms:
-                flow = flow_targets(camera, features, prev.positions, prev_labels,
-                                    reject_outliers=config.flow_outliers == "reject")
+                flow = flow_targets(camera, features, prev.positions, prev_labels, outliers=config.flow_outliers)
             if "photometric" in config.motion_terms:
                 photometric = photometric_templates(camera, features, prev.positions, prev_labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,

@@ -5,7 +5,8 @@ and protocol (bench accuracy's two): started at the true pose of frame 0 (the bo
 the clicks, the initialization's covariance), and from the clicks (a normal run). The rows differ
 only in how the measured flow's outliers are found and used (tracker.features.FeatureConfig.
 backward_preset, the forward-backward check's backward flow; tracker.objective.ObjectiveConfig.
-flow_outliers, whether the motion term drops the flagged vectors). No run reads the ground truth
+flow_outliers, whether the motion term drops the flagged vectors or weighs each vector by its own
+forward-backward error). No run reads the ground truth
 but for the truth protocol's start and the score.
 
 Cells: mean ± SD over the seeds of the root-aligned MPJPE (mm) and of the tracked fraction, and the
@@ -19,7 +20,8 @@ from pathlib import Path
 from simbench.benchmarks.seed_runs import map_over_sequences, score_track
 from simbench.stats import mean_sd_cell, paired_difference_cell
 
-DESCRIPTION = "css with the flow's outlier check as it is, with a matched backward flow, and without rejection"
+DESCRIPTION = ("css with the flow's outlier check as it is, with a matched backward flow, without rejection, and "
+               "with each vector weighted by its forward-backward error")
 RESULTS_FILE = "results/flow_checks.md"
 SCENES = ("ci-arm", "ci-body", "ci-body-skinned", "arm-clutter", "body-pivot-clutter")
 SEEDS = (0, 1, 2, 3, 4, 5)
@@ -29,6 +31,8 @@ ROWS: dict[str, tuple[dict, dict]] = {
     "coarse backward flow ('ultrafast'), flagged vectors dropped (default)": ({}, {}),
     "matched backward flow, flagged vectors dropped": ({"backward_preset": "matched"}, {}),
     "coarse backward flow, every vector used ('robust')": ({}, {"flow_outliers": "robust"}),
+    "coarse backward flow, every vector used, its scale grown by its forward-backward error ('weighted')":
+        ({}, {"flow_outliers": "weighted"}),
 }
 # Where css starts: the true pose of frame 0, or the initialization from the clicks (a normal run).
 PROTOCOLS = ("truth", "clicks")
@@ -73,7 +77,8 @@ def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS), protocols=
         f"Command: `simbench bench flow-checks`. {VARIANT}, sequence seeds {seeds[0]}-{seeds[-1]}, tracker seed = "
         "sequence seed, started at the true pose of frame 0 (truth) or from the clicks; rows differ only in the "
         "backward flow of the forward-backward check (FeatureConfig.backward_preset) and in whether the motion "
-        "term drops the flagged vectors (ObjectiveConfig.flow_outliers). Cells: mean ± SD over the seeds; MPJPE "
+        "term drops the flagged vectors or weighs each vector by its own forward-backward error "
+        "(ObjectiveConfig.flow_outliers). Cells: mean ± SD over the seeds; MPJPE "
         "root-aligned, mm; paired: the mean over seeds of the row's MPJPE minus the default row's, ± its standard "
         "error (negative: lower error than the default).",
         "",

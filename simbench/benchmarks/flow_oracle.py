@@ -81,7 +81,8 @@ class MixedFlowOracle:
         if not features.has_flow:
             return features
         flow, outlier = self.mix(np.asarray(self.true(t), np.float32), features.flow, features.flow_outlier)
-        return dataclasses.replace(features, flow=flow, flow_outlier=outlier)
+        # A mix has no forward-backward error of its own: a 'weighted' motion term refuses it.
+        return dataclasses.replace(features, flow=flow, flow_outlier=outlier, flow_fb_error=None)
 
 
 def _job(args) -> tuple:
