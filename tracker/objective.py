@@ -57,7 +57,12 @@ class ObjectiveConfig(Settings):
     # 6 seeds of five scenes, from the truth and from the clicks). Using them too helps where the
     # check flags right vectors (full-body scenes: it flags the fastest, tracker.features
     # FeatureConfig.backward_preset) and hurts where they are wrong (fast arms), so the paper's
-    # rejection stays the default.
+    # rejection stays the default. 'weighted' treats the forward-backward error e as the vector's
+    # own uncertainty: on the moving nodes of ci-arm's fast arm it is about the true error (median
+    # 2.9 against 3.7 px), on the full-body scenes it overstates it (1.5-2.0 against 0.75-1.1 px).
+    # It lands between the two rules: -11 to -26 mm on the full-body scenes, +11 to +68 mm on the
+    # arm scenes, because a fast limb's vectors err alike (all short), which no per-vector scale
+    # can tell from noise.
     flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
                                  "the flow's forward-backward and brightness checks; 'robust', every one that is "
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "
