@@ -49,6 +49,7 @@ def test_the_oracle_leaves_a_first_frame_alone():
     class Features:
         flow: object = None
         flow_outlier: object = None
+        flow_fb_error: object = None
 
         @property
         def has_flow(self):
@@ -57,5 +58,7 @@ def test_the_oracle_leaves_a_first_frame_alone():
     oracle = fo.MixedFlowOracle(lambda t: TRUE, fo.shortened)
     first = Features()
     assert oracle.apply(0, first) is first
-    later = oracle.apply(1, Features(MEASURED, OUTLIER))
+    later = oracle.apply(1, Features(MEASURED, OUTLIER, np.ones(OUTLIER.shape, np.float32)))
     assert np.allclose(later.flow[0, 0], [fo.SHORT_FACTOR, 2 * fo.SHORT_FACTOR])
+    # The measured forward-backward error does not describe a mix: it is dropped.
+    assert later.flow_fb_error is None

@@ -56,6 +56,7 @@ def test_feature_oracle_replaces_only_what_it_has():
     out = FeatureOracle(flow=lambda t: truth).apply(1, measured)
     assert np.isnan(out.flow[2, 3]).all() and out.flow_outlier[2, 3] and out.flow_outlier.sum() == 1
     assert np.all(out.flow[~out.flow_outlier] == 0.0)
+    assert out.flow_fb_error.shape == (h, w) and not out.flow_fb_error.any()   # the true motion is exact
     assert out.edge is measured.edge and out.motion_potential is measured.motion_potential
     edges = FeatureOracle(edges=lambda t: (np.zeros((h, w)), np.ones((h, w)))).apply(1, measured)
     assert edges.flow is measured.flow and edges.edge.max() == 0.0 and edges.edge.dtype == np.float32
