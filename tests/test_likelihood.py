@@ -137,7 +137,8 @@ def test_second_order_hessian_is_weaker_for_outliers(scene):
 
 def test_kernel_agrees_with_numpy_reference(scene):
     model, cam, q, feats = scene
-    for q_prev, name, motion, outliers in ((q - 0.01, "lorentzian", "flow", "reject"), (None, "leclerc", "flow", "reject"),
+    for q_prev, name, motion, outliers in ((q - 0.01, "lorentzian", "flow", "reject"),
+                                           (None, "leclerc", "flow", "reject"),
                                            (q - 0.01, "lorentzian", "photometric", "reject"),
                                            (q - 0.02, "leclerc", "flow+photometric", "reject"),
                                            (q - 0.02, "lorentzian", "flow", "weighted"),

@@ -112,7 +112,8 @@ _FRAME_TYPE = _FrameDataType([
     ("R", _F2), ("t", _F1), ("K", _F2), ("node_body", _I1), ("node_local", _F2), ("node_normal", _F2),
     ("part_offset", _F2), ("part_rotation", _F3), ("unmoved", types.int64),
     # the observation kernel's frame arguments (tracker.likelihood_kernel.accumulate)
-    ("codes", _I1), ("flow_target", _F2), ("flow_valid", _B1), ("flow_extra2", _F1), ("template", _F1), ("photo_valid", _B1),
+    ("codes", _I1), ("flow_target", _F2), ("flow_valid", _B1), ("flow_extra2", _F1), ("template", _F1),
+    ("photo_valid", _B1),
     ("intensity", types.float32[:, ::1]), ("dof_set", _I1), ("set_mask", _B2), ("pair_set", _I2), ("moved", _B1),
     ("potential", types.int64), ("sigma2", types.float64), ("flow_sigma2", types.float64),
     ("photo_sigma2", types.float64), ("nu", types.float64), ("k_occ", types.float64), ("unmeasured", types.float64),
@@ -143,8 +144,7 @@ _FROZEN_TYPE = _FrozenDataType([
 @numba.njit(cache=True)
 def _make_frame(parent, offset, dof_start, axis_local, is_hinge, R, t, K, node_body, node_local, node_normal,
                 part_offset, part_rotation, unmoved, codes, flow_target, flow_valid, flow_extra2, template, photo_valid,
-                intensity,
-                dof_set, set_mask, pair_set, moved, potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ,
+                intensity, dof_set, set_mask, pair_set, moved, potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ,
                 unmeasured, width, height, second_order, stab_index, stab_mean, stab_sigma, stab_weight, use_inter,
                 pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_order, prm, depth_scale, radius,
                 reach, box, ellipsoid, ancestor, power, inter_norm):
@@ -218,9 +218,9 @@ def _frozen_evaluate(fr, fz, x, derivs, at_anchor, g, H):
     else:
         start, start_cost, split = 0, 0.0, fr.unmoved
     f, split_cost = accumulate(pos, fr.node_body, fz.labels, fr.codes, fr.K, fr.flow_target, fr.flow_valid,
-                               fr.flow_extra2,
-                               fr.template, fr.photo_valid, fr.intensity, fz.n_match, fz.fused_uv, fz.match_nrm,
-                               fz.fused_w, axes, anchors, fr.is_hinge, fr.dof_set, fr.set_mask, fr.pair_set, fr.moved,
+                               fr.flow_extra2, fr.template, fr.photo_valid, fr.intensity, fz.n_match, fz.fused_uv,
+                               fz.match_nrm, fz.fused_w, axes, anchors, fr.is_hinge, fr.dof_set, fr.set_mask,
+                               fr.pair_set, fr.moved,
                                fr.potential, fr.sigma2, fr.flow_sigma2, fr.photo_sigma2, fr.nu, fr.k_occ,
                                fr.unmeasured, fr.width, fr.height, fr.second_order, derivs, g, H, fz.node_term,
                                fz.node_cost, start, start_cost, split)

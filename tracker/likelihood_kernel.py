@@ -222,8 +222,7 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
 
 @numba.njit(cache=True, nogil=True)
 def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_extra2, template, photo_valid,
-               intensity,
-               n_match, fused_uv, match_nrm, fused_w,
+               intensity, n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set, moved,
                potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order,
                want_derivs, grad, hess, node_term, node_cost, start, start_cost, split):
