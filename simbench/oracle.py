@@ -52,11 +52,11 @@ def is_oracle(name: str) -> bool:
 
 def with_oracle_overrides(overrides: Mapping | None, kinds: tuple[str, ...]) -> dict:
     """Variant overrides plus what the oracle needs, which wins: the true motion is read only by the
-    flow term, so a flow oracle's motion term is the flow alone (not summed with the measured
-    brightness term)."""
+    dense flow term, so a flow oracle's motion term is the dense flow alone (not summed with the
+    measured brightness term, nor replaced by part matching)."""
     out = {table: dict(v) if isinstance(v, Mapping) else v for table, v in (overrides or {}).items()}
     if "flow" in kinds and isinstance(out.setdefault("objective", {}), dict):
-        out.setdefault("objective", {}).update(use_flow=True, motion_term="flow")
+        out.setdefault("objective", {}).update(use_flow=True, motion_term="flow", flow_source="dense")
     return out
 
 

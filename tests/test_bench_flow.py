@@ -28,6 +28,9 @@ def test_flow_benchmark_measures_motion_on_a_tiny_sequence(tmp_path):
     assert np.all(np.linalg.norm(nodes.true, axis=1) > bench.MOVING_PX)
     # The generator's flow and the true model's own projected node motion agree closely.
     assert np.median(np.linalg.norm(nodes.true - nodes.projected, axis=1)) < 0.2
+    parts = bench.measure_part_flow(seq, (7, 8), None).summary()
+    assert parts["nodes"] == len(seq.moving_nodes(7).uv) + len(nodes.uv) and 0 <= parts["valid"] <= 1
+    assert 0.0 < parts["ratio_valid"] < 1.5 and parts["wall_ms"] > 0
     r = bench.measure_dense_flow(seq, (7, 8), FeatureConfig()).summary()
     assert r["nodes"] >= 10 and 0 <= r["valid"] <= 1 and r["epe"] >= 0 and r["wall_ms"] > 0
     assert 0.0 < r["ratio"] < 1.5             # DIS measures some, and not wildly more, of the motion

@@ -223,3 +223,18 @@ def test_intensity_images_are_optional_and_change_nothing_else():
     # The smoothed previous frame is the one compared: blurring the previous image reproduces it.
     grey = cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY).astype(np.float32)
     np.testing.assert_allclose(on.prev_intensity, cv2.GaussianBlur(grey, (0, 0), 3.0), atol=1e-4)
+
+
+def test_grey_images_are_the_edge_smoothed_frames_and_optional():
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    moved = np.roll(photo, 2, axis=1)
+    on = FeatureExtractor(FeatureConfig(grey=True), SIZE).extract(photo, moved)
+    off = FeatureExtractor(image_size=SIZE).extract(photo, moved)
+    assert off.grey is None and off.prev_grey is None
+    for name in ("edge", "edge_dir", "flow", "flow_outlier", "motion_potential", "intensity"):
+        np.testing.assert_array_equal(getattr(on, name), getattr(off, name), err_msg=name)
+    for img, got in ((photo, on.prev_grey), (moved, on.grey)):
+        grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        np.testing.assert_allclose(got, cv2.GaussianBlur(grey, (0, 0), FeatureConfig().smooth_sigma_px), atol=1e-4)
+    first = FeatureExtractor(FeatureConfig(grey=True), SIZE).extract(None, photo)
+    assert first.grey is not None and first.prev_grey is None

@@ -11,10 +11,10 @@ import skimage.data
 from likelihood_reference import reference_observation
 from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
-from tracker.features import FeatureExtractor
+from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.likelihood import (
     NodeState, ObservationLikelihood, ObservationParams, PhotometricTemplates, _AssociationMemo, dof_structure,
-    flow_targets, node_state, photometric_templates,
+    flow_targets, node_state, part_flow_targets, photometric_templates,
 )
 from tracker.robust import make_potential
 from tracker.skeleton import skeleton
@@ -253,6 +253,34 @@ def test_flow_targets_follow_a_known_translation(scene):
     assert not ft.valid[prev.labels == NodeLabel.BACK_FACING].any()
     shift = ft.target[ft.valid] - uv[ft.valid]
     assert np.median(np.abs(shift - [2.0, 1.0])) < 0.1
+
+
+def test_part_flow_targets_follow_a_known_translation_and_need_the_grey_images(scene):
+    """Every part of the model in front of the photograph moved by (2, 1) px is matched by that motion;
+    only nodes seen at the previous pose get a target, as with the dense flow."""
+    model, cam, q, feats = scene
+    prev = state_at(model, cam, q)
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    moved = cv2.warpAffine(photo, np.float32([[1, 0, 2.0], [0, 1, 1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    grey = FeatureExtractor(FeatureConfig(grey=True), SIZE).extract(photo, moved)
+    ft = part_flow_targets(cam, grey, prev.positions, prev.labels, model.node_body)
+    seen = flow_targets(cam, feats, prev.positions, prev.labels, outliers="robust").valid
+    uv = prev.positions @ cam.K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    assert ft.valid.sum() > 0.5 * seen.sum()
+    assert not (ft.valid & ~seen).any()
+    assert not ft.extra_var.any()
+    err = np.linalg.norm(ft.target[ft.valid] - uv[ft.valid] - [2.0, 1.0], axis=1)
+    assert np.median(err) < 0.2
+    # Beside the dense flow: every node the dense flow measures keeps a target (its own or its
+    # part's match), and the matches found are as good.
+    both = part_flow_targets(cam, grey, prev.positions, prev.labels, model.node_body, dense="reject")
+    reject = flow_targets(cam, grey, prev.positions, prev.labels, outliers="reject")
+    assert both.valid[reject.valid].all()
+    err = np.linalg.norm(both.target[both.valid] - uv[both.valid] - [2.0, 1.0], axis=1)
+    assert np.median(err) < 0.2
+    with pytest.raises(ValueError, match="grey"):
+        part_flow_targets(cam, feats, prev.positions, prev.labels, model.node_body)
 
 
 def test_flow_targets_reject_outliers_only_when_asked_and_never_undefined_flow(scene):

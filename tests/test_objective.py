@@ -9,8 +9,9 @@ import pytest
 from tracker.body_model import BodyModel
 from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.errors import InputError
-from tracker.features import FeatureExtractor
+from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.irls import fit_frame
+from tracker.likelihood import part_flow_targets
 from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.optimizer import minimize
 from tracker.skeleton import skeleton
@@ -114,6 +115,28 @@ def test_flow_term_anchors_to_the_previous_pose(arm):
     np.testing.assert_allclose(g_with, g_without, atol=1e-12)   # flow residuals vanish at x_prev
     x = q + 0.03
     assert with_flow.cost(x) - no_flow.cost(x) > with_flow.cost(q) - no_flow.cost(q) + 1e-3
+
+
+def test_part_matching_supplies_the_flow_targets_when_asked(arm):
+    """flow_source = 'parts': the flow term's targets are the parts' matched motions from the previous
+    pose (here two identical textured frames: every matched part stays put), and the grey images are
+    required."""
+    model, cam, q, frame = arm
+    rng = np.random.default_rng(1)
+    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    feats = FeatureExtractor(FeatureConfig(grey=True), SIZE).extract(textured, textured)
+    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="parts")
+    obj = FrameObjective(model, cam, feats, q, cfg)
+    st = obj._state(q)[0]
+    direct = part_flow_targets(cam, feats, st.positions, st.labels, model.node_body)
+    np.testing.assert_array_equal(obj.likelihood.flow.valid, direct.valid)
+    np.testing.assert_array_equal(obj.likelihood.flow.target, direct.target)
+    assert direct.valid.sum() > 50
+    uv = cam.project(model.nodes_world(model.forward(q))[0])
+    # Within the parabola's sub-pixel bias (the score is not quadratic between its one-pixel samples).
+    assert np.median(np.linalg.norm(direct.target[direct.valid] - uv[direct.valid], axis=1)) < 0.25
+    with pytest.raises(ValueError, match="grey"):
+        FrameObjective(model, cam, FeatureExtractor(image_size=SIZE).extract(textured, textured), q, cfg)
 
 
 def test_the_true_pose_is_a_minimum_along_every_dof(arm):

@@ -24,9 +24,10 @@ def test_oracle_names_round_trip_and_refuse_unknown_kinds():
             split_oracle(bad)
 
 
-def test_a_flow_oracle_switches_the_objective_to_the_flow_term_alone():
-    out = with_oracle_overrides({"objective": {"sigma": 3.0, "motion_term": "photometric"}}, ("flow",))
-    assert out == {"objective": {"sigma": 3.0, "motion_term": "flow", "use_flow": True}}
+def test_a_flow_oracle_switches_the_objective_to_the_dense_flow_term_alone():
+    out = with_oracle_overrides({"objective": {"sigma": 3.0, "motion_term": "photometric", "flow_source": "parts"}},
+                                ("flow",))
+    assert out == {"objective": {"sigma": 3.0, "motion_term": "flow", "use_flow": True, "flow_source": "dense"}}
     assert with_oracle_overrides(None, ("edges",)) == {}
 
 

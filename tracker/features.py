@@ -46,6 +46,9 @@ class FeatureConfig:
     smooth_sigma_px: Gaussian smoothing before the Sobel operator.
     intensity: compute those grey images (FrameFeatures.intensity, prev_intensity); a tracker
         without the photometric term skips the two blurs.
+    grey: keep both frames' grey images smoothed by smooth_sigma_px (FrameFeatures.grey,
+        prev_grey), which the part-matching motion measurement compares (tracker.part_motion); a
+        tracker without it skips the previous frame's blur.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -94,6 +97,7 @@ class FeatureConfig:
     """
 
     smooth_sigma_px: float = 1.0
+    grey: bool = False
     intensity: bool = True
     intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15
@@ -160,6 +164,9 @@ class FrameFeatures:
         prev_intensity: (H, W) the previous frame smoothed alike (None for a first frame). The
         photometric motion term (tracker.likelihood) compares them at the model's nodes; both None
         when FeatureConfig.intensity is off.
+    grey: (H, W) grey levels of this frame smoothed by FeatureConfig.smooth_sigma_px (what the edges
+        are computed from); prev_grey: the previous frame smoothed alike (None for a first frame).
+        Part matching (tracker.part_motion) compares them; both None when FeatureConfig.grey is off.
     """
 
     edge: np.ndarray
@@ -170,6 +177,8 @@ class FrameFeatures:
     intensity: np.ndarray | None = None
     prev_intensity: np.ndarray | None = None
     flow_fb_error: np.ndarray | None = None
+    grey: np.ndarray | None = None
+    prev_grey: np.ndarray | None = None
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -241,8 +250,10 @@ class FeatureExtractor:
         rgb = check_rgb(rgb, source, self.image_size)
         grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         if prev_rgb is None:
-            edge, edge_dir = self._edges(self._smooth(grey))
-            return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge), self._intensity(grey))
+            smooth = self._smooth(grey)
+            edge, edge_dir = self._edges(smooth)
+            return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge), self._intensity(grey),
+                                 grey=smooth if self.config.grey else None)
         prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
         prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
         h, w = grey.shape
@@ -254,8 +265,10 @@ class FeatureExtractor:
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
         flow, outlier_prev, fb_error, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
+        keep = self.config.grey
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
-                             self._intensity(grey), self._intensity(prev_grey), fb_error)
+                             self._intensity(grey), self._intensity(prev_grey), fb_error,
+                             smooth if keep else None, self._smooth(prev_grey) if keep else None)
 
     def _forward_flow(self, prev_grey, grey, prev_h, cur_h) -> np.ndarray:
         """(H, W, 2) float32 forward flow at full resolution."""

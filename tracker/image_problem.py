@@ -39,10 +39,13 @@ def feature_stream(sequence: SequenceInput, config: ObjectiveConfig, *, prefetch
     """The features of `sequence`'s frames, computed once each, in order, the next frame's ahead when
     `prefetch` (the results are the same either way). oracle: ground-truth stand-ins for diagnostic
     runs (None: every feature measured). features: the extraction settings (None: FeatureConfig's
-    defaults; benchmarks compare others); `intensity` always follows `config`."""
-    # The brightness images are only read by the photometric motion term.
+    defaults; benchmarks compare others); `intensity` and `grey` always follow `config`."""
+    # The brightness images are only read by the photometric motion term, both frames' smoothed grey
+    # images only by part matching.
     intensity = "photometric" in config.motion_terms
-    features = dataclasses.replace(features if features is not None else FeatureConfig(), intensity=intensity)
+    grey = "flow" in config.motion_terms and config.flow_source != "dense"
+    features = dataclasses.replace(features if features is not None else FeatureConfig(), intensity=intensity,
+                                   grey=grey)
     extractor = FeatureExtractor(features, sequence.camera.image_size)
     return FeatureStream(sequence.frame, sequence.num_frames, extractor, prefetch=prefetch, oracle=oracle)
 

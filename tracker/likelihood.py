@@ -10,7 +10,8 @@ p-weighted mean match, weighted by the p-weighted mean W. (Summing one robust te
 instead makes clutter add cost and pulls the contour towards the middle of all edges in reach.) Visible interior
 nodes carry the motion term, measured from the previous pose in one of two ways. As in the paper,
 through the optical flow: the node's image position at the previous pose, transported by the flow,
-is where it should project now (eq. 9, FlowTargets). Or directly, by brightness constancy of the
+is where it should project now (eq. 9, FlowTargets; the transport may instead be each part's own
+matched motion, tracker.part_motion, which does not smooth a thin limb into the background). Or directly, by brightness constancy of the
 model's own surface (PhotometricTemplates): the node shows now the grey level it showed in the
 previous frame at its previous projection. A dense flow smooths the subject's motion into the static
 background at every limb boundary and shortens it (bench flow measures by how much); the direct term
@@ -48,6 +49,7 @@ from tracker.likelihood_kernel import TERM_NAMES
 from tracker.camera import Camera
 from tracker.features import FrameFeatures
 from tracker.kinematics import Pose
+from tracker.part_motion import part_motion
 from tracker.robust import RobustPotential
 from tracker.visibility import NodeLabel, NodeView
 
@@ -197,6 +199,8 @@ def _seen_projections(camera: Camera, image_size: tuple[int, int], prev_position
 
 
 FLOW_OUTLIER_RULES = ("reject", "robust", "weighted")
+# Where eq. 9's flow targets come from: the dense flow (flow_targets) or part matching (part_flow_targets).
+FLOW_SOURCES = ("dense", "parts", "parts+dense")
 
 
 def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
@@ -240,6 +244,37 @@ def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np
         target[valid] = np.where(ok[:, None], moved, 0.0)
         valid[np.nonzero(valid)[0][~ok]] = False
     return FlowTargets(target, valid, extra_var)
+
+
+def part_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
+                      prev_labels: np.ndarray, node_body: np.ndarray, *, dense: str | None = None) -> FlowTargets:
+    """flow_targets' targets from part matching (tracker.part_motion): a node seen at the previous
+    pose (prev_positions_cam (N, 3), prev_labels (N,)) is carried by its part's (node_body (N,))
+    matched motion, where the part has one and it lands in the image. The template of each part: its
+    nodes visible at the previous pose. dense: None, part matching alone; else a FLOW_OUTLIER_RULES
+    rule, and a part whose template the dense flow explains as well as its match does, or that has
+    no unique match, keeps flow_targets' targets under that rule. Requires features with both
+    frames' grey images (FeatureConfig.grey)."""
+    if features.prev_grey is None or features.grey is None:
+        raise ValueError("part_flow_targets needs features of a frame with a predecessor, with grey on")
+    uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
+    visible = valid & (prev_labels == NodeLabel.VISIBLE)
+    uv0 = np.where(valid[:, None], uv, 0.0)
+    flow = None
+    if dense is not None:
+        every = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers="robust")
+        flow = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=dense)
+        motion_dense = np.where(every.valid[:, None], every.target - uv0, np.nan)
+    motion, matched = part_motion(features.prev_grey, features.grey, uv0, node_body, valid, visible,
+                                  None if flow is None else motion_dense)
+    target = uv0 + motion
+    w, h = features.image_size
+    with np.errstate(invalid="ignore"):
+        valid = matched & (target[:, 0] >= 0) & (target[:, 0] <= w - 1) & (target[:, 1] >= 0) & (target[:, 1] <= h - 1)
+    if flow is None:
+        return FlowTargets(np.where(valid[:, None], target, 0.0), valid, np.zeros(len(uv)))
+    keep = ~matched & flow.valid
+    return FlowTargets(np.where(valid[:, None], target, flow.target), valid | keep, np.where(keep, flow.extra_var, 0.0))
 
 
 def photometric_templates(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,

@@ -35,8 +35,9 @@ from tracker.camera import Camera
 from tracker.evaluator import FrameEvaluator, PartFrames, place_pose, state_buffers
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
-from tracker.likelihood import (FLOW_OUTLIER_RULES, Associations, CostBreakdown, NodeState, ObservationLikelihood,
-                                ObservationParams, flow_targets, photometric_templates)
+from tracker.likelihood import (FLOW_OUTLIER_RULES, FLOW_SOURCES, Associations, CostBreakdown, NodeState,
+                                ObservationLikelihood, ObservationParams, flow_targets, part_flow_targets,
+                                photometric_templates)
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.robust import POTENTIALS, make_potential
 from tracker.settings import Settings, setting
@@ -68,6 +69,20 @@ class ObjectiveConfig(Settings):
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "
                                  "'weighted', every such one, its residual's scale grown by its own forward-backward "
                                  "error e to sqrt(flow_sigma^2 + e^2)", choices=FLOW_OUTLIER_RULES)
+    # Part matching (tracker.part_motion) against DIS: it measures a fast arm's motion (bench flow) but
+    # does not track from the clicks. css, sequence seeds 0-5, paired difference of the root-aligned
+    # MPJPE to 'dense' (mm, ± standard error). From the truth, 'parts': ci-arm -30 ± 19 (tracked
+    # 0.51 -> 0.85), arm-clutter -33 ± 15, ci-body +18 ± 11, body-pivot-clutter +18 ± 11 (a pivoting
+    # body's parts turn in depth, which no 2D rigid motion follows); 'parts+dense', each part keeping
+    # DIS where DIS explains its pixels as well: ci-arm -33 ± 15, arm-clutter +5 ± 10, ci-body
+    # +10 ± 8, body-pivot-clutter -5 ± 4. From the clicks: ci-arm +147 ± 21 / +112 ± 30, ci-body
+    # +35 ± 11 / +7 ± 3 ('parts' / 'parts+dense'); presumably (not measured) a template taken where the
+    # estimate is off is matched as confidently as a right one. So the dense flow stays the default.
+    flow_source: str = setting("dense", "where the flow term's targets come from: 'dense', the DIS flow (eq. 9, "
+                               "its vectors chosen by flow_outliers); 'parts', each body part's own rigid image "
+                               "motion matched on the pixels the model covers (tracker.part_motion); "
+                               "'parts+dense', a part's match where it explains the part's pixels better than "
+                               "the DIS flow does, else the DIS flow under flow_outliers", choices=FLOW_SOURCES)
     flow_sigma: float = setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     search_window_px: int = setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
@@ -189,7 +204,10 @@ class FrameObjective:
             prev, prev_parts = state_buffers(model, None)
             place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
             prev_labels = self._labels(prev, prev_parts)
-            if "flow" in config.motion_terms:
+            if "flow" in config.motion_terms and config.flow_source != "dense":
+                flow = part_flow_targets(camera, features, prev.positions, prev_labels, model.node_body,
+                                         dense=config.flow_outliers if config.flow_source == "parts+dense" else None)
+            elif "flow" in config.motion_terms:
                 flow = flow_targets(camera, features, prev.positions, prev_labels, outliers=config.flow_outliers)
             if "photometric" in config.motion_terms:
                 photometric = photometric_templates(camera, features, prev.positions, prev_labels)
