@@ -11,9 +11,9 @@ instead makes clutter add cost and pulls the contour towards the middle of all e
 nodes carry the motion term, measured from the previous pose in one of two ways. As in the paper,
 through the optical flow: the node's image position at the previous pose, transported by the flow,
 is where it should project now (eq. 9, FlowTargets; the transport may instead be each part's own
-matched motion, tracker.part_motion, which does not smooth a thin limb into the background). Or directly, by brightness constancy of the
-model's own surface (PhotometricTemplates): the node shows now the grey level it showed in the
-previous frame at its previous projection. A dense flow smooths the subject's motion into the static
+matched motion, tracker.part_motion, which does not smooth a thin limb into the background). Or
+directly, by brightness constancy of the model's own surface (PhotometricTemplates): the node
+shows now the grey level it showed in the previous frame at its previous projection. A dense flow smooths the subject's motion into the static
 background at every limb boundary and shortens it (bench flow measures by how much); the direct term
 compares only pixels the model covers, and its rigid parts pool the nodes' one-dimensional brightness
 constraints into the part's motion. Back-facing nodes cost nu,
@@ -260,13 +260,13 @@ def part_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_ca
     uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     visible = valid & (prev_labels == NodeLabel.VISIBLE)
     uv0 = np.where(valid[:, None], uv, 0.0)
-    flow = None
+    flow = dense_motion = None
     if dense is not None:
+        # A part's pixels are judged with all its defined vectors; its targets follow the rule.
         every = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers="robust")
         flow = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=dense)
-        motion_dense = np.where(every.valid[:, None], every.target - uv0, np.nan)
-    motion, matched = part_motion(features.prev_grey, features.grey, uv0, node_body, valid, visible,
-                                  None if flow is None else motion_dense)
+        dense_motion = np.where(every.valid[:, None], every.target - uv0, np.nan)
+    motion, matched = part_motion(features.prev_grey, features.grey, uv0, node_body, valid, visible, dense_motion)
     target = uv0 + motion
     w, h = features.image_size
     with np.errstate(invalid="ignore"):
