@@ -580,3 +580,59 @@ def test_the_trackers_true_model_covers_the_geoms_subject_but_not_the_skinned_on
         ious[name] = model_iou(sequences[name], model, stride=4)
     assert ious["ci-arm"] > 0.97, ious
     assert ious["ci-arm-skinned"] < ious["ci-arm"] - 0.05, ious
+
+
+@pytest.mark.render
+def test_culling_what_the_garment_covers_changes_only_skin_that_poked_through_it(monkeypatch):
+    """ci-body-skinned seed 1, 12 frames, rendered as generated (the skin the garment covers and its
+    inner side away from the hems not drawn, simbench.generation.skin_render) and with every face
+    drawn (both sides of the garment). The renders differ only at pixels where the full mesh shows
+    an undrawn face (within a pixel: GL's and the rasteriser's tie rules differ at edges), and at
+    every such pixel of undrawn skin the garment lies behind it, facing the camera: skin that pokes
+    out through the cloth, not skin seen through an opening."""
+    import cv2
+
+    from simbench.generation import skin_render
+    from simbench.generation.generate import build_renderer, plan_sequence
+
+    scene = load_scene("ci-body-skinned")
+    scene = dataclasses.replace(scene, sequence=dataclasses.replace(scene.sequence, duration_s=FRAMES / scene.sequence.fps))
+    plan = plan_sequence(scene, 1)
+
+    def frames(renderer):
+        return [renderer.render(plan.kin.geom_pos[t], plan.kin.geom_rot[t], parts=True, garment=plan.garment_track[t])
+                for t in range(plan.qpos.shape[0])]
+
+    culled = build_renderer(plan)
+    assert 0 < np.count_nonzero(~culled.drawn) < culled.closed_faces
+    shown = frames(culled)
+    monkeypatch.setattr(skin_render, "HIDDEN_SKIN_M", np.inf)
+    monkeypatch.setattr(skin_render, "INNER_SIDE_M", np.inf)
+    full = build_renderer(plan)
+    assert full.drawn.all()
+    reference = frames(full)
+    cam, faces, body = plan.camera, culled.faces, culled.closed_faces
+    changed = outside = 0
+    for a, b in zip(shown, reference):
+        tri, z = rasterize(b.vertices_cam, faces, cam.K, cam.image_size, 1e-3)
+        uv = project_cam(cam.K, b.vertices_cam)
+        f = faces[np.maximum(tri, 0)]
+        p0, p1, p2 = uv[f[..., 0]], uv[f[..., 1]], uv[f[..., 2]]
+        # Counter-clockwise from outside is clockwise on screen (image y points down).
+        front = ((p1[..., 0] - p0[..., 0]) * (p2[..., 1] - p0[..., 1])
+                 - (p2[..., 0] - p0[..., 0]) * (p1[..., 1] - p0[..., 1])) < 0
+        k = np.maximum(tri, 0)
+        skin = (tri >= 0) & ~culled.drawn[k]
+        inner = (tri >= 0) & (k >= body) & ~front & ~culled.inside_out[k]
+        near = cv2.dilate((skin | inner).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        diff = (a.rgb != b.rgb).any(axis=2)
+        changed += diff.sum()
+        outside += (diff & ~near).sum()
+        cloth, cz = rasterize(b.vertices_cam, faces[body:], cam.K, cam.image_size, 1e-3)
+        ys, xs = np.nonzero(skin)
+        behind = (cloth[ys, xs] >= 0) & (cz[ys, xs] > z[ys, xs])
+        g = faces[body:][np.maximum(cloth[ys, xs], 0)]
+        q0, q1, q2 = uv[g[:, 0]], uv[g[:, 1]], uv[g[:, 2]]
+        facing = ((q1[:, 0] - q0[:, 0]) * (q2[:, 1] - q0[:, 1]) - (q2[:, 0] - q0[:, 0]) * (q1[:, 1] - q0[:, 1])) < 0
+        assert np.count_nonzero(behind & facing) == len(ys)
+    assert changed > 0 and outside <= 0.05 * changed, (changed, outside)

@@ -231,13 +231,12 @@ def _material(texture: np.ndarray, *, roughness: float, emissive: float = 0.0,
         emissiveFactor=np.full(3, emissive))
 
 
-def shared_materials(textures: list[np.ndarray], roughness: float, *,
-                     double_sided: bool = False) -> dict[int, pyrender.MetallicRoughnessMaterial]:
+def shared_materials(textures: list[np.ndarray], roughness: float) -> dict[int, pyrender.MetallicRoughnessMaterial]:
     """One material per distinct texture array (by identity), so a garment is uploaded once."""
     out: dict[int, pyrender.MetallicRoughnessMaterial] = {}
     for tex in textures:
         if id(tex) not in out:
-            out[id(tex)] = _material(tex, roughness=roughness, double_sided=double_sided)
+            out[id(tex)] = _material(tex, roughness=roughness)
     return out
 
 
