@@ -28,6 +28,7 @@ TARGETS: dict[str, str] = {
     "flow-checks": "simbench.benchmarks.flow_checks",
     "flow-oracle": "simbench.benchmarks.flow_oracle",
     "generate": "simbench.benchmarks.generate",
+    "history": "simbench.benchmarks.history",
     "subject": "simbench.benchmarks.subject",
     "track": "simbench.benchmarks.track",
     "tracker": "simbench.benchmarks.tracker",
