@@ -12,11 +12,12 @@ A loose garment (simbench.generation.garment) is a second, open mesh drawn the s
 garment covers is not drawn: body faces farther than HIDDEN_SKIN_M along the clothed skin from the
 garment's open edges, and the garment's inner side farther than INNER_SIDE_M from them (the inner
 side is drawn as a second, inside-out copy of the faces near the hems, instead of drawing every
-garment face double-sided). llvmpipe's cost grows with the triangles drawn, hidden or not
-(results/bench_generate.md). Only where the skin poked through its own garment does the frame
-change: the garment shows there now, as it should. The part-map rasteriser draws the same faces
-(so the part map, triangle map and flow describe the pixels shown), in a worker thread while GL
-draws.
+garment face double-sided). llvmpipe's cost grows with the triangles drawn, hidden or not: drawing
+this much less took body-pivot-clutter-skinned from 46.8 to 40.0 ms a frame at 640x480 (interleaved
+runs; results/bench_generate.md has the end-to-end rate). Only where the skin poked through its own
+garment does the frame change: the garment shows there now, as it should. The part-map rasteriser
+draws the same faces (so the part map, triangle map and flow describe the pixels shown), in a worker
+thread while GL draws.
 
 `mesh_joint_visibility` is the ground-truth visibility rule of simbench.generation.render.joint_visibility
 for a mesh: what lies in front of a joint along its ray are the mesh crossings there.
@@ -144,6 +145,7 @@ class SkinnedSceneRenderer(SceneRenderer):
             self.drawn[:len(mesh.faces)] = ~covered_skin(mesh, np.unique(garment.face_part), HIDDEN_SKIN_M)
             self.inside_out[len(mesh.faces):] = near_hems(garment, INNER_SIDE_M)
         self._drawn_index = np.flatnonzero(self.drawn)
+        self._drawn_faces = self.faces[self._drawn_index]
         super().__init__(camera, np.zeros((0, 3)), body_textures, clutter, lighting, light_target, **kwargs)
 
     def _add_subject(self, _semi_axes, body_textures: list[np.ndarray], roughness: float) -> None:
@@ -175,8 +177,7 @@ class SkinnedSceneRenderer(SceneRenderer):
         cam = self.camera
         vertices = np.concatenate(verts)
         vertices_cam = cam.world_to_cam(vertices)
-        raster = _RASTER.submit(rasterize, vertices_cam, self.faces[self._drawn_index], cam.K, cam.image_size,
-                                1e-3) if parts else None
+        raster = _RASTER.submit(rasterize, vertices_cam, self._drawn_faces, cam.K, cam.image_size, 1e-3) if parts else None
         self.renderer._platform.make_current()
         try:
             for k, g in self.groups:
