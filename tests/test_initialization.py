@@ -120,6 +120,29 @@ def test_arm_init_from_synthetic_clicks():
     assert res.depth_sd_m is None and res.covariance.shape == (8, 8)
 
 
+def test_an_unobserved_humeral_twist_stays_at_rest_instead_of_absorbing_the_click_noise():
+    """An arm hanging nearly straight (elbow 0.15 rad, as ci-arm starts): the clicks barely see the
+    upper arm's twist, so with 2 px click noise the fit without the rest prior turns it to a joint
+    limit (the extra freedom fits the noise); with the default prior it stays within 0.2 rad of the
+    true 0, and the clicks are still reproduced."""
+    spec = SKELETONS["arm8"]
+    model = BodyModel(spec)
+    names = list(model.dof_names)
+    camera = Camera(intrinsics_from_fovy(np.deg2rad(45), (320, 240)),
+                    look_at(np.array([1.9, -0.45, 1.35]), np.array([0.0, -0.3, 1.15])), (320, 240))
+    q_true = np.zeros(spec.ndof)
+    q_true[names.index("r_elbow")], q_true[names.index("r_shoulder_abd")] = 0.15, 0.3
+    twist = names.index("r_shoulder_rot")
+    lo, hi = spec.joints[twist].range
+    uv = camera.project(model.keypoints(model.forward(q_true)))
+    for seed in range(4):
+        clicks = InitClicks("arm8", model.joint_names, uv + np.random.default_rng(seed).normal(0, 2.0, uv.shape), 2.0)
+        free = initialize(model, camera, clicks, None, rng=np.random.default_rng(seed), config=InitConfig(rest_sd_rad=0.0))
+        held = initialize(model, camera, clicks, None, rng=np.random.default_rng(seed))
+        assert min(free.q[twist] - lo, hi - free.q[twist]) < 0.05
+        assert abs(held.q[twist]) < 0.2 and held.reprojection_px.max() < 8.0
+
+
 def test_mismatched_clicks_raise():
     model = BodyModel(SKELETONS["arm8"])
     clicks = InitClicks("arm8", tuple(reversed(model.joint_names)), np.zeros((len(model.joint_names), 2)))
@@ -230,10 +253,11 @@ def test_click_noise_does_not_pull_the_root_toward_the_camera():
     # the click noise. The plain MAP over (depth, bone tilts) tilts every bone out of the image plane
     # to absorb the noise in its length and lands the root 14-26 cm too close (measured: -199 mm mean
     # over 4 draws); the bone-tilt Occam factor (BoneTiltTerm) removes that bias (-20 mm mean).
-    # The stance prior pins this standing body's depth by itself, so it is off to test the factor alone.
+    # The stance prior pins this standing body's depth by itself, so it is off to test the factor alone;
+    # the rest prior holds the limb angles (and so the tilts) back a little, so the plain MAP has none.
     errs = _root_depth_errors(InitConfig(stance_prior=False))
     assert abs(errs.mean()) < 0.06 and np.all(np.abs(errs) < 0.08), errs
-    plain = _root_depth_errors(InitConfig(bone_tilt_weight=0.0, stance_prior=False), draws=1)
+    plain = _root_depth_errors(InitConfig(bone_tilt_weight=0.0, stance_prior=False, rest_sd_rad=0.0), draws=1)
     assert plain[0] < -0.1, plain   # the mechanism the term corrects
 
 

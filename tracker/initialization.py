@@ -12,7 +12,11 @@ estimate are held by equal lower and upper bounds. Hard joint limits apply throu
    the noise and lands the body too close to the camera; every stage carries it), the stance prior
    of a body standing on the known floor (`StanceTerm`: feet flat on it, pelvis over the ankles; it
    fixes the overall scale against distance that clicks leave open), the +-10% box
-   around the standard humanoid, the stabiliser prior and the interpenetration term. Several starts: the root
+   around the standard humanoid, the stabiliser prior, the rest prior (every limb angle ~
+   N(rest, rest_sd_rad^2): an angle the clicks hardly see, like the upper arm's twist when the
+   elbow is nearly straight, otherwise absorbs the click noise and ends at a joint limit; on
+   ci-arm it did so in all six seeds, and css then tracked the wrong arm even with the true flow)
+   and the interpenetration term. Several starts: the root
    is placed on the pelvis click's viewing ray at the depth guess (`_depth_guess`: the standard
    body's bones against their clicked lengths, noise-aware), upright, facing toward the camera, away
    from it, and in both profiles, each with the limbs at rest and with perturbations of the limb
@@ -104,6 +108,8 @@ class InitConfig(Settings):
     start_sd_rad: float = setting(0.4, "spread of the perturbed stage-1 starts' limb angles (radians)", min=0.0)
     stabiliser_sigma_rad: float = setting(0.1, "width of the sticky prior's core (radians)", min=1e-6)
     stabiliser_weight: float = setting(1.0, "weight of the sticky prior", min=0.0)
+    rest_sd_rad: float = setting(0.5, "spread of the Gaussian prior that holds each limb angle near the rest pose "
+                                 "where the clicks do not fix it (0: none)", min=0.0)
     interpenetration_weight: float = setting(1.0, "weight of the non-interpenetration prior (0 disables)", min=0.0)
     max_iter: int = setting(200, "iterations per optimization", min=1)
     lam0: float = setting(1.0, "the optimizer's initial damping: far from the solution a cautious first step "
@@ -328,6 +334,8 @@ class _FitObjective:
             stabiliser_prior(base.spec, sigma=config.stabiliser_sigma_rad, weight=config.stabiliser_weight,
                              dim=self.dim),
         ]
+        if config.rest_sd_rad > 0:
+            self._priors.append(rest_prior(base, config.rest_sd_rad, self.dim))
         if shape_index.size:
             sd = _shape_sd(base, z_std, shape_index, config)
             self._priors.append(AnthropometricPrior(self.dim, shape_index, z_std[shape_index], np.diag(sd ** -2.0)))
@@ -421,6 +429,16 @@ class _FitObjective:
 
     def cost_grad_hess(self, z: np.ndarray):
         return self._terms(np.asarray(z, dtype=float), True)
+
+
+def rest_prior(model: BodyModel, sd_rad: float, dim: int) -> AnthropometricPrior:
+    """Gaussian prior N(rest, sd_rad^2) on every limb angle of `model` (not the root's, nor the
+    stabilised DOFs, which have their own prior), rest = 0 clipped into the joint's range, in a
+    vector of length `dim` whose first model.ndof entries are the joint vector."""
+    joints = model.spec.joints
+    idx = np.array([k for k, j in enumerate(joints) if j.range is not None and not j.stabilise], dtype=np.int64)
+    mean = np.array([float(np.clip(0.0, *joints[k].range)) for k in idx])
+    return AnthropometricPrior(dim, idx, mean, np.eye(idx.size) / sd_rad**2)
 
 
 def _shape_sd(base: BodyModel, z_ref: np.ndarray, index: np.ndarray, config: InitConfig) -> np.ndarray:
