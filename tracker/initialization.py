@@ -65,8 +65,8 @@ from tracker.likelihood import ObservationLikelihood, ObservationParams, node_st
 from tracker.mixture import weights_from_costs
 from tracker.model_view import ModelView
 from tracker.optimizer import OptimizeResult, Status, minimize
-from tracker.priors import (AnthropometricPrior, anthropometric_prior, proportion_bounds, stabiliser_prior,
-                            standard_proportions)
+from tracker.priors import (AnthropometricPrior, anthropometric_prior, proportion_bounds, rest_prior,
+                            stabiliser_prior, standard_proportions)
 from tracker.robust import make_potential
 from tracker.settings import Settings, setting
 from tracker.sequence_input import InitClicks
@@ -335,7 +335,7 @@ class _FitObjective:
                              dim=self.dim),
         ]
         if config.rest_sd_rad > 0:
-            self._priors.append(rest_prior(base, config.rest_sd_rad, self.dim))
+            self._priors.append(rest_prior(base.spec, config.rest_sd_rad, self.dim))
         if shape_index.size:
             sd = _shape_sd(base, z_std, shape_index, config)
             self._priors.append(AnthropometricPrior(self.dim, shape_index, z_std[shape_index], np.diag(sd ** -2.0)))
@@ -429,16 +429,6 @@ class _FitObjective:
 
     def cost_grad_hess(self, z: np.ndarray):
         return self._terms(np.asarray(z, dtype=float), True)
-
-
-def rest_prior(model: BodyModel, sd_rad: float, dim: int) -> AnthropometricPrior:
-    """Gaussian prior N(rest, sd_rad^2) on every limb angle of `model` (not the root's, nor the
-    stabilised DOFs, which have their own prior), rest = 0 clipped into the joint's range, in a
-    vector of length `dim` whose first model.ndof entries are the joint vector."""
-    joints = model.spec.joints
-    idx = np.array([k for k, j in enumerate(joints) if j.range is not None and not j.stabilise], dtype=np.int64)
-    mean = np.array([float(np.clip(0.0, *joints[k].range)) for k in idx])
-    return AnthropometricPrior(dim, idx, mean, np.eye(idx.size) / sd_rad**2)
 
 
 def _shape_sd(base: BodyModel, z_ref: np.ndarray, index: np.ndarray, config: InitConfig) -> np.ndarray:

@@ -13,6 +13,8 @@ Every term acts on a slice of an objective's parameter vector (given by `index`)
   sigma^2 / (2 w) near the default, but its pull 2 w d / (sigma^2 + d^2) fades beyond sigma, so
   strong observations unstick the DOF. Its Hessian is the IRLS / Gauss-Newton one,
   2 w / (sigma^2 + d^2) (always positive, unlike the exact second derivative beyond sigma).
+- `rest_prior`: an AnthropometricPrior on the other limb angles, N(rest, sd^2), that the
+  initialization uses so that an angle the clicks hardly see stays near rest.
 - Hard box constraints (joint limits from `SkeletonSpec.bounds()`, and `proportion_bounds` for the
   10%-around-standard box used at initialization) are the optimizer's business, not cost terms.
 """
@@ -182,10 +184,21 @@ def stabiliser_prior(spec: SkeletonSpec, *, sigma: float = 0.1, weight: float = 
     upright rest pose) clipped into each DOF's range. The DOFs sit at `offset` + their model index in
     a vector of length `dim` (default: the joint vector itself)."""
     dim = spec.ndof if dim is None else dim
-    joints = spec.joints
-    idx = np.array([k for k, j in enumerate(joints) if j.stabilise], dtype=np.int64)
-    mean = np.array([float(np.clip(0.0, *joints[k].range)) if joints[k].range else 0.0 for k in idx])
-    return StabiliserPrior(dim, idx + offset, mean, np.full(idx.size, sigma), weight)
+    idx = np.array([k for k, j in enumerate(spec.joints) if j.stabilise], dtype=np.int64)
+    return StabiliserPrior(dim, idx + offset, _rest_values(spec, idx), np.full(idx.size, sigma), weight)
+
+
+def rest_prior(spec: SkeletonSpec, sd_rad: float, dim: int) -> AnthropometricPrior:
+    """Gaussian prior N(rest, sd_rad^2) on every limb angle of `spec` (not the root's, nor the
+    stabilised DOFs, which have their own prior), rest = 0 clipped into the joint's range, in a
+    vector of length `dim` whose first spec.ndof entries are the joint vector."""
+    idx = np.array([k for k, j in enumerate(spec.joints) if j.range is not None and not j.stabilise], dtype=np.int64)
+    return AnthropometricPrior(dim, idx, _rest_values(spec, idx), np.eye(idx.size) / sd_rad**2)
+
+
+def _rest_values(spec: SkeletonSpec, idx: np.ndarray) -> np.ndarray:
+    """The rest pose (0, clipped into each joint's range) of the DOFs idx of `spec`."""
+    return np.array([float(np.clip(0.0, *spec.joints[k].range)) if spec.joints[k].range else 0.0 for k in idx])
 
 
 def proportion_bounds(standard: np.ndarray, fraction: float = 0.1) -> tuple[np.ndarray, np.ndarray]:

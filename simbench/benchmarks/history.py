@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.benchmarks.seed_runs import map_over_sequences
+from simbench.benchmarks.seed_runs import map_over_sequences, score_track
 from simbench.stats import mean_sd_cell
 
 DESCRIPTION = "css from the clicks: the estimate's cost against the truth's, each anchored on its own history"
@@ -56,26 +56,23 @@ def frame_costs(problem, estimates: np.ndarray, truth: np.ndarray) -> np.ndarray
 def _job(args) -> tuple:
     scene, seed, variant, seq_dir = args
     from simbench.benchmarks.accuracy import EVALS_PER_FRAME, _config
-    from simbench.evaluation.evaluation import evaluate
-    from simbench.atomic import write_npz
     from simbench.oracle import feature_oracle
     from simbench.sequence import load_ground_truth
-    from simbench.track_output import track_arrays, variant_tracker
+    from simbench.track_output import variant_tracker
     from tracker.sequence_input import load_sequence_input
 
     config, oracle = _config(variant, EVALS_PER_FRAME)
     tracker = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, oracle=feature_oracle(seq_dir, oracle))
     result = tracker.run()
     path = Path(seq_dir).parent / f"{scene}-{seed}-{VARIANTS.index(variant)}.npz"
-    write_npz(path, **track_arrays(result, config, oracle))
-    mpjpe = evaluate(seq_dir, path).metrics["mpjpe_root_mm"]
+    mpjpe = score_track(seq_dir, result, config, path, oracle)["mpjpe_root_mm"]
     estimates = np.stack([f.estimate_x for f in result.frames])
     costs = frame_costs(tracker.problem, estimates, load_ground_truth(seq_dir).qpos)
     return scene, seed, variant, mpjpe, costs / config.search.temperature
 
 
 def study(scenes=SCENES, seeds=SEEDS, variants=VARIANTS, *, workers: int = 2) -> dict:
-    """{(scene, variant): [(mpjpe_root_mm, (T-1, 3) costs / T) per seed]}."""
+    """{(scene, variant): [(mpjpe_root_mm, (T-1, 4) frame_costs / T) per seed]}."""
     done = map_over_sequences("bench-history-", scenes, seeds,
                               lambda scene, seed, seq, tmp: [(scene, seed, v, seq) for v in variants], _job,
                               workers=workers)
