@@ -69,15 +69,20 @@ class ObjectiveConfig(Settings):
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "
                                  "'weighted', every such one, its residual's scale grown by its own forward-backward "
                                  "error e to sqrt(flow_sigma^2 + e^2)", choices=FLOW_OUTLIER_RULES)
-    # Part matching (tracker.part_motion) against DIS: it measures a fast arm's motion (bench flow) but
-    # does not track from the clicks. css, sequence seeds 0-5, paired difference of the root-aligned
-    # MPJPE to 'dense' (mm, ± standard error). From the truth, 'parts': ci-arm -30 ± 19 (tracked
+    # Part matching (tracker.part_motion) against DIS: it measures a fast arm's motion (bench flow) and
+    # helps on the arm scenes, not on the full-body ones. css, sequence seeds 0-5, paired difference
+    # of the root-aligned MPJPE to 'dense' (mm, ± standard error). From the truth, 'parts': ci-arm -30 ± 19 (tracked
     # 0.51 -> 0.85), arm-clutter -33 ± 15, ci-body +18 ± 11, body-pivot-clutter +18 ± 11 (a pivoting
     # body's parts turn in depth, which no 2D rigid motion follows); 'parts+dense', each part keeping
     # DIS where DIS explains its pixels as well: ci-arm -33 ± 15, arm-clutter +5 ± 10, ci-body
-    # +10 ± 8, body-pivot-clutter -5 ± 4. From the clicks: ci-arm +147 ± 21 / +112 ± 30, ci-body
-    # +35 ± 11 / +7 ± 3 ('parts' / 'parts+dense'); presumably (not measured) a template taken where the
-    # estimate is off is matched as confidently as a right one. So the dense flow stays the default.
+    # +10 ± 8, body-pivot-clutter -5 ± 4. From the clicks, after the initialization's rest prior
+    # ('parts' / 'parts+dense'): ci-arm -18 ± 12 / -30 ± 7 (seeds 0-35; tracked 0.49 -> 0.62 / 0.67),
+    # arm-clutter -42 ± 24 / -39 ± 24, body-complex-dark -14 ± 11 / +6 ± 8, body-pivot-clutter
+    # +19 ± 9 / -3 ± 4, ci-body +22 ± 6 / +18 ± 8; 'parts+dense' with DIS kept on the torso, pelvis,
+    # head and clavicles: ci-body +10 ± 8, body-pivot-clutter -3 ± 4 (the upper arms and thighs too:
+    # +5 ± 7 / -1 ± 3). It helps where a thin limb moves fast and hurts on the slow full-body
+    # scenes, at 2-3 times the tracker's time (ci-arm 3 -> 7 s, body-pivot-clutter 11 -> 35 s per
+    # 40 frames), so the dense flow stays the default.
     flow_source: str = setting("dense", "where the flow term's targets come from: 'dense', the DIS flow (eq. 9, "
                                "its vectors chosen by flow_outliers); 'parts', each body part's own rigid image "
                                "motion matched on the pixels the model covers (tracker.part_motion); "
@@ -101,9 +106,12 @@ class ObjectiveConfig(Settings):
     # ci-arm / ci-body) the brightness term helps: flow 146 / 75 mm, photometric 154 / 82,
     # flow+photometric 75 / 71. From the clicks (css, 40 frames, seeds 0-5, root-aligned MPJPE) it
     # does not: flow 163 / 95 mm, flow+photometric 244 / 109 (photometric_sigma 16) and 180 / 98
-    # (32). The striped and plaid clothes give brightness periodic minima a stripe apart, which a
-    # model started a few pixels off (the fitted proportions are not the subject's) locks onto;
-    # the dense flow is biased short (bench flow: 0.46-0.98 of the true motion) but has one basin.
+    # (32). After the initialization's rest prior (sigma 16, paired difference to 'flow' ± SE):
+    # ci-arm -22 ± 10 (seeds 8-35, lower on 26 of 28), arm-clutter +3 ± 24, ci-body +10 ± 6,
+    # body-pivot-clutter -8 ± 4, body-complex-dark +5 ± 5 (seeds 0-5). The striped and plaid clothes
+    # give brightness periodic minima a stripe apart, which a model started a few pixels off (the
+    # fitted proportions are not the subject's) locks onto; the dense flow is biased short (bench
+    # flow: 0.46-0.98 of the true motion) but has one basin. Neither term helps on every scene.
     motion_term: str = setting("flow", "how the motion from the previous pose is measured: 'flow' "
                                 "(eq. 9's dense flow residuals), 'photometric' (brightness constancy of the model's "
                                 "nodes) or both, summed per node", choices=("flow", "photometric", "flow+photometric"))
