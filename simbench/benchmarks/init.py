@@ -14,6 +14,9 @@ a tracking run starts it (simbench.track_output.image_problem). Ground truth is 
   truth, among the limbs simbench.evaluation.metrics scores (not near the image plane);
 - reprojection: RMS pixel distance of the projected joints from the clicks;
 - stature error: relative, %;
+- cross-sections / true: the median over the body parts of the fitted model's cross-section
+  semi-axes (a1, a2) divided by the true subject's (its flesh scales in gt.npz): below 1, the
+  fitted flesh is too thin;
 - time: wall seconds of `initialize` given the features (median of `repeats` runs, measured on
   seed 0 of each scene; the other seeds run once).
 """
@@ -42,6 +45,7 @@ class InitScore:
 
     mpjpe_mm, oracle_mpjpe_mm: mm; root_depth_err_mm: signed, mm, oracle_depth_err_mm: smallest
     |root depth error| over the hypotheses, mm (both None for bodies without a pelvis root); flips / scored_limbs: counts; reprojection_px: RMS pixels; stature_err_pct: %;
+    cross_section_ratio: median fitted / true cross-section semi-axis (a1, a2) over the parts;
     hypotheses: initial mixture components; seconds: wall time of `initialize` (median of runs).
     """
 
@@ -55,8 +59,15 @@ class InitScore:
     scored_limbs: int
     reprojection_px: float
     stature_err_pct: float
+    cross_section_ratio: float
     hypotheses: int
     seconds: float
+
+
+def cross_section_ratio(fitted, true) -> float:
+    """The median over the parts of fitted's cross-section semi-axes (a1, a2) over true's (two
+    BodyModels of one skeleton): below 1, the fitted flesh is too thin."""
+    return float(np.median(fitted.shape.values[:, :2] / true.shape.values[:, :2]))
 
 
 def score(scene: str, seed: int, seq_dir: Path, runs: int = 1) -> InitScore:
@@ -93,12 +104,14 @@ def score(scene: str, seed: int, seq_dir: Path, runs: int = 1) -> InitScore:
         depth_err = float(pred[k, 2] - truth[k, 2]) * 1e3
         oracle_depth = min(abs(float(joints_cam(h.q)[k, 2] - truth[k, 2])) * 1e3 for h in res.hypotheses)
     limbs = np.array([(names.index(p), names.index(c)) for p, c in seq.limbs], dtype=int).reshape(-1, 2)
+    ratio = cross_section_ratio(fitted, BodyModel(model.spec, gt.proportions()))
     scored = scored_limbs(truth[None], limbs)[0]
     right = depth_sign_right(pred[None], truth[None], limbs)[0]
     return InitScore(scene, seed, float(np.mean(np.linalg.norm(pred - truth, axis=-1))) * 1e3, min(errors),
                      depth_err, oracle_depth, int(np.count_nonzero(scored & ~right)), int(np.count_nonzero(scored)),
                      float(np.sqrt(np.mean(res.reprojection_px ** 2))),
-                     100.0 * (fitted.tree.stature / gt.stature - 1.0), len(res.hypotheses), float(np.median(times)))
+                     100.0 * (fitted.tree.stature / gt.stature - 1.0), ratio, len(res.hypotheses),
+                     float(np.median(times)))
 
 
 def measure_all(root: Path, repeats: int = 1, scenes=SCENES, seeds=SEEDS) -> list[InitScore]:
@@ -123,8 +136,9 @@ def _spread(values, fmt: str = ".0f") -> str:
 def table(scores: list[InitScore]) -> list[str]:
     """Markdown rows: one per scene (mean over seeds, [min..max] over seeds) and the overall mean."""
     lines = ["| scene | MPJPE mm | oracle MPJPE mm | root depth err mm | mean abs root depth err mm | "
-             "oracle abs root depth err mm | flips / scored limbs | reproj px | stature err % | hypotheses | init s |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "oracle abs root depth err mm | flips / scored limbs | reproj px | stature err % | "
+             "cross-sections / true | hypotheses | init s |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for scene in dict.fromkeys(s.scene for s in scores):
         rows = [s for s in scores if s.scene == scene]
         depth = [r.root_depth_err_mm for r in rows if r.root_depth_err_mm is not None]
@@ -135,7 +149,8 @@ def table(scores: list[InitScore]) -> list[str]:
             f"{_spread(oracle) if oracle else 'n/a'} | "
             f"{sum(r.flips for r in rows)} / {sum(r.scored_limbs for r in rows)} | "
             f"{np.mean([r.reprojection_px for r in rows]):.2f} | "
-            f"{_spread([r.stature_err_pct for r in rows], '+.1f')} | {np.mean([r.hypotheses for r in rows]):.1f} | "
+            f"{_spread([r.stature_err_pct for r in rows], '+.1f')} | "
+            f"{_spread([r.cross_section_ratio for r in rows], '.2f')} | {np.mean([r.hypotheses for r in rows]):.1f} | "
             f"{np.median([r.seconds for r in rows]):.2f} |")
     depth = [abs(r.root_depth_err_mm) for r in scores if r.root_depth_err_mm is not None]
     oracle = [r.oracle_depth_err_mm for r in scores if r.oracle_depth_err_mm is not None]
@@ -143,7 +158,8 @@ def table(scores: list[InitScore]) -> list[str]:
                  f"{np.mean([r.oracle_mpjpe_mm for r in scores]):.0f} | | "
                  f"{np.mean(depth):.0f} | {np.mean(oracle):.0f} | "
                  f"{sum(r.flips for r in scores)} / {sum(r.scored_limbs for r in scores)} | "
-                 f"{np.mean([r.reprojection_px for r in scores]):.2f} | | | "
+                 f"{np.mean([r.reprojection_px for r in scores]):.2f} | | "
+                 f"{np.mean([r.cross_section_ratio for r in scores]):.2f} | | "
                  f"{np.median([r.seconds for r in scores]):.2f} |")
     return lines
 
@@ -159,7 +175,8 @@ def run(repeats: int = 3) -> str:
         f"frame and clicks only), tracker seed {TRACKER_SEED}. Mean over seeds [min..max over seeds]; root depth "
         "error is predicted minus true pelvis depth (negative: too close to the camera), its mean absolute value "
         "beside it; oracle: the best of the initial hypotheses (MPJPE; smallest |root depth error|); flips: limbs with the wrong "
-        "depth order among the scored ones, summed over seeds; "
+        "depth order among the scored ones, summed over seeds; cross-sections / true: the median over the parts of "
+        "the fitted cross-section semi-axes over the true subject's (below 1: too thin); "
         f"init s: median wall time of `initialize` given the features (seed 0 timed {repeats}x). "
         "See the module docstring of simbench.benchmarks.init.",
         "",
