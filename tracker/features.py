@@ -70,9 +70,11 @@ class FeatureConfig:
         0.51); 'matched' flags 22 / 24 %, the worse ones (0.77 / 1.33 px against 0.68 / 0.85). On
         ci-arm's fast arm (7-8 px a frame) the fast vectors are wrong (3.6 px), and 'matched', whose
         backward flow errs as the forward one does, lets more of them through. End to end
-        (results/flow_checks.md, css over 6 seeds) 'matched' lowers the error on the full-body
-        scenes by 12-20 mm from the truth and by 8-14 mm from the clicks (ci-body: +2), and raises
-        ci-arm's by about 30 mm (± 27-30), so the default stays.
+        (results/flow_checks.md, css over 6 seeds, rerun after the initialization's rest prior)
+        'matched' lowers the error on the full-body scenes by 5-21 mm from the truth and by 11-15
+        mm from the clicks; on the arm scenes from the clicks ci-arm +2 ± 24, arm-clutter -28 ± 24,
+        from the truth ci-arm +0 ± 20, arm-clutter +34 ± 24. It is the likeliest next default, not
+        yet one: arm-clutter from the truth argues against it within six seeds.
     flow_finest_scale: finest pyramid level of the forward flow (0: full resolution; -1: the
         preset's, level 2 for 'fast', where patches of a quarter-resolution image miss most of a
         pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter

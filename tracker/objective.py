@@ -61,9 +61,11 @@ class ObjectiveConfig(Settings):
     # rejection stays the default. 'weighted' treats the forward-backward error e as the vector's
     # own uncertainty: on the moving nodes of ci-arm's fast arm it is about the true error (median
     # 2.9 against 3.7 px), on the full-body scenes it overstates it (1.5-2.0 against 0.75-1.1 px).
-    # It lands between the two rules: -11 to -26 mm on the full-body scenes, +11 to +68 mm on the
-    # arm scenes, because a fast limb's vectors err alike (all short), which no per-vector scale
-    # can tell from noise.
+    # Rerun after the initialization's rest prior (paired to 'reject', mm ± SE): from the clicks
+    # 'robust' -17 to -26 on the full-body scenes, ci-arm +22 ± 32, arm-clutter -2 ± 29;
+    # 'weighted' -12 to -17, ci-arm +30 ± 38, arm-clutter -1 ± 25; from the truth 'robust' -19 to
+    # -21 on the full-body scenes, ci-arm +34 ± 36, arm-clutter +7 ± 16. A fast limb's vectors err
+    # alike (all short), which no per-vector scale can tell from noise.
     flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
                                  "the flow's forward-backward and brightness checks; 'robust', every one that is "
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "
