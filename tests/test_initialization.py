@@ -159,7 +159,8 @@ def _silhouette_image(model: BodyModel, q: np.ndarray, camera: Camera) -> np.nda
     return img
 
 
-def test_contour_term_gradient_and_hessian_with_associations_held_fixed():
+def _arm_contour_objective():
+    """An arm's fit objective on its silhouette image, started off its pose and shape: (obj, z, model, shape)."""
     spec = SKELETONS["arm8"]
     model = BodyModel(spec)
     camera = Camera(intrinsics_from_fovy(np.deg2rad(45), (320, 240)),
@@ -174,7 +175,11 @@ def test_contour_term_gradient_and_hessian_with_associations_held_fixed():
     shape = _volumetric_index(model)
     z[shape] *= 1.05
     lo, hi = _stage_bounds(model, z, z_std, config, True, True, shape)
-    obj = _FitObjective(model, camera, clicks, config, lo, hi, z_std, z, shape, features)
+    return _FitObjective(model, camera, clicks, config, lo, hi, z_std, z, shape, features), z, model, shape
+
+
+def test_contour_term_gradient_and_hessian_with_associations_held_fixed():
+    obj, z, model, shape = _arm_contour_objective()
     frozen = obj._contour.associate
     cache = {}
 
@@ -194,6 +199,35 @@ def test_contour_term_gradient_and_hessian_with_associations_held_fixed():
         fd = (obj._contour_term(z + e, False)[0] - obj._contour_term(z - e, False)[0]) / (2 * eps)
         assert fd == pytest.approx(g[i], rel=1e-4, abs=1e-6 * np.abs(g).max())
     assert np.linalg.eigvalsh(H[np.ix_(check, check)]).min() > -1e-9 * np.abs(H).max()
+
+
+def test_contour_term_sees_a_nodes_matches_only_through_their_fusion():
+    """As the tracker's likelihood: one residual per node, to its fused match. A second, farther
+    edge on a search line (the limb's far side, texture) moves the term only through the fused
+    target and weight, not as a pull of its own towards the middle of the two."""
+    obj, z, _, _ = _arm_contour_objective()
+    real = obj._contour.associate
+    seen = {}
+
+    def with_far_edges(state):
+        a = real(state)
+        matched = a.n_match > 0
+        assert matched.sum() > 10
+        uv, w = a.match_uv.copy(), a.match_w.copy()
+        rows = np.flatnonzero(matched)
+        uv[rows, 1] = a.fused_uv[rows] - 6.0 * a.match_nrm[rows]  # a strong edge 6 px inwards
+        w[rows, 1] = 1.0
+        uv[rows, 0], w[rows, 0] = a.fused_uv[rows], a.fused_w[rows]
+        n = np.where(matched, 2 if seen.get("far") else 1, 0)
+        return dataclasses.replace(a, n_match=n, match_uv=uv, match_w=w)
+
+    obj._contour.associate = with_far_edges
+    one = obj._contour_term(z, True)
+    seen["far"] = True
+    two = obj._contour_term(z, True)
+    assert two[0] == pytest.approx(one[0], rel=1e-12)
+    np.testing.assert_allclose(two[1], one[1], rtol=1e-12, atol=1e-12 * np.abs(one[1]).max())
+    np.testing.assert_allclose(two[2], one[2], rtol=1e-12, atol=1e-12 * np.abs(one[2]).max())
 
 
 def _generated(tmp_path_factory, scene: str):

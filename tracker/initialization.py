@@ -33,8 +33,9 @@ estimate are held by equal lower and upper bounds. Hard joint limits apply throu
 
 Stages 2-3 need the frame (its features); with clicks only they are skipped (status SKIPPED).
 
-The contour term of initialization is sum over contour nodes of rho(W r^2) / (2 nu) (matched nodes)
-or 1/2 (unmatched), times `contour_weight`: the observation likelihood's contour part without its
+The contour term of initialization is sum over contour nodes of rho(W r^2) / (2 nu) (matched nodes,
+r and W the residual to and the weight of the node's fused match) or 1/2 (unmatched), times
+`contour_weight`: the observation likelihood's contour part without its
 1 / N normalisation, so that one contour node weighs like one robust pixel residual, comparable to
 a click. The interpenetration term uses the body model at the start of the stage (its geometry
 changes little within a stage).
@@ -402,18 +403,23 @@ class _FitObjective:
         pot = self._contour.params.potential
         uv = project_cam(self.camera.K, view.positions_cam[idx])                       # (k, 2)
         nrm = assoc.match_nrm[idx]                                                     # (k, 2)
-        valid = np.arange(assoc.match_uv.shape[1])[None, :] < assoc.n_match[idx, None]  # (k, M)
-        with np.errstate(invalid="ignore", over="ignore"):  # slots beyond n_match hold anything
-            r = np.where(valid, np.einsum("kc,kmc->km", nrm, uv[:, None, :] - assoc.match_uv[idx]), 0.0)
-        w = np.where(valid, assoc.match_w[idx], 0.0)
+        # One residual per node, to its search line's fused match, as the tracker's likelihood
+        # has it: a robust term per match pulls the contour towards the middle of every edge in
+        # reach, the limb's far side and its texture included, and thinned the fitted flesh. Fused
+        # (bench init, six seeds): cross-sections / true on ci-body 0.92 -> 0.93, body-pivot-clutter
+        # 0.88 -> 0.89; with a stronger contour (shape_sd 0.3, contour_weight 5, 60 iterations)
+        # 0.82-0.90 against 0.80-0.86 per part; css from the clicks on arm-clutter -10.7 +- 2.5 mm
+        # (paired, lower on all six seeds), the other scenes within their spread.
+        r = np.einsum("kc,kc->k", nrm, uv - assoc.fused_uv[idx])
+        w = assoc.fused_w[idx]
         s = w * r * r
         scale = cfg.contour_weight / pot.nu
-        f = scale * (0.5 * float(np.sum(np.where(valid, pot.rho(s), 0.0))) + 0.5 * pot.nu * unmatched)
+        f = scale * (0.5 * float(np.sum(pot.rho(s))) + 0.5 * pot.nu * unmatched)
         if not want:
             return f, None, None
-        d1 = np.where(valid, pot.drho(s), 0.0)
-        force = np.sum(d1 * w * r, axis=1)                                            # (k,)
-        weight = np.sum(d1 * w, axis=1)
+        d1 = pot.drho(s)
+        force = d1 * w * r                                                             # (k,)
+        weight = d1 * w
         # d r / d p_world, shared by all matches of a node: n^T d(pixel)/d(p_cam) R.
         qn = np.einsum("kc,kcj->kj", nrm, projection_jacobian(self.camera.K, view.positions_cam[idx])) @ self.camera.R
         pos_w = model.nodes_world(pose)[0][idx]
