@@ -110,7 +110,7 @@ def test_outliers_and_motion_boundaries_at_an_occlusion():
 def test_matched_backward_flow_does_not_flag_a_thin_limb_for_its_speed():
     """A textured bar 10 px wide (a limb at the CI scenes' size) slides 2 px over a static
     photograph. The forward flow follows most of its motion, but a coarse backward flow ('ultrafast',
-    the default) sees the background's zero motion there, so |f + b| is about the speed itself
+    the default before 'matched') sees the background's zero motion there, so |f + b| is about the speed itself
     and the check flags the moving bar; the backward flow configured as the forward one agrees with
     it, so only the covered and uncovered strips at the bar's ends remain."""
     bg = photo("astronaut")

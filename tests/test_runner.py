@@ -332,20 +332,27 @@ def test_flip_injected_mid_sequence_on_ci_arm(ci_arm_sequences, tmp_path):
     from simbench.track_output import track_to_file
     seq = sequence_dir(ci_arm_sequences, "ci-arm", 0)
     limbs = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
-    k = 3
-    trial = run_flip_trial(seq, "robust-single-limits", limbs, tmp_path / "trial", seed=0, at_frame=k,
+    normal = np.load(track_to_file(seq, "css", tmp_path / "normal.npz", seed=0))
+    gt = np.load(seq / "gt.npz")["joints_cam"]
+    names = [str(n) for n in np.load(seq / "gt.npz")["joint_names"]]
+    p, c = names.index("r_shoulder"), names.index("r_elbow")
+
+    def dz(j, t):
+        return (j[t, c, 2] - j[t, p, 2]) / np.linalg.norm(j[t, c] - j[t, p])
+
+    # The injection frame: the first from 2 on where the unflipped run has the upper arm on the
+    # right side and the true upper arm is well out of the image plane, so it can be put wrong.
+    k = next(t for t in range(2, len(gt)) if abs(dz(gt, t)) > 0.2 and np.sign(dz(gt, t)) == np.sign(dz(normal["joints_cam"], t)))
+    trial = run_flip_trial(seq, "css", limbs, tmp_path / "trial", seed=0, at_frame=k,
                            eval_config=EvalConfig(min_dz_frac=0.02))
-    normal = np.load(track_to_file(seq, "robust-single-limits", tmp_path / "normal.npz", seed=0))
     flipped = np.load(tmp_path / "trial" / "track.npz")
     assert flipped["joints_cam"].shape == normal["joints_cam"].shape  # the whole sequence
     assert np.array_equal(flipped["joints_cam"][:k], normal["joints_cam"][:k])
     assert np.array_equal(flipped["cost_evals"][:k], normal["cost_evals"][:k])
     assert np.array_equal(flipped["joints_cam"][k], trial.start_joints_cam)
     assert json.loads((tmp_path / "trial" / "flip_trial.json").read_text())["at_frame"] == k
-    gt = np.load(seq / "gt.npz")["joints_cam"]
-    names = trial.evaluation.joint_names
     injected = [rec for rec in trial.limbs if rec.start is FlipStart.INJECTED]
-    assert injected  # the upper arm, which robust-single-limits has right at frame 3 on this sequence
+    assert ("r_shoulder", "r_elbow") in [tuple(rec.limb) for rec in injected]
     for rec in injected:
         p, c = names.index(rec.limb[0]), names.index(rec.limb[1])
         est, true = flipped["joints_cam"][k], gt[k]

@@ -69,12 +69,15 @@ class FeatureConfig:
         0.75 / 1.08 px against 0.66 / 0.81) and longer (measured / true 0.69 / 0.73 against 0.33 /
         0.51); 'matched' flags 22 / 24 %, the worse ones (0.77 / 1.33 px against 0.68 / 0.85). On
         ci-arm's fast arm (7-8 px a frame) the fast vectors are wrong (3.6 px), and 'matched', whose
-        backward flow errs as the forward one does, lets more of them through. End to end
-        (results/flow_checks.md, css over 6 seeds, rerun after the initialization's rest prior)
-        'matched' lowers the error on the full-body scenes by 5-21 mm from the truth and by 11-15
-        mm from the clicks; on the arm scenes from the clicks ci-arm +2 ± 24, arm-clutter -28 ± 24,
-        from the truth ci-arm +0 ± 20, arm-clutter +34 ± 24. It is the likeliest next default, not
-        yet one: arm-clutter from the truth argues against it within six seeds.
+        backward flow errs as the forward one does, lets more of them through. End to end, css over
+        six seeds, paired to 'ultrafast', in mm (results/flow_checks.md at 23ec539, then again
+        after the fused contour fit of the initialization): from the clicks ci-body -11 ± 6 and
+        -5 ± 4, ci-body-skinned -15 ± 5, body-pivot-clutter -15 ± 3 and -15 ± 5 (tracked 0.83 ->
+        0.97), body-complex-dark +7 ± 6, arm-clutter -28 ± 24 and +16 ± 34, ci-arm +2 ± 24; from
+        the truth ci-body -5 ± 6 and -6 ± 6, ci-body-skinned -21 ± 6, body-pivot-clutter -16 ± 5
+        and -20 ± 3, body-complex-dark +1 ± 9, arm-clutter +34 ± 24 and -23 ± 17, ci-arm +0 ± 20.
+        Lower on the full-body scenes, within the spread on the arm scenes and body-complex-dark:
+        the default, for about 20 % more extraction time (bench flow).
     flow_finest_scale: finest pyramid level of the forward flow (0: full resolution; -1: the
         preset's, level 2 for 'fast', where patches of a quarter-resolution image miss most of a
         pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter
@@ -106,7 +109,7 @@ class FeatureConfig:
     contrast_floor: float = 2.0
     edge_scale: float = 1.0
     flow_preset: str = "fast"
-    backward_preset: str = "ultrafast"
+    backward_preset: str = MATCHED
     flow_finest_scale: int = 1
     flow_descent_iterations: int = 12
     flow_refinement_iterations: int = 4

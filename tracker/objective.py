@@ -65,7 +65,8 @@ class ObjectiveConfig(Settings):
     # 'robust' -17 to -26 on the full-body scenes, ci-arm +22 ± 32, arm-clutter -2 ± 29;
     # 'weighted' -12 to -17, ci-arm +30 ± 38, arm-clutter -1 ± 25; from the truth 'robust' -19 to
     # -21 on the full-body scenes, ci-arm +34 ± 36, arm-clutter +7 ± 16. A fast limb's vectors err
-    # alike (all short), which no per-vector scale can tell from noise.
+    # alike (all short), which no per-vector scale can tell from noise. (Measured with the coarse
+    # backward flow, the default until FeatureConfig.backward_preset = 'matched'.)
     flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
                                  "the flow's forward-backward and brightness checks; 'robust', every one that is "
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "

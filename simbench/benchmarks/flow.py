@@ -75,7 +75,7 @@ MOVING_JOINT_M = 0.005
 VARIANT = "robust-single-limits"
 DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
     ("DIS default (FeatureConfig())", FeatureConfig()),
-    ("DIS default, matched backward check (backward_preset 'matched')", FeatureConfig(backward_preset="matched")),
+    ("DIS default, coarse backward check (backward_preset 'ultrafast')", FeatureConfig(backward_preset="ultrafast")),
     ("DIS finer (medium, finest 0, stride 4)",
      FeatureConfig(flow_preset="medium", flow_finest_scale=0, flow_patch_stride=4)),
 )

@@ -20,7 +20,7 @@ from pathlib import Path
 from simbench.benchmarks.seed_runs import map_over_sequences, score_track
 from simbench.stats import mean_sd_cell, paired_difference_cell
 
-DESCRIPTION = ("css with the flow's outlier check as it is, with a matched backward flow, without rejection, and "
+DESCRIPTION = ("css with the flow's outlier check as it is, with a coarse backward flow, without rejection, and "
                "with each vector weighted by its forward-backward error")
 RESULTS_FILE = "results/flow_checks.md"
 SCENES = ("ci-arm", "ci-body", "ci-body-skinned", "arm-clutter", "body-pivot-clutter")
@@ -28,10 +28,10 @@ SEEDS = (0, 1, 2, 3, 4, 5)
 VARIANT = "css"
 # Row label -> (FeatureConfig overrides, ObjectiveConfig overrides); the first row is the reference.
 ROWS: dict[str, tuple[dict, dict]] = {
-    "coarse backward flow ('ultrafast'), flagged vectors dropped (default)": ({}, {}),
-    "matched backward flow, flagged vectors dropped": ({"backward_preset": "matched"}, {}),
-    "coarse backward flow, every vector used ('robust')": ({}, {"flow_outliers": "robust"}),
-    "coarse backward flow, every vector used, its scale grown by its forward-backward error ('weighted')":
+    "matched backward flow, flagged vectors dropped (default)": ({}, {}),
+    "coarse backward flow ('ultrafast'), flagged vectors dropped": ({"backward_preset": "ultrafast"}, {}),
+    "every vector used ('robust')": ({}, {"flow_outliers": "robust"}),
+    "every vector used, its scale grown by its forward-backward error ('weighted')":
         ({}, {"flow_outliers": "weighted"}),
 }
 # Where css starts: the true pose of frame 0, or the initialization from the clicks (a normal run).
