@@ -122,6 +122,13 @@ class ObjectiveConfig(Settings):
     use_limits: bool = setting(True, "joint limits as hard box constraints")
     use_interpenetration: bool = setting(True, "non-interpenetration prior between body parts")
     interpenetration_weight: float = setting(1.0, "weight of the interpenetration prior", min=0.0)
+    # The stabiliser is the largest single term that pulls a fit started at the true pose off it
+    # (ci-body, ci-arm: 10 and 4 of the 18 and 9 temperature units a 60-evaluation fit from q_t,
+    # anchored at q_{t-1}, gains; the generated motions twist the spine by up to 0.5 rad and push
+    # the clavicle forward by up to 0.4). Yet css tracks worse without it or with a wider core
+    # (0.3 rad): from the clicks, paired over six seeds, arm-clutter +26 +- 9 / +40 +- 10 mm, ci-body
+    # +4 +- 4 / +8 +- 4, body-pivot-clutter +2 +- 5 / -2 +- 3, body-complex-dark -4 +- 8 / -1 +- 11;
+    # from the truth ci-arm +24 +- 14 / +29 +- 19 (measured with the coarse backward flow).
     use_stabiliser: bool = setting(True, "sticky prior on the hard-to-observe DOFs (spine, clavicles)")
     stabiliser_weight: float = setting(0.01, "weight of each stabilised DOF's Lorentzian", min=0.0)
     stabiliser_sigma: float = setting(0.1, "width of the stabiliser's sticky core, radians", min=1e-6)
