@@ -416,3 +416,18 @@ def test_cli_report_only_without_results_is_an_input_error(tmp_path, capsys):
     rc = cli.main(["claims", "--suite", str(suite), "--results", str(tmp_path / "nothing"), "--report-only"])
     assert rc == 2 and "results folder" in capsys.readouterr().err
     assert not (tmp_path / "nothing" / "paper-claims.md").exists()
+
+
+def test_report_names_a_built_in_suite_relative_to_the_project(tmp_path):
+    from simbench.suite import load_suite
+    root = tmp_path / "paper"
+    full_folder(root)
+    res = study(root)
+    import simbench
+    built_in = load_suite(Path(simbench.__file__).parent / "data" / "suites" / "paper.toml")
+    text = render_claims_report(res, evaluate_claims(res), suite=built_in)
+    assert "suite `simbench/data/suites/paper.toml`" in text
+    elsewhere = tmp_path / "mine.toml"
+    elsewhere.write_text(Path(built_in.path).read_text())
+    text = render_claims_report(res, evaluate_claims(res), suite=load_suite(elsewhere))
+    assert f"suite `{elsewhere}`" in text

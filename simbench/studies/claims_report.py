@@ -130,12 +130,22 @@ def _flip_table(res: StudyResults) -> list[str]:
     return lines + [""]
 
 
+# The project's root: a suite file under it is shown relative to it, so the committed report does
+# not name the machine's checkout.
+_PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _shown_path(path) -> str:
+    p = Path(path).resolve()
+    return str(p.relative_to(_PROJECT_ROOT)) if p.is_relative_to(_PROJECT_ROOT) else str(path)
+
+
 def render_claims_report(res: StudyResults, verdicts: Sequence[Verdict], claims: Sequence[Claim] = CLAIMS,
                          suite: SuiteSpec | None = None) -> str:
     """The Markdown text of paper-claims.md (pure)."""
     n_ok, n_failed = len(res.jobs), len(res.failed)
     seeds = sorted({j.seed for j in res.jobs} | {r.seed for r in res.failed})
-    suite_file = f"`{suite.path}`" if suite is not None else f"`{res.suite}`"
+    suite_file = f"`{_shown_path(suite.path)}`" if suite is not None else f"`{res.suite}`"
     lines = ["# The paper's claims, reproduced", "",
              f"Claims of {PAPER}, sections 6-7, checked on the synthetic benchmark: suite {suite_file} "
              f"({n_ok} successful and {n_failed} failed jobs; scenes {', '.join(res.scenes()) or 'none'}; "
