@@ -420,7 +420,7 @@ class _FitObjective:
         d1 = pot.drho(s)
         force = d1 * w * r                                                             # (k,)
         weight = d1 * w
-        # d r / d p_world, shared by all matches of a node: n^T d(pixel)/d(p_cam) R.
+        # d r / d p_world: n^T d(pixel)/d(p_cam) R.
         qn = np.einsum("kc,kcj->kj", nrm, projection_jacobian(self.camera.K, view.positions_cam[idx])) @ self.camera.R
         pos_w = model.nodes_world(pose)[0][idx]
         jac = np.concatenate([point_jacobian(pose, model.node_body[idx], pos_w),
