@@ -70,12 +70,13 @@ class FeatureConfig:
         0.51); 'matched' flags 22 / 24 %, the worse ones (0.77 / 1.33 px against 0.68 / 0.85). On
         ci-arm's fast arm (7-8 px a frame) the fast vectors are wrong (3.6 px), and 'matched', whose
         backward flow errs as the forward one does, lets more of them through. End to end, css over
-        six seeds, paired to 'ultrafast', in mm (results/flow_checks.md at 23ec539, then again
-        after the fused contour fit of the initialization): from the clicks ci-body -11 ± 6 and
-        -5 ± 4, ci-body-skinned -15 ± 5, body-pivot-clutter -15 ± 3 and -15 ± 5 (tracked 0.83 ->
-        0.97), body-complex-dark +7 ± 6, arm-clutter -28 ± 24 and +16 ± 34, ci-arm +2 ± 24; from
-        the truth ci-body -5 ± 6 and -6 ± 6, ci-body-skinned -21 ± 6, body-pivot-clutter -16 ± 5
-        and -20 ± 3, body-complex-dark +1 ± 9, arm-clutter +34 ± 24 and -23 ± 17, ci-arm +0 ± 20.
+        six seeds, paired to 'ultrafast', in mm (bench flow-checks at 23ec539, then again after the
+        fused contour fit of the initialization, results/flow_checks.md): from the clicks ci-body
+        -11 ± 6 and -5 ± 4, ci-body-skinned -15 ± 5 and -7 ± 6, body-pivot-clutter -15 ± 3 and
+        -15 ± 5 (tracked 0.83 -> 0.97), body-complex-dark +7 ± 6, arm-clutter -28 ± 24 and +16 ± 34,
+        ci-arm +2 ± 24 and -0 ± 19; from the truth ci-body -5 ± 6 and -6 ± 6, ci-body-skinned
+        -21 ± 6 and -32 ± 7, body-pivot-clutter -16 ± 5 and -20 ± 3, body-complex-dark +1 ± 9,
+        arm-clutter +34 ± 24 and -23 ± 17, ci-arm +0 ± 20 and +27 ± 27.
         Lower on the full-body scenes, within the spread on the arm scenes and body-complex-dark:
         the default, for about 20 % more extraction time (bench flow).
     flow_finest_scale: finest pyramid level of the forward flow (0: full resolution; -1: the

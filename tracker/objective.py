@@ -66,7 +66,10 @@ class ObjectiveConfig(Settings):
     # 'weighted' -12 to -17, ci-arm +30 ± 38, arm-clutter -1 ± 25; from the truth 'robust' -19 to
     # -21 on the full-body scenes, ci-arm +34 ± 36, arm-clutter +7 ± 16. A fast limb's vectors err
     # alike (all short), which no per-vector scale can tell from noise. (Measured with the coarse
-    # backward flow, the default until FeatureConfig.backward_preset = 'matched'.)
+    # backward flow, the default until FeatureConfig.backward_preset = 'matched'.) Against the
+    # matched check (bench flow-checks rerun): 'robust' from the clicks -4 to -9 on the full-body
+    # scenes, arm-clutter -18 ± 19, ci-arm +5 ± 44; from the truth ci-body -9 ± 1, body-pivot-
+    # clutter -6 ± 4, but ci-body-skinned +7 ± 5, arm-clutter +21 ± 12, ci-arm +43 ± 35.
     flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
                                  "the flow's forward-backward and brightness checks; 'robust', every one that is "
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "
