@@ -419,11 +419,11 @@ def test_cli_report_only_without_results_is_an_input_error(tmp_path, capsys):
 
 
 def test_report_names_a_built_in_suite_relative_to_the_project(tmp_path):
+    import simbench
     from simbench.suite import load_suite
     root = tmp_path / "paper"
     full_folder(root)
     res = study(root)
-    import simbench
     built_in = load_suite(Path(simbench.__file__).parent / "data" / "suites" / "paper.toml")
     text = render_claims_report(res, evaluate_claims(res), suite=built_in)
     assert "suite `simbench/data/suites/paper.toml`" in text

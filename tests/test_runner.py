@@ -332,17 +332,15 @@ def test_flip_injected_mid_sequence_on_ci_arm(ci_arm_sequences, tmp_path):
     from simbench.track_output import track_to_file
     seq = sequence_dir(ci_arm_sequences, "ci-arm", 0)
     limbs = [("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
+    from simbench.evaluation.metrics import depth_sign_right, scored_limbs
     normal = np.load(track_to_file(seq, "css", tmp_path / "normal.npz", seed=0))
     gt = np.load(seq / "gt.npz")["joints_cam"]
     names = [str(n) for n in np.load(seq / "gt.npz")["joint_names"]]
-    p, c = names.index("r_shoulder"), names.index("r_elbow")
-
-    def dz(j, t):
-        return (j[t, c, 2] - j[t, p, 2]) / np.linalg.norm(j[t, c] - j[t, p])
-
+    upper_arm = np.array([[names.index("r_shoulder"), names.index("r_elbow")]])
     # The injection frame: the first from 2 on where the unflipped run has the upper arm on the
     # right side and the true upper arm is well out of the image plane, so it can be put wrong.
-    k = next(t for t in range(2, len(gt)) if abs(dz(gt, t)) > 0.2 and np.sign(dz(gt, t)) == np.sign(dz(normal["joints_cam"], t)))
+    ready = (scored_limbs(gt, upper_arm, min_dz_frac=0.2) & depth_sign_right(normal["joints_cam"], gt, upper_arm))[:, 0]
+    k = 2 + int(np.flatnonzero(ready[2:])[0])
     trial = run_flip_trial(seq, "css", limbs, tmp_path / "trial", seed=0, at_frame=k,
                            eval_config=EvalConfig(min_dz_frac=0.02))
     flipped = np.load(tmp_path / "trial" / "track.npz")
