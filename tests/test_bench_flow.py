@@ -14,6 +14,8 @@ def test_flow_benchmark_target_is_registered():
     assert target.RESULTS_FILE == "results/bench_flow.md" and target.DESCRIPTION and callable(target.run)
     labels = [label for label, _ in target.FIT_ROWS]
     assert "eq. 9 dense flow" in labels and "no motion term" in labels
+    assert {o.get("flow_source") for _, o in target.FIT_ROWS} >= {"parts", "lk"}
+    assert any("'lk'" in label for label, _ in target.NODE_CONFIGS)
 
 
 @pytest.mark.render
@@ -28,9 +30,10 @@ def test_flow_benchmark_measures_motion_on_a_tiny_sequence(tmp_path):
     assert np.all(np.linalg.norm(nodes.true, axis=1) > bench.MOVING_PX)
     # The generator's flow and the true model's own projected node motion agree closely.
     assert np.median(np.linalg.norm(nodes.true - nodes.projected, axis=1)) < 0.2
-    parts = bench.measure_part_flow(seq, (7, 8), None).summary()
-    assert parts["nodes"] == len(seq.moving_nodes(7).uv) + len(nodes.uv) and 0 <= parts["valid"] <= 1
-    assert 0.0 < parts["ratio_valid"] < 1.5 and parts["wall_ms"] > 0
+    for label, targets in bench.NODE_CONFIGS:
+        found = bench.measure_node_flow(seq, (7, 8), targets).summary()
+        assert found["nodes"] == len(seq.moving_nodes(7).uv) + len(nodes.uv) and 0 <= found["valid"] <= 1, label
+        assert 0.0 < found["ratio_valid"] < 1.5 and found["wall_ms"] > 0, label
     r = bench.measure_dense_flow(seq, (7, 8), FeatureConfig()).summary()
     assert r["nodes"] >= 10 and 0 <= r["valid"] <= 1 and r["epe"] >= 0 and r["wall_ms"] > 0
     assert 0.0 < r["ratio"] < 1.5             # DIS measures some, and not wildly more, of the motion

@@ -238,3 +238,18 @@ def test_grey_images_are_the_edge_smoothed_frames_and_optional():
         np.testing.assert_allclose(got, cv2.GaussianBlur(grey, (0, 0), FeatureConfig().smooth_sigma_px), atol=1e-4)
     first = FeatureExtractor(FeatureConfig(grey=True), SIZE).extract(None, photo)
     assert first.grey is not None and first.prev_grey is None
+
+
+def test_raw_grey_images_are_the_unsmoothed_8_bit_frames_and_optional():
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    moved = np.roll(photo, 2, axis=1)
+    on = FeatureExtractor(image_size=SIZE).extract(photo, moved)      # on by default: the default tracker reads them
+    off = FeatureExtractor(FeatureConfig(raw_grey=False), SIZE).extract(photo, moved)
+    assert off.raw_grey is None and off.prev_raw_grey is None and on.grey is None
+    for name in ("edge", "edge_dir", "flow", "flow_outlier", "motion_potential", "intensity"):
+        np.testing.assert_array_equal(getattr(on, name), getattr(off, name), err_msg=name)
+    for img, got in ((photo, on.prev_raw_grey), (moved, on.raw_grey)):
+        assert got.dtype == np.uint8
+        np.testing.assert_array_equal(got, cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
+    first = FeatureExtractor(image_size=SIZE).extract(None, photo)
+    assert first.raw_grey is not None and first.prev_raw_grey is None

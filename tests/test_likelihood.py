@@ -14,7 +14,7 @@ from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.likelihood import (
     NodeState, ObservationLikelihood, ObservationParams, PhotometricTemplates, _AssociationMemo, dof_structure,
-    flow_targets, node_state, part_flow_targets, photometric_templates,
+    flow_targets, lk_flow_targets, node_state, part_flow_targets, photometric_templates,
 )
 from tracker.robust import make_potential
 from tracker.skeleton import skeleton
@@ -281,6 +281,110 @@ def test_part_flow_targets_follow_a_known_translation_and_need_the_grey_images(s
     assert np.median(err) < 0.2
     with pytest.raises(ValueError, match="grey"):
         part_flow_targets(cam, feats, prev.positions, prev.labels, model.node_body)
+
+
+def _grey_pair(prev_rgb, rgb):
+    """Features of rgb after prev_rgb with both unsmoothed grey images kept."""
+    return FeatureExtractor(FeatureConfig(raw_grey=True), SIZE).extract(prev_rgb, rgb)
+
+
+def _nodes_at(cam, uv, depth=3.0):
+    """(n, 3) camera-frame points at `depth` metres that project to pixels uv (n, 2), all VISIBLE."""
+    rays = np.c_[uv, np.ones(len(uv))] @ np.linalg.inv(cam.K).T
+    return rays * depth, np.full(len(uv), NodeLabel.VISIBLE, dtype=np.int8)
+
+
+def test_lk_flow_targets_follow_a_known_translation_and_need_the_raw_grey_images(scene):
+    model, cam, q, feats = scene
+    prev = state_at(model, cam, q)
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    moved = cv2.warpAffine(photo, np.float32([[1, 0, 2.0], [0, 1, 1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    grey = _grey_pair(photo, moved)
+    ft = lk_flow_targets(cam, grey, prev.positions, prev.labels, outliers="reject", window_px=7, fb_threshold_px=1.0)
+    seen = flow_targets(cam, feats, prev.positions, prev.labels, outliers="robust").valid
+    uv = prev.positions @ cam.K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    assert ft.valid.sum() > 0.6 * seen.sum()     # not on the photograph's flat patches
+    assert not (ft.valid & ~seen).any()
+    assert not ft.extra_var.any()
+    err = np.linalg.norm(ft.target[ft.valid] - uv[ft.valid] - [2.0, 1.0], axis=1)
+    assert np.median(err) < 0.05
+    no_raw = FeatureExtractor(FeatureConfig(raw_grey=False), SIZE).extract(photo, moved)
+    with pytest.raises(ValueError, match="raw_grey"):
+        lk_flow_targets(cam, no_raw, prev.positions, prev.labels, outliers="reject", window_px=7, fb_threshold_px=1.0)
+    with pytest.raises(ValueError, match="outliers"):
+        lk_flow_targets(cam, grey, prev.positions, prev.labels, outliers="drop", window_px=7, fb_threshold_px=1.0)
+
+
+def test_lk_flow_targets_measure_a_thin_strip_moving_over_a_still_background(scene):
+    """A 14 px wide textured strip moves 3 px right over a still textured background: the nodes on
+    the strip (3 px or more inside its edges) get its motion, the background's nodes none, and the
+    nodes on a flat grey band (nothing for a window to lock onto) no target, unless the dense flow
+    fills them in ('lk+dense')."""
+    _, cam, _, _ = scene
+    rng = np.random.default_rng(3)
+    background = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
+    background[:, 480:580] = 128.0
+    strip = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
+    x0 = 300
+
+    def frame(shift):
+        img = background.copy()
+        img[:, x0 + shift:x0 + shift + 14] = np.roll(strip, shift, axis=1)[:, x0 + shift:x0 + shift + 14]
+        return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+
+    grey = _grey_pair(frame(0), frame(3))
+    ys = np.arange(100, 380, 10.0)
+    on_strip = np.c_[np.full_like(ys, x0 + 7.0), ys]
+    beside = np.c_[np.full_like(ys, x0 - 40.0), ys]
+    flat = np.c_[np.full_like(ys, 530.0), ys]
+    pos, labels = _nodes_at(cam, np.r_[on_strip, beside, flat])
+    ft = lk_flow_targets(cam, grey, pos, labels, outliers="reject", window_px=7, fb_threshold_px=1.0)
+    n = len(ys)
+    assert ft.valid[:n].mean() > 0.8 and ft.valid[n:2 * n].mean() > 0.8 and not ft.valid[2 * n:].any()
+    motion = ft.target - np.r_[on_strip, beside, flat]
+    assert np.median(motion[:n][ft.valid[:n], 0]) == pytest.approx(3.0, abs=0.2)
+    assert np.abs(np.median(motion[n:2 * n][ft.valid[n:2 * n]], axis=0)).max() < 0.1
+    # 'lk+dense': the nodes Lucas-Kanade measures keep its targets; the others take the dense flow's.
+    mixed = lk_flow_targets(cam, grey, pos, labels, outliers="reject", window_px=7, fb_threshold_px=1.0, dense=True)
+    dense = flow_targets(cam, grey, pos, labels, outliers="reject")
+    np.testing.assert_array_equal(mixed.target[ft.valid], ft.target[ft.valid])
+    np.testing.assert_array_equal(mixed.valid, ft.valid | dense.valid)
+    filled = ~ft.valid & dense.valid
+    assert filled[2 * n:].all()
+    np.testing.assert_array_equal(mixed.target[filled], dense.target[filled])
+
+
+def test_lk_flow_targets_rules_for_a_failed_round_trip(scene):
+    """Where the current frame shows something else (a patch replaced), the round trip fails:
+    'reject' drops those nodes, 'robust' keeps every converged one, 'weighted' keeps them with the
+    round trip's error as extra variance; a node whose target leaves the image never has one."""
+    _, cam, _, _ = scene
+    rng = np.random.default_rng(5)
+    photo, other = (np.repeat(cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0),
+                                               1.5).astype(np.uint8)[..., None], 3, axis=2) for _ in range(2))
+    moved = cv2.warpAffine(photo, np.float32([[1, 0, 2.0], [0, 1, 1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    moved[200:300, 100:540] = other[200:300, 100:540]
+    grey = _grey_pair(photo, moved)
+    xs, ys = np.meshgrid(np.arange(120.0, 520.0, 20.0), np.arange(60.0, 420.0, 20.0))
+    uv = np.c_[xs.ravel(), ys.ravel()]
+    uv = np.r_[uv, [[SIZE[0] - 1.5, 240.0]]]          # its target, 2 px right, is off the image
+    pos, labels = _nodes_at(cam, uv)
+    replaced = (uv[:, 1] > 190) & (uv[:, 1] < 310) & (uv[:, 0] < 550)
+    kw = dict(window_px=7, fb_threshold_px=1.0)
+    reject = lk_flow_targets(cam, grey, pos, labels, outliers="reject", **kw)
+    robust = lk_flow_targets(cam, grey, pos, labels, outliers="robust", **kw)
+    weighted = lk_flow_targets(cam, grey, pos, labels, outliers="weighted", **kw)
+    clean = ~replaced
+    clean[-1] = False
+    assert reject.valid[clean].mean() > 0.9
+    assert reject.valid[replaced].mean() < 0.5 * reject.valid[clean].mean()
+    assert not (reject.valid & ~robust.valid).any() and robust.valid.sum() > reject.valid.sum()
+    assert np.array_equal(weighted.valid, robust.valid)
+    lost = robust.valid & ~reject.valid
+    assert (weighted.extra_var[lost] > 1.0).all()
+    assert (weighted.extra_var[reject.valid] <= 1.0).all()
+    assert not (reject.valid[-1] or robust.valid[-1] or weighted.valid[-1])
 
 
 def test_flow_targets_reject_outliers_only_when_asked_and_never_undefined_flow(scene):

@@ -11,7 +11,7 @@ from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.errors import InputError
 from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.irls import fit_frame
-from tracker.likelihood import part_flow_targets
+from tracker.likelihood import lk_flow_targets, part_flow_targets
 from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.optimizer import minimize
 from tracker.skeleton import skeleton
@@ -95,15 +95,15 @@ def test_bad_config_is_input_error(kwargs, field):
 
 
 def test_flow_term_anchors_to_the_previous_pose(arm):
-    """Identical consecutive frames: zero flow, so the flow targets are the previous projections and
-    the flow term is minimal, with zero gradient, at the previous pose."""
+    """Identical consecutive frames: zero flow, so eq. 9's targets (the dense flow's) are the previous
+    projections and the flow term is minimal, with zero gradient, at the previous pose."""
     model, cam, q, frame = arm
     textured = frame.copy()
     rng = np.random.default_rng(0)
     noise = rng.integers(-40, 40, frame.shape[:2])
     textured = np.clip(textured.astype(int) + noise[..., None], 0, 255).astype(np.uint8)
     feats = FeatureExtractor(image_size=SIZE).extract(textured, textured)
-    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False)
+    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="dense")
     with_flow = FrameObjective(model, cam, feats, q, cfg)
     assert with_flow.likelihood.flow is not None and with_flow.likelihood.flow.valid.sum() > 50
     no_flow = FrameObjective(model, cam, feats, q, replace(cfg, use_flow=False))
@@ -137,6 +137,32 @@ def test_part_matching_supplies_the_flow_targets_when_asked(arm):
     assert np.median(np.linalg.norm(direct.target[direct.valid] - uv[direct.valid], axis=1)) < 0.25
     with pytest.raises(ValueError, match="grey"):
         FrameObjective(model, cam, FeatureExtractor(image_size=SIZE).extract(textured, textured), q, cfg)
+
+
+def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
+    """flow_source = 'lk': the flow term's targets are lk_flow_targets' from the previous pose under
+    the config's outlier rule, window and threshold (here a textured frame moved by (1.5, -1) px)."""
+    model, cam, q, frame = arm
+    rng = np.random.default_rng(2)
+    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
+    moved = cv2.warpAffine(textured, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    feats = FeatureExtractor(FeatureConfig(raw_grey=True), SIZE).extract(textured, moved)
+    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="lk", lk_window_px=9,
+                          flow_outliers="weighted")
+    obj = FrameObjective(model, cam, feats, q, cfg)
+    st = obj._state(q)[0]
+    direct = lk_flow_targets(cam, feats, st.positions, st.labels, outliers="weighted", window_px=9,
+                             fb_threshold_px=cfg.lk_fb_threshold_px)
+    np.testing.assert_array_equal(obj.likelihood.flow.valid, direct.valid)
+    np.testing.assert_array_equal(obj.likelihood.flow.target, direct.target)
+    np.testing.assert_array_equal(obj.likelihood.flow.extra_var, direct.extra_var)
+    assert direct.valid.sum() > 50
+    uv = cam.project(model.nodes_world(model.forward(q))[0])
+    assert np.median(np.linalg.norm(direct.target[direct.valid] - uv[direct.valid] - [1.5, -1.0], axis=1)) < 0.2
+    with pytest.raises(ValueError, match="raw_grey"):
+        FrameObjective(model, cam, FeatureExtractor(FeatureConfig(raw_grey=False), SIZE).extract(textured, moved), q,
+                       cfg)
 
 
 def test_the_true_pose_is_a_minimum_along_every_dof(arm):

@@ -49,6 +49,11 @@ class FeatureConfig:
     grey: keep both frames' grey images smoothed by smooth_sigma_px (FrameFeatures.grey,
         prev_grey), which the part-matching motion measurement compares (tracker.part_motion); a
         tracker without it skips the previous frame's blur.
+    raw_grey: keep both frames' 8-bit grey images as they are (FrameFeatures.raw_grey,
+        prev_raw_grey), on which Lucas-Kanade at the nodes tracks (the default motion measurement,
+        ObjectiveConfig.flow_source 'lk+dense'; tracker.likelihood.lk_flow_targets:
+        on the moving nodes of ci-arm, ci-body and arm-clutter its end-point error is 0.05-0.4 px
+        lower on these than on the smoothed ones rounded back to 8 bits).
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -104,6 +109,7 @@ class FeatureConfig:
 
     smooth_sigma_px: float = 1.0
     grey: bool = False
+    raw_grey: bool = True
     intensity: bool = True
     intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15
@@ -173,6 +179,9 @@ class FrameFeatures:
     grey: (H, W) grey levels of this frame smoothed by FeatureConfig.smooth_sigma_px (what the edges
         are computed from); prev_grey: the previous frame smoothed alike (None for a first frame).
         Part matching (tracker.part_motion) compares them; both None when FeatureConfig.grey is off.
+    raw_grey, prev_raw_grey: (H, W) uint8 grey levels of this frame and the previous one, unsmoothed
+        (None for a first frame's prev_raw_grey); Lucas-Kanade at the nodes tracks on them; both
+        None when FeatureConfig.raw_grey is off.
     """
 
     edge: np.ndarray
@@ -185,6 +194,8 @@ class FrameFeatures:
     flow_fb_error: np.ndarray | None = None
     grey: np.ndarray | None = None
     prev_grey: np.ndarray | None = None
+    raw_grey: np.ndarray | None = None
+    prev_raw_grey: np.ndarray | None = None
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -259,7 +270,8 @@ class FeatureExtractor:
             smooth = self._smooth(grey)
             edge, edge_dir = self._edges(smooth)
             return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge), self._intensity(grey),
-                                 grey=smooth if self.config.grey else None)
+                                 grey=smooth if self.config.grey else None,
+                                 raw_grey=grey if self.config.raw_grey else None)
         prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
         prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
         h, w = grey.shape
@@ -271,10 +283,11 @@ class FeatureExtractor:
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
         flow, outlier_prev, fb_error, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
-        keep = self.config.grey
+        keep, raw = self.config.grey, self.config.raw_grey
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
                              self._intensity(grey), self._intensity(prev_grey), fb_error,
-                             smooth if keep else None, self._smooth(prev_grey) if keep else None)
+                             smooth if keep else None, self._smooth(prev_grey) if keep else None,
+                             grey if raw else None, prev_grey if raw else None)
 
     def _forward_flow(self, prev_grey, grey, prev_h, cur_h) -> np.ndarray:
         """(H, W, 2) float32 forward flow at full resolution."""

@@ -36,8 +36,8 @@ from tracker.evaluator import FrameEvaluator, PartFrames, place_pose, state_buff
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.likelihood import (FLOW_OUTLIER_RULES, FLOW_SOURCES, Associations, CostBreakdown, NodeState,
-                                ObservationLikelihood, ObservationParams, flow_targets, part_flow_targets,
-                                photometric_templates)
+                                ObservationLikelihood, ObservationParams, flow_targets, lk_flow_targets,
+                                part_flow_targets, photometric_templates)
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.robust import POTENTIALS, make_potential
 from tracker.settings import Settings, setting
@@ -88,12 +88,32 @@ class ObjectiveConfig(Settings):
     # head and clavicles: ci-body +10 ± 8, body-pivot-clutter -3 ± 4 (the upper arms and thighs too:
     # +5 ± 7 / -1 ± 3). It helps where a thin limb moves fast and hurts on the slow full-body
     # scenes, at 2-3 times the tracker's time (ci-arm 3 -> 7 s, body-pivot-clutter 11 -> 35 s per
-    # 40 frames), so the dense flow stays the default.
-    flow_source: str = setting("dense", "where the flow term's targets come from: 'dense', the DIS flow (eq. 9, "
+    # 40 frames), so it is an option.
+    # Lucas-Kanade at the nodes (tracker.likelihood.lk_flow_targets, 7 px windows, under 'reject')
+    # measures more of the motion than DIS on the moving nodes (bench flow), since its window does
+    # not reach into the still background beside a thin limb; where it has no target (a flat or
+    # ambiguous window, a failed round trip: 13-46 % of the moving nodes) 'lk+dense' takes DIS's.
+    # css, paired to 'dense' (mm ± SE; ci-arm sequence seeds 0-35, the others 0-5, ci-body-skinned
+    # 6-11), from the truth / from the clicks: 'lk+dense' ci-arm -59 ± 10 / -33 ± 10 (lower on 34
+    # and 32 of 36; tracked 0.53 -> 0.73 / 0.55 -> 0.70), ci-body -7 ± 5 / -1 ± 3, ci-body-skinned
+    # -7 ± 8 / -4 ± 6, body-pivot-clutter -3 ± 4 / -11 ± 2 (lower on 6 of 6), body-complex-dark
+    # +1 ± 7 / -6 ± 4, arm-clutter +17 ± 30 / +11 ± 11 (within its spread, tracked 0.46 -> 0.38 /
+    # 0.39 -> 0.33). 'lk' alone: ci-arm -54 ± 15 / -45 ± 10, but the full-body scenes +0 to +6
+    # (ci-body +5 ± 6 / +6 ± 7) and arm-clutter +36 ± 24 / +15 ± 36. 'lk+dense' taking DIS also
+    # where Lucas-Kanade moves a node by less than 2 px (at reference_width_px): ci-arm -38 ± 13 /
+    # -41 ± 8, the full-body scenes -7 to +0, arm-clutter +12 ± 29 / +9 ± 14. 5 and 9 px windows
+    # measured as 7 on ci-arm and ci-body ('lk', seeds 0-5), 11 px worse on ci-arm.
+    flow_source: str = setting("lk+dense", "where the flow term's targets come from: 'dense', the DIS flow (eq. 9, "
                                "its vectors chosen by flow_outliers); 'parts', each body part's own rigid image "
                                "motion matched on the pixels the model covers (tracker.part_motion); "
                                "'parts+dense', a part's match where it explains the part's pixels better than "
-                               "the DIS flow does, else the DIS flow under flow_outliers", choices=FLOW_SOURCES)
+                               "the DIS flow does, else the DIS flow under flow_outliers; 'lk', pyramidal "
+                               "Lucas-Kanade from each node's previous projection (its round trip's error "
+                               "in place of the dense checks under flow_outliers); 'lk+dense', Lucas-Kanade's "
+                               "target where it has one, else the DIS flow's", choices=FLOW_SOURCES)
+    lk_window_px: int = setting(7, "side of flow_source 'lk''s square windows, pixels", min=3, max=31)
+    lk_fb_threshold_px: float = setting(1.0, "largest forward-backward error of an 'lk' vector under "
+                                        "flow_outliers 'reject', pixels", min=1e-3)
     flow_sigma: float = setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     search_window_px: int = setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
@@ -225,7 +245,11 @@ class FrameObjective:
             prev, prev_parts = state_buffers(model, None)
             place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
             prev_labels = self._labels(prev, prev_parts)
-            if "flow" in config.motion_terms and config.flow_source != "dense":
+            if "flow" in config.motion_terms and config.flow_source in ("lk", "lk+dense"):
+                flow = lk_flow_targets(camera, features, prev.positions, prev_labels, outliers=config.flow_outliers,
+                                       window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px,
+                                       dense=config.flow_source == "lk+dense")
+            elif "flow" in config.motion_terms and config.flow_source != "dense":
                 flow = part_flow_targets(camera, features, prev.positions, prev_labels, model.node_body,
                                          dense=config.flow_outliers if config.flow_source == "parts+dense" else None)
             elif "flow" in config.motion_terms:

@@ -12,10 +12,11 @@ generator's flow/ (simbench.generation.gt_flow) sampled bilinearly at its projec
 the node's own projected motion (the model at the true poses of t-1 and t: the model's surface is
 not the rendered mesh, so they differ a little).
 
-(1) Dense flow, per tracker.features.FeatureExtractor configuration (DENSE_CONFIGS), and part
-matching (PART_CONFIGS: tracker.likelihood.part_flow_targets from the true model at the true pose of
-t-1): the measured motion at the node (the flow sampled bilinearly, as tracker.likelihood.flow_targets
-samples it; part matching's target minus the node's projection, none where it has no measurement), and
+(1) Dense flow, per tracker.features.FeatureExtractor configuration (DENSE_CONFIGS), and the
+measurements made at the nodes (NODE_CONFIGS: tracker.likelihood's part_flow_targets and
+lk_flow_targets from the true model at the true pose of t-1): the measured motion at the node (the
+flow sampled bilinearly, as tracker.likelihood.flow_targets samples it; a node measurement's target
+minus the node's projection, none where it has no measurement), and
   ratio = (measured . true) / |true|^2, the measured motion projected onto the true motion's
           direction over the true motion's length (1: all of it; 0: none; per node, median);
   fastest quarter: the same median over the nodes whose true motion is in the top quarter of
@@ -55,7 +56,7 @@ from tracker.body_model import BodyModel
 from tracker.camera import project_cam
 from tracker.features import FeatureConfig, FeatureExtractor, FrameFeatures
 from tracker.irls import FitSettings, fit_frame
-from tracker.likelihood import part_flow_targets
+from tracker.likelihood import lk_flow_targets, part_flow_targets
 from tracker.objective import FrameObjective, ObjectiveConfig
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
@@ -79,10 +80,17 @@ DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
     ("DIS finer (medium, finest 0, stride 4)",
      FeatureConfig(flow_preset="medium", flow_finest_scale=0, flow_patch_stride=4)),
 )
-# (label, part_flow_targets' `dense`): the part-matching rows of the motion table.
-PART_CONFIGS: tuple[tuple[str, str | None], ...] = (
-    ("part matching (flow_source 'parts')", None),
-    ("part matching beside DIS default (flow_source 'parts+dense')", "reject"),
+_LK = ObjectiveConfig()
+# (label, targets(camera, features, positions, labels, node_body) -> FlowTargets): the rows of the
+# motion table measured at the nodes, each as the objective's flow_source builds it.
+NODE_CONFIGS: tuple[tuple[str, object], ...] = (
+    ("part matching (flow_source 'parts')",
+     lambda cam, f, pos, lab, body: part_flow_targets(cam, f, pos, lab, body)),
+    ("part matching beside DIS default (flow_source 'parts+dense')",
+     lambda cam, f, pos, lab, body: part_flow_targets(cam, f, pos, lab, body, dense="reject")),
+    (f"Lucas-Kanade at the nodes (flow_source 'lk', {_LK.lk_window_px} px windows)",
+     lambda cam, f, pos, lab, body: lk_flow_targets(cam, f, pos, lab, outliers="reject", window_px=_LK.lk_window_px,
+                                                    fb_threshold_px=_LK.lk_fb_threshold_px)),
 )
 # (label, ObjectiveConfig overrides on the variant's objective): add rows here.
 FIT_ROWS: tuple[tuple[str, dict], ...] = (
@@ -90,6 +98,7 @@ FIT_ROWS: tuple[tuple[str, dict], ...] = (
     ("eq. 9 dense flow", {"motion_term": "flow"}),
     ("eq. 9 with part matching", {"flow_source": "parts"}),
     ("eq. 9 with part matching beside the dense flow", {"flow_source": "parts+dense"}),
+    ("eq. 9 with Lucas-Kanade at the nodes", {"flow_source": "lk"}),
     ("photometric", {"motion_term": "photometric"}),
     ("no motion term", {"use_flow": False}),
 )
@@ -238,13 +247,14 @@ def measure_dense_flow(sequence: Sequence, frames, config: FeatureConfig, repeat
                            1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu)), w * h)
 
 
-def measure_part_flow(sequence: Sequence, frames, dense: str | None, repeats: int = 1) -> DenseFlowResult:
-    """Part matching's motion (tracker.likelihood.part_flow_targets, `dense` as there) at the moving
-    nodes of each frame t in `frames`, the true model at the true pose of t-1 giving the templates.
-    A node without a measurement counts as measuring no motion (ratio 0) and as not valid; the
-    times are the extraction (default FeatureConfig, grey on) plus the matching."""
+def measure_node_flow(sequence: Sequence, frames, targets, repeats: int = 1) -> DenseFlowResult:
+    """The motion a node measurement (`targets`, a NODE_CONFIGS entry's function) finds at the moving
+    nodes of each frame t in `frames`, the true model at the true pose of t-1 giving its starting
+    points. A node without a measurement counts as measuring no motion (ratio 0) and as not valid;
+    the times are the extraction (default FeatureConfig, both kinds of grey images on) plus the
+    measurement."""
     m, cam = sequence.model, sequence.camera
-    ex = FeatureExtractor(FeatureConfig(grey=True), image_size=cam.image_size)
+    ex = FeatureExtractor(FeatureConfig(grey=True, raw_grey=True), image_size=cam.image_size)
     ratio, speed, epe, valid, gap, wall, cpu = [], [], [], [], [], [], []
     ex.extract(sequence.seq.frame(0), sequence.seq.frame(1))     # warm-up, as measure_dense_flow
     for t in frames:
@@ -253,12 +263,12 @@ def measure_part_flow(sequence: Sequence, frames, dense: str | None, repeats: in
         for _ in range(repeats):
             w0, c0 = time.perf_counter(), time.process_time()
             feats = ex.extract(prev, cur)
-            targets = part_flow_targets(cam, feats, view.positions_cam, view.labels, m.node_body, dense=dense)
+            found = targets(cam, feats, view.positions_cam, view.labels, m.node_body)
             wall.append(time.perf_counter() - w0)
             cpu.append(time.process_time() - c0)
         nodes = sequence.moving_nodes(t)
-        ok = targets.valid[nodes.index]
-        measured = np.where(ok[:, None], targets.target[nodes.index] - nodes.uv, 0.0)
+        ok = found.valid[nodes.index]
+        measured = np.where(ok[:, None], found.target[nodes.index] - nodes.uv, 0.0)
         s2 = np.sum(nodes.true ** 2, axis=1)
         ratio.append(np.sum(measured * nodes.true, axis=1) / s2)
         speed.append(np.sqrt(s2))
@@ -330,7 +340,7 @@ def run(repeats: int = 3) -> str:
             s = Sequence(generate_with_parts(name, Path(tmp) / name, max(frames) + 1))
             w, h = s.camera.image_size
             results = [(label, measure_dense_flow(s, frames, cfg, repeats)) for label, cfg in DENSE_CONFIGS]
-            results += [(label, measure_part_flow(s, frames, dense, repeats)) for label, dense in PART_CONFIGS]
+            results += [(label, measure_node_flow(s, frames, targets, repeats)) for label, targets in NODE_CONFIGS]
             for label, result in results:
                 r = result.summary()
                 if (w, h) == (640, 480):
@@ -340,8 +350,8 @@ def run(repeats: int = 3) -> str:
                              f"{r['epe']:.2f} | {r['valid']:.2f} | {r['truth_gap']:.2f} | "
                              f"{r['wall_ms']:.1f} / {r['cpu_ms']:.1f} | "
                              + (f"{r['wall_ms']:.1f} |" if (w, h) == (640, 480) else "- |"))
-            # The grey images change no other feature; part matching's fit rows read them.
-            ex = FeatureExtractor(FeatureConfig(grey=True), image_size=s.camera.image_size)
+            # The grey images change no other feature; the part-matching and Lucas-Kanade fit rows read them.
+            ex = FeatureExtractor(FeatureConfig(grey=True, raw_grey=True), image_size=s.camera.image_size)
             feats = {t: ex.extract(s.seq.frame(t - 1), s.seq.frame(t)) for t in frames}
             for label, overrides in FIT_ROWS:
                 cfg = objective_for(overrides, base)
@@ -366,7 +376,7 @@ def run(repeats: int = 3) -> str:
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}; load average "
         f"{load:.1f} at the end (timings: medians of {repeats} repeats per frame; other jobs inflate wall times).",
         "",
-        "## Dense flow and part matching on the moving nodes of the true model at the true pose of t-1",
+        "## Dense flow and the node measurements on the moving nodes of the true model at the true pose of t-1",
         "",
         "Nodes: the true subject's tracker model at the true pose of t-1, visible interior nodes (label VISIBLE) "
         "whose projection has their own body on all four surrounding pixels of the rendered part map, and whose "
@@ -378,10 +388,11 @@ def run(repeats: int = 3) -> str:
         "ones eq. 9's flow term uses). truth check: median |generator flow - the node's own projected motion| "
         "(the model's surface is not the rendered mesh, so a little above 0). extract ms: FeatureExtractor."
         "extract per frame pair (edges too, its worker thread on), wall / CPU ms at the scene's size; ms per "
-        "640x480: the wall time of the 640x480 scenes (not extrapolated from 320x240). Part matching rows "
-        "(tracker.part_motion, templates from the same true model at the true pose of t-1): a node whose part "
-        "has no measurement counts as measuring no motion, and valid is the fraction with one; their times "
-        "include the extraction.",
+        "640x480: the wall time of the 640x480 scenes (not extrapolated from 320x240). Part matching and "
+        "Lucas-Kanade rows (measured from the same true model at the true pose of t-1, as their flow_source "
+        "does): a node without a measurement counts as measuring no motion, and valid is the fraction with one "
+        "(Lucas-Kanade: converged both ways, round trip within lk_fb_threshold_px); their times include the "
+        "extraction.",
         "",
         *dense,
         "",
