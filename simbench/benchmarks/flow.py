@@ -91,14 +91,18 @@ NODE_CONFIGS: tuple[tuple[str, object], ...] = (
     (f"Lucas-Kanade at the nodes (flow_source 'lk', {_LK.lk_window_px} px windows)",
      lambda cam, f, pos, lab, body: lk_flow_targets(cam, f, pos, lab, outliers="reject", window_px=_LK.lk_window_px,
                                                     fb_threshold_px=_LK.lk_fb_threshold_px)),
+    ("Lucas-Kanade, DIS default where it has none (flow_source 'lk+dense', the default)",
+     lambda cam, f, pos, lab, body: lk_flow_targets(cam, f, pos, lab, outliers="reject", window_px=_LK.lk_window_px,
+                                                    fb_threshold_px=_LK.lk_fb_threshold_px, dense=True)),
 )
 # (label, ObjectiveConfig overrides on the variant's objective): add rows here.
 FIT_ROWS: tuple[tuple[str, dict], ...] = (
     ("the variant's objective as is", {}),
-    ("eq. 9 dense flow", {"motion_term": "flow"}),
+    ("eq. 9 dense flow", {"motion_term": "flow", "flow_source": "dense"}),
     ("eq. 9 with part matching", {"flow_source": "parts"}),
     ("eq. 9 with part matching beside the dense flow", {"flow_source": "parts+dense"}),
     ("eq. 9 with Lucas-Kanade at the nodes", {"flow_source": "lk"}),
+    ("eq. 9 with Lucas-Kanade, DIS where it has none", {"flow_source": "lk+dense"}),
     ("photometric", {"motion_term": "photometric"}),
     ("no motion term", {"use_flow": False}),
 )
