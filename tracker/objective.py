@@ -35,8 +35,8 @@ from tracker.camera import Camera
 from tracker.evaluator import FrameEvaluator, PartFrames, place_pose, state_buffers
 from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
-from tracker.likelihood import (FLOW_OUTLIER_RULES, FLOW_SOURCES, Associations, CostBreakdown, NodeState,
-                                ObservationLikelihood, ObservationParams, flow_targets, lk_flow_targets,
+from tracker.likelihood import (FLOW_OUTLIER_RULES, FLOW_SOURCES, Associations, CostBreakdown, FlowTargets,
+                                NodeState, ObservationLikelihood, ObservationParams, flow_targets, lk_flow_targets,
                                 part_flow_targets, photometric_templates)
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.robust import POTENTIALS, make_potential
@@ -200,6 +200,20 @@ class ObjectiveBreakdown:
         return {**self.observation.as_dict(), "priors": self.priors, "interpenetration": self.interpenetration}
 
 
+def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
+                   prev_labels: np.ndarray, node_body: np.ndarray) -> FlowTargets:
+    """Eq. 9's targets of the nodes seen at the previous pose (prev_positions_cam (N, 3), prev_labels
+    (N,), node_body (N,)), measured as config.flow_source says, under config.flow_outliers."""
+    if config.flow_source in ("lk", "lk+dense"):
+        return lk_flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=config.flow_outliers,
+                               window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px,
+                               dense=config.flow_source == "lk+dense")
+    if config.flow_source in ("parts", "parts+dense"):
+        return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body,
+                                 dense=config.flow_outliers if config.flow_source == "parts+dense" else None)
+    return flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=config.flow_outliers)
+
+
 def interpenetration_term(model: BodyModel, config: ObjectiveConfig) -> InterpenetrationTerm:
     """The non-interpenetration prior a FrameObjective of `model` under `config` uses."""
     return InterpenetrationTerm(model, weight=config.interpenetration_weight)
@@ -246,15 +260,8 @@ class FrameObjective:
             prev, prev_parts = state_buffers(model, None)
             place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
             prev_labels = self._labels(prev, prev_parts)
-            if "flow" in config.motion_terms and config.flow_source in ("lk", "lk+dense"):
-                flow = lk_flow_targets(camera, features, prev.positions, prev_labels, outliers=config.flow_outliers,
-                                       window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px,
-                                       dense=config.flow_source == "lk+dense")
-            elif "flow" in config.motion_terms and config.flow_source != "dense":
-                flow = part_flow_targets(camera, features, prev.positions, prev_labels, model.node_body,
-                                         dense=config.flow_outliers if config.flow_source == "parts+dense" else None)
-            elif "flow" in config.motion_terms:
-                flow = flow_targets(camera, features, prev.positions, prev_labels, outliers=config.flow_outliers)
+            if "flow" in config.motion_terms:
+                flow = motion_targets(config, camera, features, prev.positions, prev_labels, model.node_body)
             if "photometric" in config.motion_terms:
                 photometric = photometric_templates(camera, features, prev.positions, prev_labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,

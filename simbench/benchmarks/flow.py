@@ -13,8 +13,8 @@ the node's own projected motion (the model at the true poses of t-1 and t: the m
 not the rendered mesh, so they differ a little).
 
 (1) Dense flow, per tracker.features.FeatureExtractor configuration (DENSE_CONFIGS), and the
-measurements made at the nodes (NODE_CONFIGS: tracker.likelihood's part_flow_targets and
-lk_flow_targets from the true model at the true pose of t-1): the measured motion at the node (the
+measurements made at the nodes (NODE_CONFIGS: flow_source values, their targets from
+tracker.objective.motion_targets, the true model at the true pose of t-1): the measured motion at the node (the
 flow sampled bilinearly, as tracker.likelihood.flow_targets samples it; a node measurement's target
 minus the node's projection, none where it has no measurement), and
   ratio = (measured . true) / |true|^2, the measured motion projected onto the true motion's
@@ -56,8 +56,7 @@ from tracker.body_model import BodyModel
 from tracker.camera import project_cam
 from tracker.features import FeatureConfig, FeatureExtractor, FrameFeatures
 from tracker.irls import FitSettings, fit_frame
-from tracker.likelihood import lk_flow_targets, part_flow_targets
-from tracker.objective import FrameObjective, ObjectiveConfig
+from tracker.objective import FrameObjective, ObjectiveConfig, motion_targets
 from tracker.sequence_input import load_sequence_input
 from tracker.skeleton import skeleton
 from tracker.variants import load_variant
@@ -80,20 +79,13 @@ DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
     ("DIS finer (medium, finest 0, stride 4)",
      FeatureConfig(flow_preset="medium", flow_finest_scale=0, flow_patch_stride=4)),
 )
-_LK = ObjectiveConfig()
-# (label, targets(camera, features, positions, labels, node_body) -> FlowTargets): the rows of the
-# motion table measured at the nodes, each as the objective's flow_source builds it.
-NODE_CONFIGS: tuple[tuple[str, object], ...] = (
-    ("part matching (flow_source 'parts')",
-     lambda cam, f, pos, lab, body: part_flow_targets(cam, f, pos, lab, body)),
-    ("part matching beside DIS default (flow_source 'parts+dense')",
-     lambda cam, f, pos, lab, body: part_flow_targets(cam, f, pos, lab, body, dense="reject")),
-    (f"Lucas-Kanade at the nodes (flow_source 'lk', {_LK.lk_window_px} px windows)",
-     lambda cam, f, pos, lab, body: lk_flow_targets(cam, f, pos, lab, outliers="reject", window_px=_LK.lk_window_px,
-                                                    fb_threshold_px=_LK.lk_fb_threshold_px)),
-    ("Lucas-Kanade, DIS default where it has none (flow_source 'lk+dense', the default)",
-     lambda cam, f, pos, lab, body: lk_flow_targets(cam, f, pos, lab, outliers="reject", window_px=_LK.lk_window_px,
-                                                    fb_threshold_px=_LK.lk_fb_threshold_px, dense=True)),
+# (label, flow_source): the rows of the motion table measured at the nodes, each as the objective
+# builds its targets (tracker.objective.motion_targets, default ObjectiveConfig otherwise).
+NODE_CONFIGS: tuple[tuple[str, str], ...] = (
+    ("part matching (flow_source 'parts')", "parts"),
+    ("part matching beside DIS default (flow_source 'parts+dense')", "parts+dense"),
+    (f"Lucas-Kanade at the nodes (flow_source 'lk', {ObjectiveConfig().lk_window_px} px windows)", "lk"),
+    ("Lucas-Kanade, DIS default where it has none (flow_source 'lk+dense', the default)", "lk+dense"),
 )
 # (label, ObjectiveConfig overrides on the variant's objective): add rows here.
 FIT_ROWS: tuple[tuple[str, dict], ...] = (
@@ -251,13 +243,14 @@ def measure_dense_flow(sequence: Sequence, frames, config: FeatureConfig, repeat
                            1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu)), w * h)
 
 
-def measure_node_flow(sequence: Sequence, frames, targets, repeats: int = 1) -> DenseFlowResult:
-    """The motion a node measurement (`targets`, a NODE_CONFIGS entry's function) finds at the moving
+def measure_node_flow(sequence: Sequence, frames, flow_source: str, repeats: int = 1) -> DenseFlowResult:
+    """The motion a node measurement (ObjectiveConfig.flow_source `flow_source`) finds at the moving
     nodes of each frame t in `frames`, the true model at the true pose of t-1 giving its starting
     points. A node without a measurement counts as measuring no motion (ratio 0) and as not valid;
     the times are the extraction (default FeatureConfig, both kinds of grey images on) plus the
     measurement."""
     m, cam = sequence.model, sequence.camera
+    config = ObjectiveConfig(flow_source=flow_source)
     ex = FeatureExtractor(FeatureConfig(grey=True, raw_grey=True), image_size=cam.image_size)
     ratio, speed, epe, valid, gap, wall, cpu = [], [], [], [], [], [], []
     ex.extract(sequence.seq.frame(0), sequence.seq.frame(1))     # warm-up, as measure_dense_flow
@@ -267,7 +260,7 @@ def measure_node_flow(sequence: Sequence, frames, targets, repeats: int = 1) -> 
         for _ in range(repeats):
             w0, c0 = time.perf_counter(), time.process_time()
             feats = ex.extract(prev, cur)
-            found = targets(cam, feats, view.positions_cam, view.labels, m.node_body)
+            found = motion_targets(config, cam, feats, view.positions_cam, view.labels, m.node_body)
             wall.append(time.perf_counter() - w0)
             cpu.append(time.process_time() - c0)
         nodes = sequence.moving_nodes(t)
@@ -344,7 +337,7 @@ def run(repeats: int = 3) -> str:
             s = Sequence(generate_with_parts(name, Path(tmp) / name, max(frames) + 1))
             w, h = s.camera.image_size
             results = [(label, measure_dense_flow(s, frames, cfg, repeats)) for label, cfg in DENSE_CONFIGS]
-            results += [(label, measure_node_flow(s, frames, targets, repeats)) for label, targets in NODE_CONFIGS]
+            results += [(label, measure_node_flow(s, frames, source, repeats)) for label, source in NODE_CONFIGS]
             for label, result in results:
                 r = result.summary()
                 if (w, h) == (640, 480):
