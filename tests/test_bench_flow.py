@@ -8,6 +8,7 @@ import pytest
 
 def test_flow_benchmark_target_is_registered():
     from simbench.benchmarks import TARGETS, load_target
+    from tracker.features import FeatureConfig
 
     target = load_target("flow")
     assert TARGETS["flow"] == target.__name__
@@ -15,7 +16,10 @@ def test_flow_benchmark_target_is_registered():
     labels = [label for label, _ in target.FIT_ROWS]
     assert "eq. 9 dense flow" in labels and "no motion term" in labels
     assert {o.get("flow_source") for _, o in target.FIT_ROWS} >= {"parts", "lk"}
-    assert {source for _, source in target.NODE_CONFIGS} == {"parts", "parts+dense", "lk", "lk+dense"}
+    assert {source for _, source, _ in target.NODE_CONFIGS} == {"parts", "parts+dense", "lk", "lk+dense"}
+    # Lucas-Kanade both on the grey images as they are and on their texture (the default).
+    assert {f.lk_texture_sigma_px for _, source, f in target.NODE_CONFIGS if source == "lk"} == {
+        0.0, FeatureConfig().lk_texture_sigma_px}
 
 
 @pytest.mark.render
@@ -30,8 +34,8 @@ def test_flow_benchmark_measures_motion_on_a_tiny_sequence(tmp_path):
     assert np.all(np.linalg.norm(nodes.true, axis=1) > bench.MOVING_PX)
     # The generator's flow and the true model's own projected node motion agree closely.
     assert np.median(np.linalg.norm(nodes.true - nodes.projected, axis=1)) < 0.2
-    for label, source in bench.NODE_CONFIGS:
-        found = bench.measure_node_flow(seq, (7, 8), source).summary()
+    for label, source, features in bench.NODE_CONFIGS:
+        found = bench.measure_node_flow(seq, (7, 8), source, features=features).summary()
         assert found["nodes"] == len(seq.moving_nodes(7).uv) + len(nodes.uv) and 0 <= found["valid"] <= 1, label
         assert 0.0 < found["ratio_valid"] < 1.5 and found["wall_ms"] > 0, label
     r = bench.measure_dense_flow(seq, (7, 8), FeatureConfig()).summary()

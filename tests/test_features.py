@@ -240,16 +240,37 @@ def test_grey_images_are_the_edge_smoothed_frames_and_optional():
     assert first.grey is not None and first.prev_grey is None
 
 
-def test_raw_grey_images_are_the_unsmoothed_8_bit_frames_and_optional():
+def test_point_tracks_hold_8_bit_frames_and_are_optional():
     photo = cv2.resize(skimage.data.astronaut(), SIZE)
     moved = np.roll(photo, 2, axis=1)
     on = FeatureExtractor(image_size=SIZE).extract(photo, moved)      # on by default: the default tracker reads them
-    off = FeatureExtractor(FeatureConfig(raw_grey=False), SIZE).extract(photo, moved)
-    assert off.raw_grey is None and off.prev_raw_grey is None and on.grey is None
+    off = FeatureExtractor(FeatureConfig(point_tracks=False), SIZE).extract(photo, moved)
+    as_is = FeatureExtractor(FeatureConfig(lk_texture_sigma_px=0.0), SIZE).extract(photo, moved)
+    assert off.point_tracks is None and on.grey is None
     for name in ("edge", "edge_dir", "flow", "flow_outlier", "motion_potential", "intensity"):
         np.testing.assert_array_equal(getattr(on, name), getattr(off, name), err_msg=name)
-    for img, got in ((photo, on.prev_raw_grey), (moved, on.raw_grey)):
+    for img, got in ((photo, as_is.point_tracks.prev), (moved, as_is.point_tracks.cur)):
         assert got.dtype == np.uint8
         np.testing.assert_array_equal(got, cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
-    first = FeatureExtractor(image_size=SIZE).extract(None, photo)
-    assert first.raw_grey is not None and first.prev_raw_grey is None
+    assert on.point_tracks.cur.dtype == np.uint8 and on.point_tracks.cur.shape == (SIZE[1], SIZE[0])
+    assert FeatureExtractor(image_size=SIZE).extract(None, photo).point_tracks is None
+    with pytest.raises(InputError, match="lk_texture_sigma_px"):
+        FeatureConfig(lk_texture_sigma_px=-1.0)
+
+
+def test_the_texture_lucas_kanade_tracks_on_discounts_a_smooth_shading():
+    """The same pattern under a light that falls off across the image by a factor 3: the grey images
+    differ by up to half their range, their texture images (log detail) by a few levels."""
+    grey = cv2.cvtColor(cv2.resize(skimage.data.astronaut(), SIZE), cv2.COLOR_RGB2GRAY).astype(float)
+    albedo = 0.4 + 0.6 * grey / 255.0
+    shading = np.linspace(1.0, 1.0 / 3.0, SIZE[0])[None, :] * np.ones((SIZE[1], 1))
+    lit = np.repeat(np.clip(np.rint(255 * albedo), 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    shaded = np.repeat(np.clip(np.rint(255 * albedo * shading), 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    images = {}
+    for sigma in (0.0, 2.0):
+        ex = FeatureExtractor(FeatureConfig(lk_texture_sigma_px=sigma), SIZE)
+        a, b = ex.extract(lit, lit).point_tracks.cur, ex.extract(shaded, shaded).point_tracks.cur
+        inner = np.s_[8:-8, 8:-8]    # away from the blur's border
+        images[sigma] = np.abs(a[inner].astype(int) - b[inner].astype(int))
+    assert np.median(images[0.0]) > 40
+    assert np.median(images[2.0]) <= 1 and np.quantile(images[2.0], 0.9) <= 3

@@ -285,7 +285,7 @@ def test_part_flow_targets_follow_a_known_translation_and_need_the_grey_images(s
 
 def _grey_pair(prev_rgb, rgb):
     """Features of rgb after prev_rgb with both unsmoothed grey images kept."""
-    return FeatureExtractor(FeatureConfig(raw_grey=True), SIZE).extract(prev_rgb, rgb)
+    return FeatureExtractor(FeatureConfig(point_tracks=True), SIZE).extract(prev_rgb, rgb)
 
 
 def _nodes_at(cam, uv, depth=3.0):
@@ -294,7 +294,7 @@ def _nodes_at(cam, uv, depth=3.0):
     return rays * depth, np.full(len(uv), NodeLabel.VISIBLE, dtype=np.int8)
 
 
-def test_lk_flow_targets_follow_a_known_translation_and_need_the_raw_grey_images(scene):
+def test_lk_flow_targets_follow_a_known_translation_and_need_the_point_tracks(scene):
     model, cam, q, feats = scene
     prev = state_at(model, cam, q)
     photo = cv2.resize(skimage.data.astronaut(), SIZE)
@@ -309,9 +309,9 @@ def test_lk_flow_targets_follow_a_known_translation_and_need_the_raw_grey_images
     assert not ft.extra_var.any()
     err = np.linalg.norm(ft.target[ft.valid] - uv[ft.valid] - [2.0, 1.0], axis=1)
     assert np.median(err) < 0.05
-    no_raw = FeatureExtractor(FeatureConfig(raw_grey=False), SIZE).extract(photo, moved)
-    with pytest.raises(ValueError, match="raw_grey"):
-        lk_flow_targets(cam, no_raw, prev.positions, prev.labels, outliers="reject", window_px=7, fb_threshold_px=1.0)
+    no_tracks = FeatureExtractor(FeatureConfig(point_tracks=False), SIZE).extract(photo, moved)
+    with pytest.raises(ValueError, match="point_tracks"):
+        lk_flow_targets(cam, no_tracks, prev.positions, prev.labels, outliers="reject", window_px=7, fb_threshold_px=1.0)
     with pytest.raises(ValueError, match="outliers"):
         lk_flow_targets(cam, grey, prev.positions, prev.labels, outliers="drop", window_px=7, fb_threshold_px=1.0)
 

@@ -147,7 +147,7 @@ def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
     textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
     textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
     moved = cv2.warpAffine(textured, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
-    feats = FeatureExtractor(FeatureConfig(raw_grey=True), SIZE).extract(textured, moved)
+    feats = FeatureExtractor(FeatureConfig(point_tracks=True), SIZE).extract(textured, moved)
     cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="lk", lk_window_px=9,
                           flow_outliers="weighted")
     obj = FrameObjective(model, cam, feats, q, cfg)
@@ -160,8 +160,8 @@ def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
     assert direct.valid.sum() > 50
     uv = cam.project(model.nodes_world(model.forward(q))[0])
     assert np.median(np.linalg.norm(direct.target[direct.valid] - uv[direct.valid] - [1.5, -1.0], axis=1)) < 0.2
-    with pytest.raises(ValueError, match="raw_grey"):
-        FrameObjective(model, cam, FeatureExtractor(FeatureConfig(raw_grey=False), SIZE).extract(textured, moved), q,
+    with pytest.raises(ValueError, match="point_tracks"):
+        FrameObjective(model, cam, FeatureExtractor(FeatureConfig(point_tracks=False), SIZE).extract(textured, moved), q,
                        cfg)
 
 

@@ -27,6 +27,7 @@ import numba
 import numpy as np
 
 from tracker.errors import InputError
+from tracker.point_tracks import PointTracks
 from tracker.sequence_input import validate_frame
 
 MATCHED = "matched"
@@ -37,6 +38,11 @@ _DIS_PRESETS = {
     "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
     "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
 }
+# The texture image (FeatureConfig.lk_texture_sigma_px): the log grey image scaled so that 0..255
+# maps to 0..255, its detail amplified 3 times about mid-grey, so that a clothing pattern's few
+# levels of contrast fill more of the 8 bits OpenCV's Lucas-Kanade tracks on (it takes 8-bit images only).
+_LOG_SCALE = 255.0 / np.log(256.0)
+_TEXTURE_GAIN = 3.0
 
 
 @dataclass(frozen=True)
@@ -49,11 +55,18 @@ class FeatureConfig:
     grey: keep both frames' grey images smoothed by smooth_sigma_px (FrameFeatures.grey,
         prev_grey), which the part-matching motion measurement compares (tracker.part_motion); a
         tracker without it skips the previous frame's blur.
-    raw_grey: keep both frames' 8-bit grey images as they are (FrameFeatures.raw_grey,
-        prev_raw_grey), on which Lucas-Kanade at the nodes tracks (the default motion measurement,
-        ObjectiveConfig.flow_source 'lk+dense'; tracker.likelihood.lk_flow_targets:
-        on the moving nodes of ci-arm, ci-body and arm-clutter its end-point error is 0.05-0.4 px
-        lower on these than on the smoothed ones rounded back to 8 bits).
+    point_tracks: keep both frames' 8-bit grey images as they are, for Lucas-Kanade at the nodes
+        (FrameFeatures.point_tracks; the default motion measurement, ObjectiveConfig.flow_source
+        'lk+dense', tracker.likelihood.lk_flow_targets: on the moving nodes of ci-arm, ci-body and
+        arm-clutter its end-point error is 0.05-0.4 px lower on these than on the smoothed ones
+        rounded back to 8 bits).
+    lk_texture_sigma_px: what Lucas-Kanade tracks (point_tracks): with 0, the grey images as they
+        are; with sigma > 0, their texture, the log grey image less its Gaussian blur at sigma
+        pixels. Under a key light the shading of a limb stays with the light while the limb turns,
+        and shading multiplies the clothing's albedo; in the log image it adds, and varies slowly
+        over a limb, so the blur takes most of it away and leaves the clothing's pattern, which
+        moves with the surface. With the key light on (ci-body, seed 0), warping frame t to t-1 by
+        s times the true motion matches best at s = 0.8, with it off at s = 1.0.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -109,7 +122,8 @@ class FeatureConfig:
 
     smooth_sigma_px: float = 1.0
     grey: bool = False
-    raw_grey: bool = True
+    point_tracks: bool = True
+    lk_texture_sigma_px: float = 2.0
     intensity: bool = True
     intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15
@@ -135,6 +149,9 @@ class FeatureConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(src, name, f"a positive number, got {v!r}")
+        v = self.lk_texture_sigma_px
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise InputError(src, "lk_texture_sigma_px", f"a number >= 0 (0: the grey images as they are), got {v!r}")
         if not (isinstance(self.fb_relative, (int, float)) and 0 <= self.fb_relative < 1):
             raise InputError(src, "fb_relative", f"a number in [0, 1), got {self.fb_relative!r}")
         w = self.contrast_window_px
@@ -179,9 +196,10 @@ class FrameFeatures:
     grey: (H, W) grey levels of this frame smoothed by FeatureConfig.smooth_sigma_px (what the edges
         are computed from); prev_grey: the previous frame smoothed alike (None for a first frame).
         Part matching (tracker.part_motion) compares them; both None when FeatureConfig.grey is off.
-    raw_grey, prev_raw_grey: (H, W) uint8 grey levels of this frame and the previous one, unsmoothed
-        (None for a first frame's prev_raw_grey); Lucas-Kanade at the nodes tracks on them; both
-        None when FeatureConfig.raw_grey is off.
+    point_tracks: tracker.point_tracks.PointTracks between the previous frame's and this frame's
+        unsmoothed 8-bit grey images, for Lucas-Kanade at the nodes; it keeps every point's track,
+        so the frame's objectives measure each point once. None for a first frame, or when
+        FeatureConfig.point_tracks is off.
     """
 
     edge: np.ndarray
@@ -194,8 +212,7 @@ class FrameFeatures:
     flow_fb_error: np.ndarray | None = None
     grey: np.ndarray | None = None
     prev_grey: np.ndarray | None = None
-    raw_grey: np.ndarray | None = None
-    prev_raw_grey: np.ndarray | None = None
+    point_tracks: PointTracks | None = None
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -270,8 +287,7 @@ class FeatureExtractor:
             smooth = self._smooth(grey)
             edge, edge_dir = self._edges(smooth)
             return FrameFeatures(edge, edge_dir, None, None, np.ones_like(edge), self._intensity(grey),
-                                 grey=smooth if self.config.grey else None,
-                                 raw_grey=grey if self.config.raw_grey else None)
+                                 grey=smooth if self.config.grey else None)
         prev = check_rgb(prev_rgb, f"{source} (previous frame)", (rgb.shape[1], rgb.shape[0]))
         prev_grey = cv2.cvtColor(prev, cv2.COLOR_RGB2GRAY)
         h, w = grey.shape
@@ -283,11 +299,12 @@ class FeatureExtractor:
         smooth = self._smooth(grey)
         edge, edge_dir = self._edges(smooth)
         flow, outlier_prev, fb_error, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
-        keep, raw = self.config.grey, self.config.raw_grey
+        keep = self.config.grey
+        tracks = PointTracks(self._lk_image(prev_grey), self._lk_image(grey)) if self.config.point_tracks else None
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
                              self._intensity(grey), self._intensity(prev_grey), fb_error,
                              smooth if keep else None, self._smooth(prev_grey) if keep else None,
-                             grey if raw else None, prev_grey if raw else None)
+                             tracks)
 
     def _forward_flow(self, prev_grey, grey, prev_h, cur_h) -> np.ndarray:
         """(H, W, 2) float32 forward flow at full resolution."""
@@ -295,6 +312,15 @@ class FeatureExtractor:
             return self._dis.calc(prev_grey, grey, None)
         flow_h = self._dis.calc(prev_h, cur_h, None)
         return cv2.resize(flow_h * np.float32(2.0), (grey.shape[1], grey.shape[0]), interpolation=cv2.INTER_LINEAR)
+
+    def _lk_image(self, grey: np.ndarray) -> np.ndarray:
+        """The 8-bit image Lucas-Kanade tracks on (FeatureConfig.lk_texture_sigma_px)."""
+        sigma = self.config.lk_texture_sigma_px
+        if sigma == 0:
+            return grey
+        log = np.float32(_LOG_SCALE) * np.log1p(grey.astype(np.float32))
+        detail = log - cv2.GaussianBlur(log, (0, 0), sigma)
+        return np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
 
     def _smooth(self, grey: np.ndarray) -> np.ndarray:
         return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.smooth_sigma_px)

@@ -39,14 +39,14 @@ def feature_stream(sequence: SequenceInput, config: ObjectiveConfig, *, prefetch
     """The features of `sequence`'s frames, computed once each, in order, the next frame's ahead when
     `prefetch` (the results are the same either way). oracle: ground-truth stand-ins for diagnostic
     runs (None: every feature measured). features: the extraction settings (None: FeatureConfig's
-    defaults; benchmarks compare others); `intensity`, `grey` and `raw_grey` always follow `config`."""
+    defaults; benchmarks compare others); `intensity`, `grey` and `point_tracks` always follow `config`."""
     # The brightness images are only read by the photometric motion term, both frames' smoothed grey
     # images only by part matching, the unsmoothed ones only by Lucas-Kanade at the nodes.
     intensity = "photometric" in config.motion_terms
     flow = "flow" in config.motion_terms
     features = dataclasses.replace(features if features is not None else FeatureConfig(), intensity=intensity,
                                    grey=flow and config.flow_source in ("parts", "parts+dense"),
-                                   raw_grey=flow and config.flow_source in ("lk", "lk+dense"))
+                                   point_tracks=flow and config.flow_source in ("lk", "lk+dense"))
     extractor = FeatureExtractor(features, sequence.camera.image_size)
     return FeatureStream(sequence.frame, sequence.num_frames, extractor, prefetch=prefetch, oracle=oracle)
 

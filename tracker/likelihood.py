@@ -42,7 +42,6 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from tracker import likelihood_kernel as kern
@@ -203,9 +202,6 @@ FLOW_OUTLIER_RULES = ("reject", "robust", "weighted")
 # Where eq. 9's flow targets come from: the dense flow (flow_targets), part matching
 # (part_flow_targets) or Lucas-Kanade at the nodes (lk_flow_targets).
 FLOW_SOURCES = ("dense", "parts", "parts+dense", "lk", "lk+dense")
-# Pyramid levels above the image of lk_flow_targets: its reach is about (window / 2) 2^levels pixels.
-# 3 and 5 measured the same on the moving nodes of ci-arm, ci-body and arm-clutter (bench flow's protocol).
-LK_LEVELS = 3
 
 
 def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
@@ -255,38 +251,25 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
                     prev_labels: np.ndarray, *, outliers: str, window_px: int, fb_threshold_px: float,
                     dense: bool = False) -> FlowTargets:
     """flow_targets' targets measured at the nodes themselves: pyramidal Lucas-Kanade (window_px
-    square windows, LK_LEVELS levels) from each seen node's previous projection to this frame, then
-    back. A node has a target where both runs converge and the target lies in the image; outliers
-    (FLOW_OUTLIER_RULES) as flow_targets' with the round trip's error e in place of the dense
-    checks: 'reject', also only where e <= fb_threshold_px; 'robust', every such vector;
-    'weighted', every such vector with extra_var = e^2. The images are both frames' unsmoothed grey
-    ones (FeatureConfig.raw_grey). Unlike the dense flow, a window sees only its own few pixels, so a
-    thin limb's motion is not averaged with the still background beside it. dense: a seen node that
-    Lucas-Kanade gives no target (a flat or ambiguous window, a failed round trip) takes
-    flow_targets' under the same rule instead (flow_source 'lk+dense')."""
+    square windows, tracker.point_tracks.LK_LEVELS levels) from each seen node's previous projection
+    to this frame, then back. A node has a target where both runs converge and the target lies in
+    the image; outliers (FLOW_OUTLIER_RULES) as flow_targets' with the round trip's error e in place
+    of the dense checks: 'reject', also only where e <= fb_threshold_px; 'robust', every such
+    vector; 'weighted', every such vector with extra_var = e^2. It tracks on both frames' unsmoothed
+    grey images (features.point_tracks, which measures each point once per frame). Unlike the dense
+    flow, a window sees only its own few pixels, so a thin limb's motion is not averaged with the
+    still background beside it. dense: a seen node that Lucas-Kanade gives no target (a flat or
+    ambiguous window, a failed round trip) takes flow_targets' under the same rule instead
+    (flow_source 'lk+dense')."""
     if outliers not in FLOW_OUTLIER_RULES:
         raise ValueError(f"outliers must be one of {FLOW_OUTLIER_RULES}, got {outliers!r}")
-    if features.prev_raw_grey is None or features.raw_grey is None:
-        raise ValueError("lk_flow_targets needs features of a frame with a predecessor, with raw_grey on")
+    if features.point_tracks is None:
+        raise ValueError("lk_flow_targets needs features of a frame with a predecessor, with point_tracks on")
     uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     target, extra_var = np.zeros((len(uv), 2)), np.zeros(len(uv))
     if valid.any():
         w, h = features.image_size
-        # OpenCV builds the pyramids and their derivatives over the whole image on every call: give
-        # it the nodes' box and its coarsest level's reach around it.
-        margin = (int(window_px) // 2 + 2) * 2 ** LK_LEVELS
-        lo = np.maximum(np.floor(uv[valid].min(axis=0)).astype(np.int64) - margin, 0)
-        hi = np.minimum(np.ceil(uv[valid].max(axis=0)).astype(np.int64) + margin + 1, (w, h))
-        box = (slice(lo[1], hi[1]), slice(lo[0], hi[0]))
-        prev8, cur8 = features.prev_raw_grey[box], features.raw_grey[box]
-        start = (uv[valid] - lo).astype(np.float32).reshape(-1, 1, 2)
-        lk = dict(winSize=(int(window_px), int(window_px)), maxLevel=LK_LEVELS,
-                  criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
-        fwd, ok_fwd, _ = cv2.calcOpticalFlowPyrLK(prev8, cur8, start, None, **lk)
-        back, ok_back, _ = cv2.calcOpticalFlowPyrLK(cur8, prev8, fwd, None, **lk)
-        moved = fwd.reshape(-1, 2).astype(float) + lo
-        error = np.linalg.norm((back - start).reshape(-1, 2), axis=1)
-        ok = (ok_fwd.ravel() == 1) & (ok_back.ravel() == 1)
+        moved, error, ok = features.point_tracks.track(uv[valid], window_px)
         ok &= (moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1)
         if outliers == "reject":
             ok &= error <= fb_threshold_px

@@ -79,13 +79,19 @@ DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
     ("DIS finer (medium, finest 0, stride 4)",
      FeatureConfig(flow_preset="medium", flow_finest_scale=0, flow_patch_stride=4)),
 )
-# (label, flow_source): the rows of the motion table measured at the nodes, each as the objective
-# builds its targets (tracker.objective.motion_targets, default ObjectiveConfig otherwise).
-NODE_CONFIGS: tuple[tuple[str, str], ...] = (
-    ("part matching (flow_source 'parts')", "parts"),
-    ("part matching beside DIS default (flow_source 'parts+dense')", "parts+dense"),
-    (f"Lucas-Kanade at the nodes (flow_source 'lk', {ObjectiveConfig().lk_window_px} px windows)", "lk"),
-    ("Lucas-Kanade, DIS default where it has none (flow_source 'lk+dense', the default)", "lk+dense"),
+# (label, flow_source, extraction): the rows of the motion table measured at the nodes, each as the
+# objective builds its targets (tracker.objective.motion_targets, default ObjectiveConfig otherwise).
+_NODE_FEATURES = FeatureConfig(grey=True, point_tracks=True)
+_AS_IS = dataclasses.replace(_NODE_FEATURES, lk_texture_sigma_px=0.0)
+NODE_CONFIGS: tuple[tuple[str, str, FeatureConfig], ...] = (
+    ("part matching (flow_source 'parts')", "parts", _NODE_FEATURES),
+    ("part matching beside DIS default (flow_source 'parts+dense')", "parts+dense", _NODE_FEATURES),
+    (f"Lucas-Kanade at the nodes on the grey images as they are (flow_source 'lk', "
+     f"{ObjectiveConfig().lk_window_px} px windows, lk_texture_sigma_px 0)", "lk", _AS_IS),
+    ("the same, DIS default where it has none ('lk+dense', lk_texture_sigma_px 0)", "lk+dense", _AS_IS),
+    (f"Lucas-Kanade at the nodes on the texture images (flow_source 'lk', lk_texture_sigma_px "
+     f"{_NODE_FEATURES.lk_texture_sigma_px:g})", "lk", _NODE_FEATURES),
+    ("the same, DIS default where it has none ('lk+dense', the default)", "lk+dense", _NODE_FEATURES),
 )
 # (label, ObjectiveConfig overrides on the variant's objective): add rows here.
 FIT_ROWS: tuple[tuple[str, dict], ...] = (
@@ -243,15 +249,16 @@ def measure_dense_flow(sequence: Sequence, frames, config: FeatureConfig, repeat
                            1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu)), w * h)
 
 
-def measure_node_flow(sequence: Sequence, frames, flow_source: str, repeats: int = 1) -> DenseFlowResult:
+def measure_node_flow(sequence: Sequence, frames, flow_source: str, repeats: int = 1,
+                      features: FeatureConfig = _NODE_FEATURES) -> DenseFlowResult:
     """The motion a node measurement (ObjectiveConfig.flow_source `flow_source`) finds at the moving
     nodes of each frame t in `frames`, the true model at the true pose of t-1 giving its starting
     points. A node without a measurement counts as measuring no motion (ratio 0) and as not valid;
-    the times are the extraction (default FeatureConfig, both kinds of grey images on) plus the
-    measurement."""
+    the times are the extraction (`features`: by default FeatureConfig's, both kinds of grey images
+    on) plus the measurement."""
     m, cam = sequence.model, sequence.camera
     config = ObjectiveConfig(flow_source=flow_source)
-    ex = FeatureExtractor(FeatureConfig(grey=True, raw_grey=True), image_size=cam.image_size)
+    ex = FeatureExtractor(features, image_size=cam.image_size)
     ratio, speed, epe, valid, gap, wall, cpu = [], [], [], [], [], [], []
     ex.extract(sequence.seq.frame(0), sequence.seq.frame(1))     # warm-up, as measure_dense_flow
     for t in frames:
@@ -337,7 +344,8 @@ def run(repeats: int = 3) -> str:
             s = Sequence(generate_with_parts(name, Path(tmp) / name, max(frames) + 1))
             w, h = s.camera.image_size
             results = [(label, measure_dense_flow(s, frames, cfg, repeats)) for label, cfg in DENSE_CONFIGS]
-            results += [(label, measure_node_flow(s, frames, source, repeats)) for label, source in NODE_CONFIGS]
+            results += [(label, measure_node_flow(s, frames, source, repeats, feats))
+                        for label, source, feats in NODE_CONFIGS]
             for label, result in results:
                 r = result.summary()
                 if (w, h) == (640, 480):
@@ -348,7 +356,7 @@ def run(repeats: int = 3) -> str:
                              f"{r['wall_ms']:.1f} / {r['cpu_ms']:.1f} | "
                              + (f"{r['wall_ms']:.1f} |" if (w, h) == (640, 480) else "- |"))
             # The grey images change no other feature; the part-matching and Lucas-Kanade fit rows read them.
-            ex = FeatureExtractor(FeatureConfig(grey=True, raw_grey=True), image_size=s.camera.image_size)
+            ex = FeatureExtractor(_NODE_FEATURES, image_size=s.camera.image_size)
             feats = {t: ex.extract(s.seq.frame(t - 1), s.seq.frame(t)) for t in frames}
             for label, overrides in FIT_ROWS:
                 cfg = objective_for(overrides, base)

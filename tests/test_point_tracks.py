@@ -1,0 +1,72 @@
+"""PointTracks: Lucas-Kanade tracks between a frame pair, each point measured once, independent of
+which points share a call."""
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+import tracker.point_tracks as pt
+from tracker.point_tracks import PointTracks
+
+SIZE = (160, 120)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    grey = cv2.cvtColor(cv2.resize(skimage.data.astronaut(), SIZE), cv2.COLOR_RGB2GRAY)
+    moved = cv2.warpAffine(grey, np.float32([[1, 0, 2.0], [0, 1, 1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    return grey, moved
+
+
+def _points(rng, n):
+    return rng.uniform([20, 20], [SIZE[0] - 20, SIZE[1] - 20], (n, 2))
+
+
+def test_tracks_follow_a_known_translation(pair):
+    uv = _points(np.random.default_rng(0), 200)
+    moved, error, ok = PointTracks(*pair).track(uv, 7)
+    assert moved.shape == (200, 2) and error.shape == (200,) and ok.dtype == bool
+    good = ok & (error < 0.5)
+    assert good.mean() > 0.6                                   # not on the photograph's flat patches
+    assert np.median(np.linalg.norm(moved[good] - uv[good] - [2.0, 1.0], axis=1)) < 0.05
+
+
+def test_a_track_depends_on_the_point_alone_not_on_its_company_or_the_order(pair):
+    rng = np.random.default_rng(1)
+    a, b = _points(rng, 50), _points(rng, 80)
+    alone = PointTracks(*pair).track(a, 7)
+    later = PointTracks(*pair)
+    later.track(b, 7)
+    together = later.track(np.concatenate([b[:10], a]), 7)
+    for x, y in zip(alone, together):
+        np.testing.assert_array_equal(x, y[10:])
+
+
+def test_each_point_is_tracked_once_per_window(pair, monkeypatch):
+    asked = []
+    real = cv2.calcOpticalFlowPyrLK
+
+    def counting(prev, cur, pts, nxt, **kw):
+        asked.append((len(pts), kw["winSize"]))
+        return real(prev, cur, pts, nxt, **kw)
+
+    monkeypatch.setattr(pt.cv2, "calcOpticalFlowPyrLK", counting)
+    uv = _points(np.random.default_rng(2), 30)
+    tracks = PointTracks(*pair)
+    first = tracks.track(np.concatenate([uv, uv[:5]]), 7)      # a repeat within the call: tracked once
+    assert asked == [(30, (7, 7))] * 2                          # forward, then back
+    again = tracks.track(uv[::-1], 7)
+    assert len(asked) == 2                                      # all known: no new call
+    for x, y in zip(first, again):
+        np.testing.assert_array_equal(x[:30][::-1], y)
+    tracks.track(uv[:4], 9)                                     # another window is another measurement
+    assert asked[2:] == [(4, (9, 9))] * 2
+
+
+def test_images_must_be_one_size_of_8_bit_grey(pair):
+    grey, moved = pair
+    with pytest.raises(ValueError, match="uint8"):
+        PointTracks(grey.astype(np.float32), moved)
+    with pytest.raises(ValueError, match="one size"):
+        PointTracks(grey, moved[:-1])

@@ -1,0 +1,58 @@
+"""Lucas-Kanade tracks of image points from a frame's predecessor into it, each point measured once.
+
+A frame's objectives (css builds one per mixture mode, each anchored on its mode's previous mean:
+CSSConfig.motion_anchor 'mode') each ask for the tracks of the nodes their mode saw, and the modes
+place many nodes alike: every node of a body no DOF moves, and the parts the modes agree on. On
+arm-clutter a third to a half of the points a frame's objectives ask for are exact repeats.
+PointTracks runs OpenCV's pyramidal Lucas-Kanade, forward then back, on the points it has not
+tracked yet and keeps every result, so each point is measured once per frame pair. It tracks on the
+whole images, never a crop around the points asked for, so a point's track depends only on the
+point, the two images and the window: not on which other points shared its call, nor on the order
+in which the objectives ask.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# Pyramid levels above the image: Lucas-Kanade's reach is about (window / 2) 2^levels pixels.
+# 3 and 5 measured the same on the moving nodes of ci-arm, ci-body and arm-clutter (bench flow's protocol).
+LK_LEVELS = 3
+_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+
+
+class PointTracks:
+    """Tracks between two (H, W) uint8 grey images: `prev` (the earlier frame) and `cur`."""
+
+    def __init__(self, prev: np.ndarray, cur: np.ndarray):
+        if prev.dtype != np.uint8 or cur.dtype != np.uint8 or prev.ndim != 2 or prev.shape != cur.shape:
+            raise ValueError(f"PointTracks needs two (H, W) uint8 images of one size, got {prev.dtype} {prev.shape} "
+                             f"and {cur.dtype} {cur.shape}")
+        self.prev, self.cur = prev, cur
+        # window side -> {the point's float32 (x, y) bytes: (x', y', round-trip error, converged)}
+        self._known: dict[int, dict[bytes, tuple[float, float, float, bool]]] = {}
+
+    def track(self, uv: np.ndarray, window_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the points uv (n, 2) pixels of `prev` are in `cur`: (moved (n, 2) pixels, error (n,)
+        pixels: the distance from uv at which tracking moved back into `prev` ends, converged (n,)
+        bool: both runs converged). window_px: side of the square windows (odd). The points are
+        tracked at float32 precision, as OpenCV takes them."""
+        pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float32).reshape(-1, 2))
+        known = self._known.setdefault(int(window_px), {})
+        keys = [p.tobytes() for p in pts]
+        # First occurrences of the points not tracked yet.
+        new = list({k: i for i, k in reversed(list(enumerate(keys))) if k not in known}.values())
+        if new:
+            start = pts[new].reshape(-1, 1, 2)
+            lk = dict(winSize=(int(window_px), int(window_px)), maxLevel=LK_LEVELS, criteria=_CRITERIA)
+            fwd, ok_fwd, _ = cv2.calcOpticalFlowPyrLK(self.prev, self.cur, start, None, **lk)
+            back, ok_back, _ = cv2.calcOpticalFlowPyrLK(self.cur, self.prev, fwd, None, **lk)
+            moved = fwd.reshape(-1, 2).astype(float)
+            error = np.linalg.norm((back - start).reshape(-1, 2).astype(float), axis=1)
+            ok = (ok_fwd.ravel() == 1) & (ok_back.ravel() == 1)
+            for j, i in enumerate(new):
+                known[keys[i]] = (moved[j, 0], moved[j, 1], error[j], bool(ok[j]))
+        rows = [known[k] for k in keys]
+        out = np.array(rows, dtype=float).reshape(-1, 4)
+        return out[:, :2].copy(), out[:, 2].copy(), out[:, 3] > 0.5
