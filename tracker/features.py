@@ -38,10 +38,11 @@ _DIS_PRESETS = {
     "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
     "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
 }
-# The texture image (FeatureConfig.lk_texture_sigma_px): the log grey image scaled so that 0..255
-# maps to 0..255, its detail amplified 3 times about mid-grey, so that a clothing pattern's few
-# levels of contrast fill more of the 8 bits OpenCV's Lucas-Kanade tracks on (it takes 8-bit images only).
-_LOG_SCALE = 255.0 / np.log(256.0)
+# The texture image (FeatureConfig.lk_texture_sigma_px): the log grey image, scaled so that 0..255
+# maps to 0..255 (a look-up table: np.log on the image costs ten times as much), its detail amplified
+# 3 times about mid-grey, so that a clothing pattern's few levels of contrast fill more of the 8 bits
+# OpenCV's Lucas-Kanade tracks on (it takes 8-bit images only).
+_LOG_GREY = (255.0 / np.log(256.0) * np.log1p(np.arange(256))).astype(np.float32)
 _TEXTURE_GAIN = 3.0
 
 
@@ -260,6 +261,9 @@ class FeatureExtractor:
         else:
             self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward-flow")
+        # (grey, its Lucas-Kanade image) of the last frame: in a sequence that frame is the next one's
+        # predecessor.
+        self._last_lk: tuple[np.ndarray, np.ndarray] | None = None
 
     def _configured_dis(self, finest: int):
         """A DIS instance with the forward flow's preset, iterations and stride, at finest level
@@ -318,9 +322,13 @@ class FeatureExtractor:
         sigma = self.config.lk_texture_sigma_px
         if sigma == 0:
             return grey
-        log = np.float32(_LOG_SCALE) * np.log1p(grey.astype(np.float32))
+        if self._last_lk is not None and np.array_equal(self._last_lk[0], grey):
+            return self._last_lk[1]
+        log = _LOG_GREY[grey]
         detail = log - cv2.GaussianBlur(log, (0, 0), sigma)
-        return np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
+        image = np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
+        self._last_lk = (grey, image)
+        return image
 
     def _smooth(self, grey: np.ndarray) -> np.ndarray:
         return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.smooth_sigma_px)
