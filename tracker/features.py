@@ -56,18 +56,30 @@ class FeatureConfig:
     grey: keep both frames' grey images smoothed by smooth_sigma_px (FrameFeatures.grey,
         prev_grey), which the part-matching motion measurement compares (tracker.part_motion); a
         tracker without it skips the previous frame's blur.
-    point_tracks: keep both frames' 8-bit grey images as they are, for Lucas-Kanade at the nodes
-        (FrameFeatures.point_tracks; the default motion measurement, ObjectiveConfig.flow_source
-        'lk+dense', tracker.likelihood.lk_flow_targets: on the moving nodes of ci-arm, ci-body and
-        arm-clutter its end-point error is 0.05-0.4 px lower on these than on the smoothed ones
-        rounded back to 8 bits).
+    point_tracks: keep both frames' 8-bit images for Lucas-Kanade at the nodes (FrameFeatures.
+        point_tracks; the default motion measurement, ObjectiveConfig.flow_source 'lk+dense',
+        tracker.likelihood.lk_flow_targets), unsmoothed: on the moving nodes of ci-arm, ci-body and
+        arm-clutter its end-point error is 0.05-0.4 px lower on the grey images as they are than on
+        the smoothed ones rounded back to 8 bits.
     lk_texture_sigma_px: what Lucas-Kanade tracks (point_tracks): with 0, the grey images as they
         are; with sigma > 0, their texture, the log grey image less its Gaussian blur at sigma
         pixels. Under a key light the shading of a limb stays with the light while the limb turns,
         and shading multiplies the clothing's albedo; in the log image it adds, and varies slowly
         over a limb, so the blur takes most of it away and leaves the clothing's pattern, which
         moves with the surface. With the key light on (ci-body, seed 0), warping frame t to t-1 by
-        s times the true motion matches best at s = 0.8, with it off at s = 1.0.
+        s times the true motion matches best at s = 0.8, with it off at s = 1.0. On the moving
+        nodes (bench flow's protocol, seed 0) Lucas-Kanade finds measured / true (its valid nodes)
+        0.73 against 0.61 on ci-body, 0.90 / 0.79 on body-pivot-clutter, 0.81 / 0.76 on ci-arm and
+        0.87 / 0.85 on arm-clutter (the log's detail a little above the grey image's own). css
+        paired to 0 (mm ± SE; ci-arm sequence seeds 0-35, ci-body-skinned 6-11, the others 0-5),
+        from the truth / from the clicks: ci-body -10 ± 3 / -9 ± 7, body-pivot-clutter -15 ± 6 /
+        -5 ± 4, arm-clutter -9 ± 29 / -40 ± 28 (tracked 0.38 -> 0.42 / 0.33 -> 0.48),
+        ci-body-skinned +3 ± 3 / -7 ± 7, body-complex-dark (no key light) -0 ± 8 / +5 ± 6, ci-arm
+        +9 ± 6 / -1 ± 6 (lower on 8 and 10 of 36; fewer of its nodes pass the round trip, 0.57 ->
+        0.50 of the moving ones on seed 0). 4 px: ci-body -4 ± 4 / -9 ± 7, body-pivot-clutter
+        -10 ± 4 / +1 ± 6, arm-clutter -22 ± 26 / -20 ± 17. A pyramid on the grey images refined at
+        full resolution on the texture measured in between. The texture costs about 1.5 ms per
+        640x480 frame, and Lucas-Kanade's iterations on it about a third more.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -198,9 +210,9 @@ class FrameFeatures:
         are computed from); prev_grey: the previous frame smoothed alike (None for a first frame).
         Part matching (tracker.part_motion) compares them; both None when FeatureConfig.grey is off.
     point_tracks: tracker.point_tracks.PointTracks between the previous frame's and this frame's
-        unsmoothed 8-bit grey images, for Lucas-Kanade at the nodes; it keeps every point's track,
-        so the frame's objectives measure each point once. None for a first frame, or when
-        FeatureConfig.point_tracks is off.
+        8-bit images for Lucas-Kanade at the nodes (their texture, or the grey images as they are:
+        FeatureConfig.lk_texture_sigma_px); it keeps every point's track, so the frame's objectives
+        measure each point once. None for a first frame, or when FeatureConfig.point_tracks is off.
     """
 
     edge: np.ndarray

@@ -41,8 +41,11 @@ class PointTracks:
         pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float32).reshape(-1, 2))
         known = self._known.setdefault(int(window_px), {})
         keys = [p.tobytes() for p in pts]
-        # First occurrences of the points not tracked yet.
-        new = list({k: i for i, k in reversed(list(enumerate(keys))) if k not in known}.values())
+        first: dict[bytes, int] = {}        # each point not tracked yet -> its first index in uv
+        for i, k in enumerate(keys):
+            if k not in known and k not in first:
+                first[k] = i
+        new = list(first.values())
         if new:
             start = pts[new].reshape(-1, 1, 2)
             lk = dict(winSize=(int(window_px), int(window_px)), maxLevel=LK_LEVELS, criteria=_CRITERIA)
