@@ -41,7 +41,7 @@ def feature_stream(sequence: SequenceInput, config: ObjectiveConfig, *, prefetch
     runs (None: every feature measured). features: the extraction settings (None: FeatureConfig's
     defaults; benchmarks compare others); `intensity`, `grey` and `point_tracks` always follow `config`."""
     # The brightness images are only read by the photometric motion term, both frames' smoothed grey
-    # images only by part matching, the unsmoothed ones only by Lucas-Kanade at the nodes.
+    # images only by part matching, the 8-bit ones (or their texture) only by Lucas-Kanade at the nodes.
     intensity = "photometric" in config.motion_terms
     flow = "flow" in config.motion_terms
     features = dataclasses.replace(features if features is not None else FeatureConfig(), intensity=intensity,

@@ -257,9 +257,8 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
     of the dense checks: 'reject', also only where e <= fb_threshold_px; 'robust', every such
     vector; 'weighted', every such vector with extra_var = e^2. It tracks on features.point_tracks'
     images (by default both frames' texture, FeatureConfig.lk_texture_sigma_px), each point once
-    per frame. Unlike the dense
-    flow, a window sees only its own few pixels, so a thin limb's motion is not averaged with the
-    still background beside it. dense: a seen node that Lucas-Kanade gives no target (a flat or
+    per frame. Unlike the dense flow, a window sees only its own few pixels, so a thin limb's
+    motion is not averaged with the still background beside it. dense: a seen node that Lucas-Kanade gives no target (a flat or
     ambiguous window, a failed round trip) takes flow_targets' under the same rule instead
     (flow_source 'lk+dense')."""
     if outliers not in FLOW_OUTLIER_RULES:

@@ -102,8 +102,9 @@ class ObjectiveConfig(Settings):
     # (ci-body +5 ± 6 / +6 ± 7) and arm-clutter +36 ± 24 / +15 ± 36. 'lk+dense' taking DIS also
     # where Lucas-Kanade moves a node by less than 2 px (at reference_width_px): ci-arm -38 ± 13 /
     # -41 ± 8, the full-body scenes -7 to +0, arm-clutter +12 ± 29 / +9 ± 14. 5 and 9 px windows
-    # measured as 7 on ci-arm and ci-body ('lk', seeds 0-5), 11 px worse on ci-arm. The calls cost
-    # 2-5 ms per objective built: css 0.043 -> 0.070 s/frame on arm-clutter (bench track).
+    # measured as 7 on ci-arm and ci-body ('lk', seeds 0-5), 11 px worse on ci-arm. Lucas-Kanade
+    # takes 19-23 ms of a css step on arm-clutter, 47-49 on body-pivot-clutter (each point tracked
+    # once per frame, tracker.point_tracks; bench track: css 0.103 / 0.127 s/frame on an AMD EPYC).
     flow_source: str = setting("lk+dense", "where the flow term's targets come from: 'dense', the DIS flow (eq. 9, "
                                "its vectors chosen by flow_outliers); 'parts', each body part's own rigid image "
                                "motion matched on the pixels the model covers (tracker.part_motion); "
