@@ -1,15 +1,19 @@
-"""Oracle runs: a tracker variant fed ground-truth features instead of measured ones (diagnostics).
+"""Oracle runs: a tracker variant fed ground-truth features or body model instead of measured ones
+(diagnostics).
 
-How much of a variant's error is the features and how much the search? Run it once as it is and
-once with the true image motion (`flow`: the generator's flow/ replaces the measured dense flow,
-and the flow term is switched on) or with edges drawn from the true part maps (`edges`: the
-boundaries between the subject's parts and the background, in parts/). An oracle run is only ever
+How much of a variant's error is the features, how much the body model and how much the search?
+Run it once as it is and once with the true image motion (`flow`: the generator's flow/ replaces
+the measured dense flow, and the flow term is switched on), with edges drawn from the true part maps
+(`edges`: the boundaries between the subject's parts and the background, in parts/), or with the
+subject's true body model (`model`: the standard-shape model of gt.npz's proportions, segment
+lengths and flesh, in place of the one the initialization fits to the clicks; the initial
+hypotheses stay as fitted). An oracle run is only ever
 requested explicitly (`simbench track --oracle flow`, or a suite variant named
 `css+oracle-flow`), is recorded in track.npz (its `variant` carries the `+oracle-...` tag and its
 config an "oracle" list), is labelled by that name in every report row, and is refused by
 `simbench gate` unless a gate's variant pattern names the oracle. The normal variants never read
 anything but frames/, meta.json and init.json; the ground truth reaches an oracle run only through
-the tracker.feature_stream.FeatureOracle built here. (The image stack is imported where it is used:
+the tracker.feature_stream.FeatureOracle and the proportions built here. (The image stack is imported where it is used:
 the CLI's parser reads ORACLE_KINDS at start-up, before it knows whether anything will run.)
 """
 
@@ -24,8 +28,9 @@ if TYPE_CHECKING:
     import numpy as np
 
     from tracker.feature_stream import FeatureOracle
+    from tracker.skeleton import Proportions
 
-ORACLE_KINDS = ("flow", "edges")
+ORACLE_KINDS = ("flow", "edges", "model")
 TAG = "+oracle-"
 
 
@@ -87,12 +92,12 @@ def part_edges(parts: np.ndarray, sigma_px: float = 1.0) -> tuple[np.ndarray, np
 
 
 def feature_oracle(seq_dir: str | Path, kinds: tuple[str, ...]) -> "FeatureOracle | None":
-    """The FeatureOracle of `kinds` for the sequence folder `seq_dir` (None without kinds). Reads
+    """The FeatureOracle of `kinds` for the sequence folder `seq_dir` (None without flow or edges). Reads
     flow/ or parts/ of the sequence; InputError when the scene did not write them."""
     from simbench.sequence import load_flow, load_parts
     from tracker.feature_stream import FeatureOracle
 
-    if not kinds:
+    if not {"flow", "edges"} & set(kinds):
         return None
     root = Path(seq_dir)
     flow = (lambda t: load_flow(root, t)) if "flow" in kinds else None
@@ -100,3 +105,10 @@ def feature_oracle(seq_dir: str | Path, kinds: tuple[str, ...]) -> "FeatureOracl
     if edges is not None:
         load_parts(root, 0)  # a missing parts/ is found before tracking, not at frame 0's features
     return FeatureOracle(flow=flow, edges=edges)
+
+
+def true_proportions(seq_dir: str | Path, kinds: tuple[str, ...]) -> "Proportions | None":
+    """The subject's true proportions (gt.npz) for a run whose `kinds` include 'model', else None."""
+    from simbench.sequence import load_ground_truth
+
+    return load_ground_truth(seq_dir).proportions() if "model" in kinds else None

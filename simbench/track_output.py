@@ -16,7 +16,7 @@ from typing import Mapping
 import numpy as np
 
 from simbench.atomic import write_npz
-from simbench.oracle import feature_oracle, oracle_name, split_oracle, with_oracle_overrides
+from simbench.oracle import feature_oracle, oracle_name, split_oracle, true_proportions, with_oracle_overrides
 from simbench.seeding import rng as seeded_rng
 from tracker.body_model import BodyModel
 from tracker.features import FeatureConfig
@@ -26,7 +26,7 @@ from tracker.objective import ObjectiveConfig
 from tracker.problem import InitialState
 from tracker.search.base import Tracker, TrackResult
 from tracker.sequence_input import SequenceInput, load_sequence_input
-from tracker.skeleton import skeleton
+from tracker.skeleton import Proportions, skeleton
 from tracker.variants import VariantConfig, build_tracker, load_variant
 
 TRACK_SCHEMA_VERSION = 1
@@ -65,30 +65,35 @@ def track_arrays(result: TrackResult, config: VariantConfig, oracle: tuple[str, 
 
 
 def image_problem(sequence: SequenceInput, config: ObjectiveConfig, *, seed: int, oracle=None,
-                  prefetch: bool = True, features: FeatureConfig | None = None) -> ImageTrackingProblem:
+                  prefetch: bool = True, features: FeatureConfig | None = None,
+                  body_props: Proportions | None = None) -> ImageTrackingProblem:
     """The tracking problem of `sequence` as a normal run starts it: frame 0's features and the
     clicks initialize the subject's body model and the first mixture (section 5; the 'tracker',
-    'initialization' stream of `seed`). oracle: a tracker.feature_stream.FeatureOracle for
-    diagnostic runs only (None: every feature measured). features: the feature extraction's settings
-    (None: the defaults, as every normal run; benchmarks compare others)."""
+    'initialization' stream of `seed`). Diagnostic runs only: oracle, a
+    tracker.feature_stream.FeatureOracle (None: every feature measured); body_props, proportions
+    whose standard-shape model replaces the fitted one (None: the fitted model; the first mixture
+    is the initialization's either way). features: the feature extraction's settings (None: the
+    defaults, as every normal run; benchmarks compare others)."""
     features = feature_stream(sequence, config, prefetch=prefetch, oracle=oracle, features=features)
-    init = initialize(BodyModel(skeleton(sequence.body_model)), sequence.camera, sequence.init, features.get(0),
+    base = BodyModel(skeleton(sequence.body_model))
+    init = initialize(base, sequence.camera, sequence.init, features.get(0),
                       rng=seeded_rng(seed, "tracker", "initialization"))
-    return ImageTrackingProblem(sequence, config, features, init.model, initial_state(init))
+    model = init.model if body_props is None else base.with_params(body_props)
+    return ImageTrackingProblem(sequence, config, features, model, initial_state(init))
 
 
 def variant_tracker(sequence: SequenceInput, config: VariantConfig, *, seed: int, oracle=None,
                     prefetch: bool = True, start_at: np.ndarray | None = None,
-                    features: FeatureConfig | None = None) -> Tracker:
+                    features: FeatureConfig | None = None, body_props: Proportions | None = None) -> Tracker:
     """The variant's image problem and tracker, built together from one resolved config, as a normal
     run builds them: the problem from config.objective (image_problem, the 'tracker', 'initialization'
     stream of `seed`), the tracker from the rest of the config on the 'tracker' stream of `seed`; the
-    problem is `tracker.problem`. Diagnostics only: `oracle` (see image_problem); `start_at`, a state
-    (D,) to start from instead of the initialization's hypotheses (with the initialization's
-    covariance; the body model is still the one fitted to the clicks); `features`, other feature
-    extraction settings (see image_problem)."""
+    problem is `tracker.problem`. Diagnostics only: `oracle` and `body_props` (see image_problem);
+    `start_at`, a state (D,) to start from instead of the initialization's hypotheses (with the
+    initialization's covariance; the body model is still the one fitted to the clicks unless
+    body_props); `features`, other feature extraction settings (see image_problem)."""
     problem = image_problem(sequence, config.objective, seed=seed, oracle=oracle, prefetch=prefetch,
-                            features=features)
+                            features=features, body_props=body_props)
     if start_at is not None:
         problem = problem.with_initial_state(InitialState(np.asarray(start_at, float), problem.initial_state().cov))
     return build_tracker(config, problem, seeded_rng(seed, "tracker"))
@@ -97,9 +102,10 @@ def variant_tracker(sequence: SequenceInput, config: VariantConfig, *, seed: int
 def run_variant(seq_dir: str | Path, config: VariantConfig, *, seed: int, progress: bool = False,
                 oracle: tuple[str, ...] = (), start_at: np.ndarray | None = None) -> TrackResult:
     """Track the sequence in `seq_dir` with the resolved variant `config` (variant_tracker; `oracle`:
-    ground-truth features to feed it instead of the measured ones, simbench.oracle)."""
+    ground-truth features or body model to feed it instead of the measured ones, simbench.oracle)."""
     tracker = variant_tracker(load_sequence_input(seq_dir), config, seed=seed,
-                              oracle=feature_oracle(seq_dir, oracle), start_at=start_at)
+                              oracle=feature_oracle(seq_dir, oracle), start_at=start_at,
+                              body_props=true_proportions(seq_dir, oracle))
     if not progress:
         return tracker.run()
     from tqdm import tqdm

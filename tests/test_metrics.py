@@ -41,6 +41,21 @@ def test_root_alignment_removes_translation_only():
     assert e.mean == pytest.approx(60.0 / gt.shape[1])
 
 
+def test_along_ray_splits_the_root_aligned_error_by_the_viewing_ray():
+    # One frame: the root on the optical axis 3 m away, joint 1 at (0, 0.4, 3) seen along
+    # (0, 0.4, 3) / 3.0265, joint 2 at (0.3, 0, 4) seen along (0.3, 0, 4) / 4.0112.
+    gt = np.array([[[0.0, 0.0, 3.0], [0.0, 0.4, 3.0], [0.3, 0.0, 4.0]]])
+    pred = gt + np.array([0.5, -0.2, 0.1])            # a root offset: aligned away
+    pred[0, 1] += [0.0, 0.0, 0.050]                   # 50 mm in depth on joint 1
+    pred[0, 2] += [0.040, 0.0, 0.0]                   # 40 mm across the optical axis on joint 2
+    e = M.along_ray_mm(pred, gt, root=0)
+    np.testing.assert_allclose(e.per_joint_frame[0], [0.0, 50.0 * 3.0 / np.hypot(0.4, 3.0),
+                                                      40.0 * 0.3 / np.hypot(0.3, 4.0)])
+    assert e.mean < M.mpjpe_root_mm(pred, gt, root=0).mean
+    pred[0, 0] = np.nan                               # a missing root counts no joints
+    assert np.isnan(M.along_ray_mm(pred, gt, root=0).mean)
+
+
 def test_root_joint_index():
     assert M.root_joint_index(("pelvis", "spine")) == 0
     assert M.root_joint_index(("spine", "neck", "pelvis")) == 2

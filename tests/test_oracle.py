@@ -19,6 +19,7 @@ def test_oracle_names_round_trip_and_refuse_unknown_kinds():
     name = oracle_name("css-kj", ("flow", "edges"))
     assert name == "css-kj+oracle-edges-flow"
     assert split_oracle(name) == ("css-kj", ("edges", "flow"))
+    assert split_oracle("css+oracle-edges-flow-model") == ("css", ("edges", "flow", "model"))
     for bad in ("css+oracle-depth", "css+oracle-flow-flow", "+oracle-flow"):
         with pytest.raises(InputError):
             split_oracle(bad)
@@ -103,3 +104,25 @@ def test_track_with_the_flow_oracle_records_and_labels_it(tmp_path):
         np.testing.assert_array_equal(n["joints_cam"][0], o["joints_cam"][0])
         assert not np.array_equal(n["joints_cam"][1:], o["joints_cam"][1:])
     assert evaluate(seq, oracle).variant == "robust-single-limits+oracle-flow"
+
+
+@pytest.mark.render
+def test_a_model_oracle_swaps_in_the_true_proportions_and_keeps_the_fitted_start(tmp_path):
+    from simbench.generation.generate import generate_first_frames
+    from simbench.oracle import feature_oracle, true_proportions
+    from simbench.sequence import load_ground_truth
+    from simbench.track_output import variant_tracker
+    from tracker.sequence_input import load_sequence_input
+    from tracker.variants import load_variant
+
+    seq = generate_first_frames("ci-body", tmp_path / "seq", 2, seed=1)
+    assert true_proportions(seq, ("flow",)) is None and feature_oracle(seq, ("model",)) is None
+    props = true_proportions(seq, ("model",))
+    assert props == load_ground_truth(seq).proportions()
+    config = load_variant("robust-single-limits")
+    normal = variant_tracker(load_sequence_input(seq), config, seed=0, prefetch=False).problem
+    oracle = variant_tracker(load_sequence_input(seq), config, seed=0, prefetch=False, body_props=props).problem
+    assert oracle.model.props == props and normal.model.props != props
+    # The first mixture is the initialization's either way; only the body it poses differs.
+    np.testing.assert_array_equal(oracle.initial_state().x, normal.initial_state().x)
+    assert not np.allclose(oracle.joints_cam(oracle.initial_state().x), normal.joints_cam(normal.initial_state().x))

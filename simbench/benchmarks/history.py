@@ -56,13 +56,14 @@ def frame_costs(problem, estimates: np.ndarray, truth: np.ndarray) -> np.ndarray
 def _job(args) -> tuple:
     scene, seed, variant, seq_dir = args
     from simbench.benchmarks.accuracy import EVALS_PER_FRAME, _config
-    from simbench.oracle import feature_oracle
+    from simbench.oracle import feature_oracle, true_proportions
     from simbench.sequence import load_ground_truth
     from simbench.track_output import variant_tracker
     from tracker.sequence_input import load_sequence_input
 
     config, oracle = _config(variant, EVALS_PER_FRAME)
-    tracker = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, oracle=feature_oracle(seq_dir, oracle))
+    tracker = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, oracle=feature_oracle(seq_dir, oracle),
+                              body_props=true_proportions(seq_dir, oracle))
     result = tracker.run()
     path = Path(seq_dir).parent / f"{scene}-{seed}-{VARIANTS.index(variant)}.npz"
     mpjpe = score_track(seq_dir, result, config, path, oracle)["mpjpe_root_mm"]

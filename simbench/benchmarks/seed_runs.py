@@ -20,18 +20,24 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 def map_over_sequences(prefix: str, scenes: Sequence[str], seeds: Sequence[int],
                        jobs_of: Callable[[str, int, Path, str], Iterable[tuple]], job: Callable[[tuple], object],
-                       *, workers: int = 2) -> list:
+                       *, workers: int = 2, parts: bool = False) -> list:
     """[job(j) for every j in jobs_of(scene, seed, sequence folder, temporary folder)], over the
-    scenes and then the seeds, in `workers` processes. `job` must be a module-level function."""
+    scenes and then the seeds, in `workers` processes. `job` must be a module-level function.
+    parts: also write the part maps (parts/, which the edges oracle reads) whatever the scene says."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    import dataclasses
+
     from simbench.generation.generate import generate
     from simbench.generation.scenes import load_scene
 
     with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
         jobs: list[tuple] = []
         for scene in scenes:
+            spec = load_scene(scene)
+            if parts:
+                spec = dataclasses.replace(spec, outputs=dataclasses.replace(spec.outputs, parts=True))
             for seed in seeds:
-                seq = generate(load_scene(scene), Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
+                seq = generate(spec, Path(tmp) / f"{scene}-{seed}", seed, force=True, progress=False)
                 jobs += list(jobs_of(scene, seed, seq, tmp))
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             return list(pool.map(job, jobs))

@@ -18,8 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="run seed (the tracker's random stream; default 0)")
     p.add_argument("--out", required=True, help="output track.npz path")
     p.add_argument("--oracle", action="append", choices=ORACLE_KINDS, default=[],
-                   help="diagnostic run: feed the tracker this ground-truth feature instead of the measured one "
-                        "(flow: the true image motion, flow term only; edges: boundaries of the true part maps); "
+                   help="diagnostic run: feed the tracker this ground truth instead of what it measures or fits "
+                        "(flow: the true image motion, flow term only; edges: boundaries of the true part maps; "
+                        "model: the body model of the subject's true proportions); "
                         "repeatable; recorded in track.npz and labelled '+oracle-...' in its variant name")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

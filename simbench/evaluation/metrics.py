@@ -119,6 +119,18 @@ def mpjpe_root_mm(pred: np.ndarray, gt: np.ndarray, root: int, mask: np.ndarray 
     return _summarise(np.linalg.norm(np.nan_to_num(aligned - gt), axis=-1), m)
 
 
+def along_ray_mm(pred: np.ndarray, gt: np.ndarray, root: int, mask: np.ndarray | None = None) -> JointErrors:
+    """The part of the root-aligned error (mpjpe_root_mm) along each true joint's viewing ray: |e . r|
+    with e the joint's root-aligned error and r the unit ray from the camera centre to the true
+    joint. What a monocular camera cannot see to first order is this part; the rest lies across
+    the ray, where the image shows it. A frame whose predicted root is missing counts no joints."""
+    pred, gt = np.asarray(pred, float), np.asarray(gt, float)
+    m = _mask(pred, mask) & np.isfinite(pred[:, root : root + 1]).all(axis=-1)
+    aligned = pred - pred[:, root : root + 1] + gt[:, root : root + 1]
+    ray = gt / np.linalg.norm(gt, axis=-1, keepdims=True)
+    return _summarise(np.abs(np.sum(np.nan_to_num(aligned - gt) * ray, axis=-1)), m)
+
+
 def similarity_align(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Per-frame similarity Procrustes: `pred` mapped by the scale s, rotation R (det +1) and
     translation t minimising sum over counted joints of |s R p + t - g|^2 (Umeyama 1991).
