@@ -116,7 +116,17 @@ class ObjectiveConfig(Settings):
     lk_window_px: int = setting(7, "side of flow_source 'lk''s square windows, pixels", min=3, max=31)
     lk_fb_threshold_px: float = setting(1.0, "largest forward-backward error of an 'lk' vector under "
                                         "flow_outliers 'reject', pixels", min=1e-3)
-    flow_sigma: float = setting(4.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
+    # The flow residual's inlier scale is the motion measurement's own error. With Lucas-Kanade on
+    # the texture images (flow_source 'lk+dense') the median end-point error on the moving nodes
+    # (bench flow, at 640 px wide) is 0.55-1.3 px on four of the five scenes and 3.1 on ci-arm's
+    # fast arm, median 0.9; 4 px dated from the DIS flow alone. css, sequence seeds 0-5, paired to
+    # 4 px (mm ± SE), 1 px from the clicks / from the truth: ci-body -21 ± 6 / -24 ± 4 (lower on
+    # 5 and 6 of 6), ci-body-skinned -17 ± 9 / -27 ± 6 (tracked 0.94 -> 1.00), body-pivot-clutter
+    # -28 ± 5 from the clicks (6 of 6), body-complex-dark +1 ± 7 (tracked 0.51 -> 0.37), ci-arm
+    # +1 ± 4 / +4 ± 3, arm-clutter +17 ± 32 (one seed 230 -> 382 mm, the others -87 to +28). 2 px
+    # lies between (ci-body -16 / -14, body-pivot-clutter -23, body-complex-dark -8 with tracked
+    # 0.59, arm-clutter +40 ± 31); 8 px is worse (ci-body +29 from the truth, ci-arm +38).
+    flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     search_window_px: int = setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
     reference_width_px: int = setting(640, "image width at which sigma and search_window_px are given; they "
