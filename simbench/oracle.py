@@ -13,8 +13,9 @@ requested explicitly (`simbench track --oracle flow`, or a suite variant named
 config an "oracle" list), is labelled by that name in every report row, and is refused by
 `simbench gate` unless a gate's variant pattern names the oracle. The normal variants never read
 anything but frames/, meta.json and init.json; the ground truth reaches an oracle run only through
-the tracker.feature_stream.FeatureOracle and the proportions built here. (The image stack is imported where it is used:
-the CLI's parser reads ORACLE_KINDS at start-up, before it knows whether anything will run.)
+the tracker.feature_stream.FeatureOracle and the proportions built here. (The image stack is
+imported where it is used: the CLI's parser reads ORACLE_KINDS at start-up, before it knows whether
+anything will run.)
 """
 
 from __future__ import annotations

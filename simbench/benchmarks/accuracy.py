@@ -13,11 +13,12 @@ css (simbench.oracle), labelled as such, which split its error into what each gr
 +oracle-model (the body model of the subject's true proportions instead of the fitted one) alone;
 +oracle-flow (the generator's true image motion instead of the measured motion), then
 +oracle-edges-flow (edges from the true part maps as well), then +oracle-edges-flow-model (and the
-true body model): what is left with all three is the search and the monocular ambiguity. Reported per (protocol, scene, variant): mean ± SD
-over the seeds of the root-aligned MPJPE, its part along the viewing rays (metrics.along_ray_mm),
-the tracked fraction, the best-mode MPJPE (oracle over the live modes: what the mixture holds, not
-what it chose) and the limb coverage (scored frame-limb pairs where some live mode has the limb's
-depth sign right), from simbench.evaluation.evaluation; and seconds per frame (median).
+true body model): what is left with all three is the search and the monocular ambiguity. Reported
+per (protocol, scene, variant): mean ± SD over the seeds of the root-aligned MPJPE, its part along
+the viewing rays (metrics.along_ray_mm), the tracked fraction, the best-mode MPJPE (oracle over the
+live modes: what the mixture holds, not what it chose) and the limb coverage (scored frame-limb
+pairs where some live mode has the limb's depth sign right), from simbench.evaluation.evaluation;
+and seconds per frame (median).
 """
 
 from __future__ import annotations
@@ -125,8 +126,9 @@ def run(repeats: int = 3) -> str:
         "Cells: mean ± SD over the seeds. MPJPE: root-aligned, camera frame, mm; best mode: the live mode "
         "closest to the truth per frame (oracle over modes); limb coverage: scored frame-limb pairs where some "
         "live mode has the depth sign right; along the ray: the mean part of the root-aligned error along each "
-        "true joint's viewing ray, which a monocular camera sees least. `+oracle-...` rows are diagnostics fed ground truth: flow, the true "
-        "image motion; edges, edges of the true part maps; model, the body model of the true proportions.",
+        "true joint's viewing ray, which a monocular camera sees least. `+oracle-...` rows are diagnostics fed "
+        "ground truth: flow, the true image motion; edges, edges of the true part maps; model, the body model "
+        "of the true proportions.",
         "",
         "| protocol | scene | variant | MPJPE mm | along the ray mm | tracked | best-mode MPJPE mm | limb coverage "
         "| s/frame |",
