@@ -10,6 +10,7 @@ track.npz and scored against the truth.
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 import tempfile
@@ -25,8 +26,6 @@ def map_over_sequences(prefix: str, scenes: Sequence[str], seeds: Sequence[int],
     scenes and then the seeds, in `workers` processes. `job` must be a module-level function.
     parts: also write the part maps (parts/, which the edges oracle reads) whatever the scene says."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    import dataclasses
-
     from simbench.generation.generate import generate
     from simbench.generation.scenes import load_scene
 

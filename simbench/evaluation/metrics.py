@@ -110,13 +110,22 @@ def root_joint_index(joint_names: tuple[str, ...] | list[str]) -> int:
     return list(joint_names).index("pelvis") if "pelvis" in joint_names else 0
 
 
-def mpjpe_root_mm(pred: np.ndarray, gt: np.ndarray, root: int, mask: np.ndarray | None = None) -> JointErrors:
-    """MPJPE after translating each frame so the root joints coincide. A frame whose predicted root
-    is missing counts no joints."""
+def _root_aligned_error(pred: np.ndarray, gt: np.ndarray, root: int,
+                        mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(T, J, 3) error of `pred` translated per frame so its root joint meets gt's (0 where a joint
+    is missing) and the (T, J) mask of the joints that count: none in a frame whose predicted root
+    is missing."""
     pred, gt = np.asarray(pred, float), np.asarray(gt, float)
     m = _mask(pred, mask) & np.isfinite(pred[:, root : root + 1]).all(axis=-1)
     aligned = pred - pred[:, root : root + 1] + gt[:, root : root + 1]
-    return _summarise(np.linalg.norm(np.nan_to_num(aligned - gt), axis=-1), m)
+    return np.nan_to_num(aligned - gt), m
+
+
+def mpjpe_root_mm(pred: np.ndarray, gt: np.ndarray, root: int, mask: np.ndarray | None = None) -> JointErrors:
+    """MPJPE after translating each frame so the root joints coincide. A frame whose predicted root
+    is missing counts no joints."""
+    err, m = _root_aligned_error(pred, gt, root, mask)
+    return _summarise(np.linalg.norm(err, axis=-1), m)
 
 
 def along_ray_mm(pred: np.ndarray, gt: np.ndarray, root: int, mask: np.ndarray | None = None) -> JointErrors:
@@ -124,11 +133,10 @@ def along_ray_mm(pred: np.ndarray, gt: np.ndarray, root: int, mask: np.ndarray |
     with e the joint's root-aligned error and r the unit ray from the camera centre to the true
     joint. What a monocular camera cannot see to first order is this part; the rest lies across
     the ray, where the image shows it. A frame whose predicted root is missing counts no joints."""
-    pred, gt = np.asarray(pred, float), np.asarray(gt, float)
-    m = _mask(pred, mask) & np.isfinite(pred[:, root : root + 1]).all(axis=-1)
-    aligned = pred - pred[:, root : root + 1] + gt[:, root : root + 1]
+    err, m = _root_aligned_error(pred, gt, root, mask)
+    gt = np.asarray(gt, float)
     ray = gt / np.linalg.norm(gt, axis=-1, keepdims=True)
-    return _summarise(np.abs(np.sum(np.nan_to_num(aligned - gt) * ray, axis=-1)), m)
+    return _summarise(np.abs(np.sum(err * ray, axis=-1)), m)
 
 
 def similarity_align(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
