@@ -1,6 +1,6 @@
 """Motion capture as a motion source: a [[motion]] of kind "bvh" retargeted onto the body model.
 
-The shipped clip simbench/data/motions/ci-body-pivot.bvh is `simbench export --format bvh` of the
+The shipped clip scenes/motions/ci-body-pivot.bvh is `simbench export --format bvh` of the
 built-in scene ci-body at seed 0, so retargeting it must give back that sequence's joint angles,
 and the example scene bvh-pivot (that clip on ci-body's set-up) must plan ci-body's very motion.
 """
@@ -18,7 +18,7 @@ from simbench.generation.scenes import load_scene
 from tracker.errors import InputError
 from tracker.skeleton import SKELETONS, Proportions
 
-CLIP = data_dir("scenes").parent / "motions" / "ci-body-pivot.bvh"
+CLIP = data_dir("scenes") / "motions" / "ci-body-pivot.bvh"
 BODY30 = SKELETONS["body30"]
 ROOT_POS = ("root_tx", "root_ty", "root_tz")
 

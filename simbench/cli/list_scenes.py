@@ -10,7 +10,7 @@ from simbench.generation.scenes import scene_names, scene_summary
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("list", help="list the built-in scenes", description="List the built-in scenes (simbench/data/scenes/*.toml).")
+    p = sub.add_parser("list", help="list the built-in scenes", description="List the built-in scenes (scenes/*.toml).")
     p.set_defaults(func=run)
 
 

@@ -1,6 +1,8 @@
 """The data files shipped inside the package: built-in scenes, suites and gates (TOML).
 
-    simbench/data/scenes/<name>.toml    scene specs (`simbench list`, `simbench generate NAME`)
+    simbench/data/scenes/<name>.toml    scene specs (`simbench list`, `simbench generate NAME`); the
+                                        folder links to scenes/ at the top of the checkout, which
+                                        holds them with their assets (scenes/motions/*.bvh)
     simbench/data/suites/<name>.toml    benchmark suites (`simbench run NAME`)
     simbench/data/gates/<name>.toml     accuracy gates (`simbench gate ... --gates NAME`)
 

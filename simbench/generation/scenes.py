@@ -1,4 +1,7 @@
-"""The built-in scenes: the TOML files in simbench/data/scenes/ (package data), by name.
+"""The built-in scenes: the TOML files in scenes/ at the top of the checkout, by name.
+
+simbench/data/scenes is a link to that folder, so they ship as package data and an installed wheel
+has them too (as copies).
 
 `load_scene` accepts a built-in name or a path to a .toml file, so every command that takes a
 scene takes either. Names and summaries import nothing beyond the standard library (the scene

@@ -2,7 +2,7 @@
 
     [[motion]]
     kind = "bvh"
-    file = "../motions/ci-body-pivot.bvh"   # relative to the scene file
+    file = "motions/ci-body-pivot.bvh"   # relative to the scene file
     joint_map = "simbench"                  # or "cmu", or a table { BvhJoint = "model_body", ... }
     frames = [0, 40]                        # source frames [first, last), default: all
     source_fps = 25                         # default: 1 / the file's Frame Time
