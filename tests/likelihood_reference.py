@@ -145,9 +145,7 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
     with np.errstate(invalid="ignore"):
         off = ~front | (uv[:, 0] < 0) | (uv[:, 1] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] > h - 1)
     off &= ~(back | occ | measured)
-    unmatched = (labels == NodeLabel.CONTOUR) & ~measured & ~off
-    no_motion = (labels == NodeLabel.VISIBLE) & ~measured & ~off
-    cost += (pot.nu * (back.sum() + off.sum() + prm.k_unmeasured * unmatched.sum())
-             + prm.k_occ * pot.nu * (occ.sum() + no_motion.sum()))
+    unmeasured = ((labels == NodeLabel.CONTOUR) | (labels == NodeLabel.VISIBLE)) & ~measured & ~off
+    cost += pot.nu * (back.sum() + off.sum() + prm.k_unmeasured * unmeasured.sum()) + prm.k_occ * pot.nu * occ.sum()
     scale = 1.0 / (n * pot.nu)
     return cost * scale, g * scale, H * scale

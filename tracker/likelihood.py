@@ -18,16 +18,13 @@ background at every limb boundary and shortens it (bench flow measures by how mu
 compares only pixels the model covers, and its rigid parts pool the nodes' one-dimensional brightness
 constraints into the part's motion. Back-facing nodes cost nu,
 occluded ones k nu; the total is normalised by 1 / (N nu) (eq. 5), so every node contributes.
-An occluded node costs k_occ nu, by the paper's rule a little more than a good fit's error per
-node, not a bad fit's (ObjectiveConfig.k_occ says what was measured): a pose with a limb in front of
-the body is not charged for the nodes it hides as if they were badly fitted. The cases the paper
-leaves open: a visible contour node with no edge in its window costs k_unmeasured nu, by default nu
-like a back-facing node (a model contour where the image shows none is evidence against the pose);
-a visible interior node without a motion measurement (first frame, flow outlier, not visible
-before) costs k_occ nu like a hidden one, since it says no more about the pose, so neither hiding
-it nor exposing it changes the cost. (Charging it more than a hidden node made the fit prefer poses
-that hide the body where the motion is hard to measure: a fast limb, or a limb in front of the
-torso.) Flow residuals have their own scale
+The case the paper leaves open, a visible node without a usable measurement (a contour node with no
+edge in its window; an interior node without a motion measurement: first frame, flow outlier, not
+visible before),
+costs k_unmeasured nu, by default nu like a back-facing node: an unmeasured node says as little
+about the pose as a hidden one, so neither hiding nodes nor exposing unmeasured ones changes the
+cost. (Charging such nodes nothing, or more than a hidden node, makes the fit prefer poses that
+expose more, or less, surface; bench drift measures it.) Flow residuals have their own scale
 flow_sigma (eq. 9's rho_jf), since flow errors are not edge localisation errors; brightness
 residuals theirs, photometric_sigma in grey levels.
 
@@ -65,9 +62,8 @@ class ObservationParams:
     """Settings of the observation term.
 
     potential: the robust potential (sigma in pixels, also the width of the assignment
-    probabilities that fuse a search line's matches). k_occ: occluded-node cost, in units of nu.
-    k_unmeasured: cost of a visible contour node without an edge match, in units of nu (an interior
-    node without a motion measurement costs k_occ nu, as a hidden one). flow_sigma: scale
+    probabilities that fuse a search line's matches). k_occ: occluded-node penalty factor (> 1).
+    k_unmeasured: cost of a visible node without a measurement, in units of nu. flow_sigma: scale
     of the flow residuals, pixels (None: the potential's sigma). photometric_sigma: scale of the
     brightness residuals of the photometric motion term, grey levels.
     window_px: half-length of the edge search line. k_motion: W = 1 - k_motion S_p.
@@ -77,7 +73,7 @@ class ObservationParams:
     """
 
     potential: RobustPotential
-    k_occ: float = 0.5
+    k_occ: float = 1.2
     window_px: int = 15
     k_motion: float = 0.3
     edge_threshold: float = 0.3
@@ -410,7 +406,7 @@ class ObservationLikelihood:
         self._K = np.ascontiguousarray(camera.K, dtype=np.float64)
         self._cos_tol = float(np.cos(np.deg2rad(params.orientation_tol_deg)))
         self.unmeasured_cost = float(params.k_unmeasured * params.potential.nu)
-        """Cost of a visible contour node without an edge match."""
+        """Cost of a visible node without a measurement (no edge match, no valid flow)."""
         flow_sigma = params.potential.sigma if params.flow_sigma is None else params.flow_sigma
         self._flow_sigma2 = float(flow_sigma) ** 2
         self._memo: _AssociationMemo | None = None

@@ -237,8 +237,8 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_ex
     Contour nodes with n_match > 0
     use their fused edge target (fused_uv, fused_w, along the search normal match_nrm; potential
     scale sigma2); back-facing nodes add nu, occluded ones k_occ nu, visible nodes off the
-    (width x height) image nu, a contour node with no edge in its window `unmeasured_cost`, and an
-    interior node without a valid motion measurement k_occ nu, as a hidden one. With
+    (width x height) image nu, and visible nodes without a measurement (a contour node with no
+    edge in its window, an interior node without a valid motion measurement) `unmeasured_cost`. With
     `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the Gauss-Newton Hessian:
     IRLS weights rho'(s), or with `second_order` the clamped curvature rho'(s) + 2 s rho''(s)
     along each residual. node_term (N,) int8 and node_cost (N,) float64 receive each node's TERM_*
@@ -316,7 +316,7 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_ex
             c = unmeasured_cost
             node_term[i] = TERM_MISS
         else:
-            c = k_occ * nu                    # says no more about the pose than a hidden node
+            c = unmeasured_cost
             node_term[i] = TERM_NOFLOW
         cost += c
         node_cost[i] = c

@@ -51,26 +51,9 @@ class ObjectiveConfig(Settings):
     potential: str = setting("lorentzian", "robust potential of the observation term", choices=tuple(POTENTIALS))
     sigma: float = setting(4.0, "inlier scale of the potential, pixels at reference_width_px", min=1e-3)
     nu: float = setting(1.0, "outlier weight nu (back-facing cost; rho'(0) = nu / sigma^2)", min=1e-9)
-    # The paper's rule for the occlusion penalty (section 3): "fit the model to the data and compute
-    # an approximate error per node", then charge occluded nodes slightly more, so hiding is more
-    # attractive than a bad fit and less than a good one. A good fit here (the true pose refitted,
-    # anchored on the true previous pose; ci-arm, ci-body, arm-clutter, body-pivot-clutter,
-    # body-complex-dark, 3 frames each) costs 0.07-0.30 nu per visible node, median 0.14. At 1.2
-    # nu, an arm in front of the torso paid for every torso node it hid: on arm-clutter (seed 0,
-    # frames 40 and 140) the true pose cost 0.025-0.10 more than the tracker's wrong one in
-    # occlusion alone, which no edge or flow gain made up. An interior node without a motion
-    # measurement costs k_occ nu too (tracker.likelihood). css, sequence seeds 0-5, paired to the
-    # old costs (1.2, and nu for an interior node without motion), mm ± SE, from the clicks:
-    # arm-clutter -19 ± 12 (tracked 0.45 -> 0.54), body-complex-dark -4 ± 3, body-pivot-clutter
-    # -3 ± 1 (lower on 5 of 6), ci-arm +0 ± 3, ci-body +2 ± 2; from the truth ci-arm -2 ± 3, ci-body
-    # +1 ± 2. With 0.5 for occluded nodes only (interior nodes without motion at nu): arm-clutter
-    # -27 ± 16, body-complex-dark -6 ± 4, body-pivot-clutter -1 ± 3, the CI scenes within 2 mm;
-    # but then hiding an unmeasured node pays (at a first frame the true arm pose was no longer a
-    # minimum along the elbow). 0.25 on arm-clutter: -12 ± 8; 0.5 with k_unmeasured 0.5 as well:
-    # arm-clutter -17 ± 12, the others within 5 mm.
-    k_occ: float = setting(0.5, "occluded-node cost, in units of nu", min=0.0)
-    k_unmeasured: float = setting(1.0, "cost of a visible contour node with no edge in its window, in units of "
-                                   "nu (an interior node without a motion measurement costs k_occ nu)", min=0.0)
+    k_occ: float = setting(1.2, "occluded-node cost, in units of nu (> 1)", min=1.0)
+    k_unmeasured: float = setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
+                                   "no valid flow), in units of nu", min=0.0)
     # Whether the flagged flow vectors are dropped: measured end to end by bench flow-checks (css,
     # 6 seeds of five scenes, from the truth and from the clicks). Using them too helps where the
     # check flags right vectors (full-body scenes: it flags the fastest, tracker.features
