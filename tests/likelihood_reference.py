@@ -140,12 +140,16 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
         measured[vis] = True
 
     back = labels == NodeLabel.BACK_FACING
-    occ = labels == NodeLabel.OCCLUDED
     w, h = F.image_size
     with np.errstate(invalid="ignore"):
         off = ~front | (uv[:, 0] < 0) | (uv[:, 1] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] > h - 1)
-    off &= ~(back | occ | measured)
+    off &= ~(back | measured)
+    occ = labels == NodeLabel.OCCLUDED
+    off_occ = occ & off
+    off &= ~occ
+    occ &= ~off_occ
     unmeasured = ((labels == NodeLabel.CONTOUR) | (labels == NodeLabel.VISIBLE)) & ~measured & ~off
-    cost += pot.nu * (back.sum() + off.sum() + prm.k_unmeasured * unmeasured.sum()) + prm.k_occ * pot.nu * occ.sum()
+    cost += (pot.nu * (back.sum() + off.sum() + prm.k_unmeasured * unmeasured.sum())
+             + pot.nu * (prm.k_occ * occ.sum() + max(prm.k_occ, 1.0) * off_occ.sum()))
     scale = 1.0 / (n * pot.nu)
     return cost * scale, g * scale, H * scale

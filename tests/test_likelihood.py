@@ -168,6 +168,25 @@ def test_eq5_constants_for_unmatched_nodes(scene):
     assert half.unmeasured_cost == pytest.approx(0.5)
 
 
+def test_occluded_nodes_out_of_view_cost_at_least_nu(scene):
+    """A hidden node costs k_occ only where the camera looks: behind the camera or off the image it
+    costs max(k_occ, 1) nu, so a cheap occlusion cost never makes moving the body out of view pay."""
+    model, cam, q, feats = scene
+    behind = q.copy()
+    behind[:3] = 2 * np.array([3.5, 0.6, 1.1]) - np.array([0.0, 0.0, 0.9])  # the camera's mirror image of its target
+    aside = q.copy()
+    aside[1] += 5.0  # in front of the camera, far outside its 45 degree field of view
+    st, st_behind, st_aside = (state_at(model, cam, x) for x in (q, behind, aside))
+    assert np.all(st_behind.labels == NodeLabel.OCCLUDED)
+    occluded = np.full(len(st.labels), NodeLabel.OCCLUDED, np.int8)
+    for k_occ, out_of_view in ((0.4, 1.0), (1.7, 1.7)):
+        lik = make_likelihood(model, cam, feats, k_occ=k_occ)
+        assert lik.cost(replace(st, labels=occluded)) == pytest.approx(k_occ)
+        assert lik.cost(st_behind) == pytest.approx(out_of_view)
+        assert lik.cost(replace(st_aside, labels=occluded)) == pytest.approx(out_of_view)
+        assert lik.breakdown(st_behind, lik.associate(st_behind)).as_dict()["off_image"] == pytest.approx(out_of_view)
+
+
 def test_breakdown_splits_the_cost_by_term(scene):
     model, cam, q, feats = scene
     lik = make_likelihood(model, cam, feats, q_prev=q)

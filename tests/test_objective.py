@@ -85,7 +85,7 @@ def test_cost_is_the_sum_of_its_terms(arm):
 
 @pytest.mark.parametrize("kwargs,field", [
     (dict(potential="huber"), "potential"),
-    (dict(k_occ=0.5), "k_occ"),
+    (dict(k_occ=-0.5), "k_occ"),
     (dict(k_motion=1.5), "k_motion"),
     (dict(sigma=0.0), "sigma"),
 ])

@@ -17,7 +17,9 @@ shows now the grey level it showed in the previous frame at its previous project
 background at every limb boundary and shortens it (bench flow measures by how much); the direct term
 compares only pixels the model covers, and its rigid parts pool the nodes' one-dimensional brightness
 constraints into the part's motion. Back-facing nodes cost nu,
-occluded ones k nu; the total is normalised by 1 / (N nu) (eq. 5), so every node contributes.
+occluded ones k nu (out of view, behind the camera or off the image, at least nu, so that a cheap
+occlusion cost never makes moving the body out of view pay); the total is normalised by 1 / (N nu)
+(eq. 5), so every node contributes.
 The case the paper leaves open, a visible node without a usable measurement (a contour node with no
 edge in its window; an interior node without a motion measurement: first frame, flow outlier, not
 visible before),
@@ -62,7 +64,7 @@ class ObservationParams:
     """Settings of the observation term.
 
     potential: the robust potential (sigma in pixels, also the width of the assignment
-    probabilities that fuse a search line's matches). k_occ: occluded-node penalty factor (> 1).
+    probabilities that fuse a search line's matches). k_occ: occluded-node cost in view, in units of nu.
     k_unmeasured: cost of a visible node without a measurement, in units of nu. flow_sigma: scale
     of the flow residuals, pixels (None: the potential's sigma). photometric_sigma: scale of the
     brightness residuals of the photometric motion term, grey levels.

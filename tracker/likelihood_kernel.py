@@ -236,9 +236,10 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_ex
     (H, W) sampled bilinearly, with the exact derivative of that interpolant; scale photo_sigma2).
     Contour nodes with n_match > 0
     use their fused edge target (fused_uv, fused_w, along the search normal match_nrm; potential
-    scale sigma2); back-facing nodes add nu, occluded ones k_occ nu, visible nodes off the
-    (width x height) image nu, and visible nodes without a measurement (a contour node with no
-    edge in its window, an interior node without a valid motion measurement) `unmeasured_cost`. With
+    scale sigma2); back-facing nodes add nu, occluded ones k_occ nu in view and max(k_occ, 1) nu out
+    of it (behind the camera, off the width x height image), visible nodes off the image nu, and
+    visible nodes without a measurement (a contour node with no edge in its window, an interior
+    node without a valid motion measurement) `unmeasured_cost`. With
     `want_derivs`, grad (D,) and hess (D, D) receive the gradient and the Gauss-Newton Hessian:
     IRLS weights rho'(s), or with `second_order` the clamped curvature rho'(s) + 2 s rho''(s)
     along each residual. node_term (N,) int8 and node_cost (N,) float64 receive each node's TERM_*
@@ -264,11 +265,16 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_ex
             cost += nu
             node_term[i], node_cost[i] = TERM_BACK, nu
             continue
-        if lab == occ_code:
-            cost += k_occ * nu
-            node_term[i], node_cost[i] = TERM_OCC, k_occ * nu
-            continue
         u, v, a0, a1, a2, b1, b2 = _project(K, pos[i])
+        off = not np.isfinite(u) or u < 0.0 or v < 0.0 or u > width - 1.0 or v > height - 1.0
+        if lab == occ_code:
+            # A hidden node is cheap only where the camera looks: out of view (behind the camera,
+            # off the image) it costs at least a visible node off the image, so with k_occ < 1
+            # moving the body out of view never pays.
+            c = max(k_occ, 1.0) * nu if off else k_occ * nu
+            cost += c
+            node_term[i], node_cost[i] = (TERM_OFF if off else TERM_OCC), c
+            continue
         b = node_body[i]
         if lab == contour_code and n_match[i] > 0 and np.isfinite(u):
             nx, ny = match_nrm[i, 0], match_nrm[i, 1]
@@ -309,7 +315,7 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_ex
                     # dr/d(u, v) = (gu, gv): the interpolant's own derivative, so the gradient is exact.
                     weight = max(d1 + 2.0 * s * d2, 0.0) if second_order else d1
                     _add_rank1(M, wb, b, pos[i], gu * a0, gu * a1 + gv * b1, gu * a2 + gv * b2, weight, d1 * r)
-        elif not np.isfinite(u) or u < 0.0 or v < 0.0 or u > width - 1.0 or v > height - 1.0:
+        elif off:
             c = nu
             node_term[i] = TERM_OFF
         elif lab == contour_code:

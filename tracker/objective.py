@@ -51,7 +51,17 @@ class ObjectiveConfig(Settings):
     potential: str = setting("lorentzian", "robust potential of the observation term", choices=tuple(POTENTIALS))
     sigma: float = setting(4.0, "inlier scale of the potential, pixels at reference_width_px", min=1e-3)
     nu: float = setting(1.0, "outlier weight nu (back-facing cost; rho'(0) = nu / sigma^2)", min=1e-9)
-    k_occ: float = setting(1.2, "occluded-node cost, in units of nu (> 1)", min=1.0)
+    # The paper's rule (section 3) sets k_occ a little above a good fit's error per node, which here
+    # is 0.07-0.30 nu (median 0.14; the true pose refitted on five scenes). Measured with 0.5 and an
+    # interior node without motion at 0.5 too (sequence seeds 0-5, from the clicks, paired to 1.2,
+    # mean difference ± SE, mm): css arm-clutter -19 ± 12, body-complex-dark -4 ± 3,
+    # body-pivot-clutter -3 ± 1, ci-arm and ci-body from the truth within 2; css-fig6 within 3 on all
+    # five; condensation worse on all five (ci-arm +127 ± 48, ci-body +20 ± 15, body-complex-dark
+    # +22 ± 24, arm-clutter +55 ± 38, body-pivot-clutter +65 ± 22): its particles are not refitted,
+    # so hiding undercuts their fits. 1.2 stays the default, the same for every variant; below 1,
+    # hidden nodes out of view cost nu (tracker.likelihood), or the whole body behind the camera
+    # becomes a minimum (css-fig6 did that on body-complex-dark at 0.5 before that rule).
+    k_occ: float = setting(1.2, "occluded-node cost in view, in units of nu (out of view: at least nu)", min=0.0)
     k_unmeasured: float = setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
                                    "no valid flow), in units of nu", min=0.0)
     # Whether the flagged flow vectors are dropped: measured end to end by bench flow-checks (css,
