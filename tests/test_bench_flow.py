@@ -17,6 +17,11 @@ def test_flow_benchmark_target_is_registered():
     assert "eq. 9 dense flow" in labels and "no motion term" in labels
     assert {o.get("flow_source") for _, o in target.FIT_ROWS} >= {"parts", "lk"}
     assert {source for _, source, _ in target.NODE_CONFIGS} == {"parts", "parts+dense", "lk", "lk+dense"}
+    # The speed table: the default dense flow, the finer one and the default node measurement, in
+    # ascending bins from the moving threshold up.
+    assert target.SPEED_CONFIGS[0][1] == FeatureConfig() and target.SPEED_CONFIGS[-1][2] == "lk+dense"
+    bins = np.array(target.SPEED_BINS_PX)
+    assert bins[0] == target.MOVING_PX and np.all(np.diff(bins) > 0) and np.isinf(bins[-1])
     # Lucas-Kanade both on the grey images as they are and on their texture (the default).
     assert {f.lk_texture_sigma_px for _, source, f in target.NODE_CONFIGS if source == "lk"} == {
         0.0, FeatureConfig().lk_texture_sigma_px}
@@ -45,3 +50,22 @@ def test_flow_benchmark_measures_motion_on_a_tiny_sequence(tmp_path):
     assert fit.recovery.shape == (1,) and np.isfinite(fit.err_fit_mm).all() and fit.err_still_mm[0] > 0
     assert isinstance(bench.objective_for({"no_such_field": 1}, ObjectiveConfig()), str)
     assert bench.objective_for({"use_flow": False}, ObjectiveConfig()).use_flow is False
+
+
+@pytest.mark.render
+def test_speed_rows_bin_the_moving_nodes_of_each_measurement(tmp_path):
+    from simbench.benchmarks import flow as bench
+
+    rows = bench.speed_rows(tmp_path, scenes=("ci-arm",), offsets=(7, 8), seeds=(0,))
+    assert len(rows) == len(bench.SPEED_CONFIGS)
+    counts = []
+    for row, (label, _, _) in zip(rows, bench.SPEED_CONFIGS):
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[:2] == ["ci-arm", label] and len(cells) == 2 + len(bench.SPEED_BINS_PX) - 1
+        n = [int(c.split("(")[1].rstrip(")")) if c != "-" else 0 for c in cells[2:]]
+        ratios = [float(c.split(" / ")[0]) for c in cells[2:] if c != "-"]
+        assert sum(n) > 0 and all(-1.0 < r < 1.5 for r in ratios), row
+        counts.append(n)
+    # Every measurement is binned over the same moving nodes.
+    seq = bench.Sequence(tmp_path / "ci-arm-speed-0")
+    assert all(c == counts[0] for c in counts) and sum(counts[0]) == sum(len(seq.moving_nodes(t).uv) for t in (7, 8))

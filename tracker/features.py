@@ -113,7 +113,19 @@ class FeatureConfig:
     flow_finest_scale: finest pyramid level of the forward flow (0: full resolution; -1: the
         preset's, level 2 for 'fast', where patches of a quarter-resolution image miss most of a
         pixel-sized motion; bench drift: level 1 lowers the flow error on moving nodes by a quarter
-        to a third and the drift of a tracker started on the truth).
+        to a third and the drift of a tracker started on the truth). Level 0 with flow_patch_stride
+        4 measures more of the fastest motion (bench flow's speed table: on arm-clutter's nodes
+        moving 16-32 px a frame 0.76 of it against 0.46, where the default Lucas-Kanade measurement
+        finds 0.15) for about twice the extraction time, but
+        css did not follow (sequence seeds 0-5, paired, mm ± SE): from the truth arm-clutter
+        -37 ± 22 (lower on 5 of 6), ci-arm -4 ± 6, ci-body, body-pivot-clutter and
+        body-complex-dark -0 ± 2, -1 ± 2, +4 ± 6; from the clicks arm-clutter -4 ± 8,
+        body-complex-dark -4 ± 4, body-pivot-clutter +6 ± 4. Stride 4 alone, from the truth:
+        arm-clutter +4, body-complex-dark +8, the others -5 to -1. There Lucas-Kanade, which the
+        default motion measurement prefers, still converges, round trip included, on about no
+        motion: the finer flow only fills the nodes it gives up on; and the finer flow alone
+        (flow_source 'dense'), from the truth: ci-arm +11 ± 7, arm-clutter +24 ± 26,
+        body-complex-dark +0 ± 4.
     flow_descent_iterations, flow_refinement_iterations: the forward flow's gradient-descent
         iterations per patch and variational-refinement iterations per level. The 'fast' preset
         has 16 and 5; 12 and 4 measured the same end-point error on the moving nodes of arm-clutter,

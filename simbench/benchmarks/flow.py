@@ -34,6 +34,10 @@ flow anchored there, on frame t's features (default FeatureConfig). Per frame,
 joint moves more than MOVING_JOINT_M), 1 = all of the motion recovered, 0 = no better than not
 moving, < 0 = further off than not moving; reported: the median over frames, and the mean 3D
 joint error of the fit against not moving at all.
+(3) By true speed: the same ratio and end-point error of SPEED_CONFIGS, binned by the node's true
+image motion (SPEED_BINS_PX), over SPEED_FRAMES (offsets from FRAME_START) of SPEED_SEEDS. FRAMES
+cover each scene's slow start; these run into its fast motion (arm-clutter's hand reaches 20-48 px
+per frame by frame 12-28), where the track is lost.
 """
 
 from __future__ import annotations
@@ -92,6 +96,16 @@ NODE_CONFIGS: tuple[tuple[str, str, FeatureConfig], ...] = (
     (f"Lucas-Kanade at the nodes on the texture images (flow_source 'lk', lk_texture_sigma_px "
      f"{_NODE_FEATURES.lk_texture_sigma_px:g})", "lk", _NODE_FEATURES),
     ("the same, DIS default where it has none ('lk+dense', the default)", "lk+dense", _NODE_FEATURES),
+)
+SPEED_FRAMES = tuple(range(3, 32, 2))
+SPEED_SEEDS = (0, 1)
+SPEED_BINS_PX = (MOVING_PX, 3.0, 8.0, 16.0, 32.0, np.inf)
+# (label, dense FeatureConfig or None, flow_source or None): the dense flow as configured by default,
+# the finer one, and the default node measurement.
+SPEED_CONFIGS: tuple[tuple[str, FeatureConfig | None, str | None], ...] = (
+    DENSE_CONFIGS[0] + (None,),
+    DENSE_CONFIGS[2] + (None,),
+    ("Lucas-Kanade at the nodes, DIS default where it has none ('lk+dense', the default)", None, "lk+dense"),
 )
 # (label, ObjectiveConfig overrides on the variant's objective): add rows here.
 FIT_ROWS: tuple[tuple[str, dict], ...] = (
@@ -319,6 +333,27 @@ def fit_recovery(sequence: Sequence, frames, config: ObjectiveConfig, max_evals:
     return FitRecovery(*(np.array(a, float) for a in (rec, e_fit, e_still, evals)))
 
 
+def speed_rows(tmp: Path, scenes=SCENES, offsets=SPEED_FRAMES, seeds=SPEED_SEEDS) -> list[str]:
+    """Section (3)'s table rows: per scene and SPEED_CONFIGS entry, the median ratio and end-point
+    error of the moving nodes in each SPEED_BINS_PX bin, pooled over `seeds` and the frames
+    `offsets` (from FRAME_START); sequences generated under `tmp`."""
+    rows = []
+    for name in scenes:
+        frames = tuple(FRAME_START.get(name, 0) + f for f in offsets)
+        seqs = [Sequence(generate_with_parts(name, tmp / f"{name}-speed-{seed}", max(frames) + 1, seed))
+                for seed in seeds]
+        for label, dense_config, source in SPEED_CONFIGS:
+            found = [measure_dense_flow(s, frames, dense_config) if source is None else measure_node_flow(s, frames, source)
+                     for s in seqs]
+            ratio, speed, epe = (np.concatenate([getattr(r, k) for r in found]) for k in ("ratio", "speed", "epe"))
+            cells = []
+            for lo, hi in zip(SPEED_BINS_PX[:-1], SPEED_BINS_PX[1:]):
+                m = (speed >= lo) & (speed < hi)
+                cells.append(f"{np.median(ratio[m]):.2f} / {np.median(epe[m]):.1f} ({m.sum()})" if m.any() else "-")
+            rows.append(f"| {name} | {label} | " + " | ".join(cells) + " |")
+    return rows
+
+
 def objective_for(overrides: dict, base: ObjectiveConfig) -> ObjectiveConfig | str:
     """`base` with `overrides`, or why not (a field this ObjectiveConfig does not have)."""
     fields = {f.name for f in dataclasses.fields(ObjectiveConfig)}
@@ -368,6 +403,7 @@ def run(repeats: int = 3) -> str:
                             + ", ".join(f"{v:.2f}" for v in f.recovery)
                             + f" | {np.median(f.err_fit_mm):.1f} / {np.median(f.err_still_mm):.1f} | "
                             f"{np.median(f.evals):.0f} |")
+        speed = speed_rows(Path(tmp))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     timing = "; ".join(f"{label}: {np.median(v):.1f} ms" for label, v in per_640.items())
     rows = "; ".join(f"{label} = {overrides or 'no override'}" for label, overrides in FIT_ROWS)
@@ -414,6 +450,20 @@ def run(repeats: int = 3) -> str:
         "off than not moving; median over the frames.",
         "",
         *fits,
+        "",
+        "## Measured / true by the true speed",
+        "",
+        f"The moving nodes as in the first table, over frames t = {SPEED_FRAMES[0]}, {SPEED_FRAMES[1]}, ..., "
+        f"{SPEED_FRAMES[-1]} (from each scene's first measured frame, as above) of sequence seeds "
+        f"{', '.join(map(str, SPEED_SEEDS))}, binned by the node's true image motion. Cells: median measured / "
+        "true / median end-point error px (nodes); a node measurement without a measurement counts as none of "
+        "the motion.",
+        "",
+        "| scene | measurement | " + " | ".join(
+            f"{lo:g}-{hi:g} px" if np.isfinite(hi) else f">= {lo:g} px"
+            for lo, hi in zip(SPEED_BINS_PX[:-1], SPEED_BINS_PX[1:])) + " |",
+        "|---|---|" + "---:|" * (len(SPEED_BINS_PX) - 1),
+        *speed,
         "",
     ]
     return "\n".join(lines)
