@@ -145,9 +145,7 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
         off = ~front | (uv[:, 0] < 0) | (uv[:, 1] < 0) | (uv[:, 0] > w - 1) | (uv[:, 1] > h - 1)
     off &= ~(back | measured)
     occ = labels == NodeLabel.OCCLUDED
-    off_occ = occ & off
-    off &= ~occ
-    occ &= ~off_occ
+    off_occ, off, occ = occ & off, off & ~occ, occ & ~off
     unmeasured = ((labels == NodeLabel.CONTOUR) | (labels == NodeLabel.VISIBLE)) & ~measured & ~off
     cost += (pot.nu * (back.sum() + off.sum() + prm.k_unmeasured * unmeasured.sum())
              + pot.nu * (prm.k_occ * occ.sum() + max(prm.k_occ, 1.0) * off_occ.sum()))

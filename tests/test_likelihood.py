@@ -173,7 +173,7 @@ def test_occluded_nodes_out_of_view_cost_at_least_nu(scene):
     costs max(k_occ, 1) nu, so a cheap occlusion cost never makes moving the body out of view pay."""
     model, cam, q, feats = scene
     behind = q.copy()
-    behind[:3] = 2 * np.array([3.5, 0.6, 1.1]) - np.array([0.0, 0.0, 0.9])  # the camera's mirror image of its target
+    behind[:3] = 2 * cam.center_world - q[:3]  # the root mirrored through the camera centre
     aside = q.copy()
     aside[1] += 5.0  # in front of the camera, far outside its 45 degree field of view
     st, st_behind, st_aside = (state_at(model, cam, x) for x in (q, behind, aside))

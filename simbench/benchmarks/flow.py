@@ -333,7 +333,8 @@ def fit_recovery(sequence: Sequence, frames, config: ObjectiveConfig, max_evals:
     return FitRecovery(*(np.array(a, float) for a in (rec, e_fit, e_still, evals)))
 
 
-def speed_rows(tmp: Path, scenes=SCENES, offsets=SPEED_FRAMES, seeds=SPEED_SEEDS) -> list[str]:
+def speed_rows(tmp: Path, scenes: tuple[str, ...] = SCENES, offsets: tuple[int, ...] = SPEED_FRAMES,
+               seeds: tuple[int, ...] = SPEED_SEEDS) -> list[str]:
     """Section (3)'s table rows: per scene and SPEED_CONFIGS entry, the median ratio and end-point
     error of the moving nodes in each SPEED_BINS_PX bin, pooled over `seeds` and the frames
     `offsets` (from FRAME_START); sequences generated under `tmp`."""
