@@ -293,8 +293,9 @@ def test_part_flow_targets_follow_a_known_translation_and_need_the_grey_images(s
     assert np.median(err) < 0.2
     # Beside the dense flow: every node the dense flow measures keeps a target (its own or its
     # part's match), and the matches found are as good.
-    both = part_flow_targets(cam, grey, prev.positions, prev.labels, model.node_body, dense="reject")
     reject = flow_targets(cam, grey, prev.positions, prev.labels, outliers="reject")
+    fallback = (flow_targets(cam, grey, prev.positions, prev.labels, outliers="robust"), reject)
+    both = part_flow_targets(cam, grey, prev.positions, prev.labels, model.node_body, fallback=fallback)
     assert both.valid[reject.valid].all()
     err = np.linalg.norm(both.target[both.valid] - uv[both.valid] - [2.0, 1.0], axis=1)
     assert np.median(err) < 0.2

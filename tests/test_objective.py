@@ -165,6 +165,38 @@ def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
                        cfg)
 
 
+def test_part_matching_beside_lucas_kanade_keeps_its_targets_on_every_unmatched_part(arm):
+    """flow_source = 'parts+lk': each part's nodes take either its match (where the match explains
+    its pixels better) or, all of them, 'lk+dense''s targets; nodes 'lk+dense' measures keep a target.
+    Here a textured frame moved by (1.5, -1) px: Lucas-Kanade explains every part as well as its
+    match, so its targets stay; with fresh noise on the moved frame its windows err and the parts'
+    rigid matches replace them."""
+    model, cam, q, frame = arm
+    rng = np.random.default_rng(3)
+    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
+    moved = cv2.warpAffine(textured, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    noisy = np.clip(moved.astype(int) + rng.integers(-60, 60, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="parts+lk")
+    uv = cam.project(model.nodes_world(model.forward(q))[0])
+    shares = []
+    for cur in (moved, noisy):
+        feats = FeatureExtractor(FeatureConfig(grey=True, point_tracks=True), SIZE).extract(textured, cur)
+        both = FrameObjective(model, cam, feats, q, cfg).likelihood.flow
+        lk = FrameObjective(model, cam, feats, q, replace(cfg, flow_source="lk+dense")).likelihood.flow
+        assert both.valid[lk.valid].all()
+        from_lk = both.valid & lk.valid & (both.target == lk.target).all(axis=1)
+        for b in np.unique(model.node_body[both.valid & lk.valid]):
+            on = both.valid & lk.valid & (model.node_body == b)
+            assert from_lk[on].all() or not from_lk[on].any(), f"part {b} mixes its match with Lucas-Kanade's"
+        assert np.median(np.linalg.norm(both.target[both.valid] - uv[both.valid] - [1.5, -1.0], axis=1)) < 0.3
+        shares.append(from_lk[both.valid].mean())
+    assert shares[0] == 1.0 and shares[1] < 0.9, shares
+    with pytest.raises(ValueError, match="point_tracks"):
+        no_tracks = FeatureExtractor(FeatureConfig(grey=True, point_tracks=False), SIZE).extract(textured, moved)
+        FrameObjective(model, cam, no_tracks, q, cfg)
+
+
 def test_the_true_pose_is_a_minimum_along_every_dof(arm):
     model, cam, q, frame = arm
     feats = FeatureExtractor(image_size=SIZE).extract(None, frame)

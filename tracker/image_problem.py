@@ -45,8 +45,8 @@ def feature_stream(sequence: SequenceInput, config: ObjectiveConfig, *, prefetch
     intensity = "photometric" in config.motion_terms
     flow = "flow" in config.motion_terms
     features = dataclasses.replace(features if features is not None else FeatureConfig(), intensity=intensity,
-                                   grey=flow and config.flow_source in ("parts", "parts+dense"),
-                                   point_tracks=flow and config.flow_source in ("lk", "lk+dense"))
+                                   grey=flow and config.flow_source.startswith("parts"),
+                                   point_tracks=flow and "lk" in config.flow_source)
     extractor = FeatureExtractor(features, sequence.camera.image_size)
     return FeatureStream(sequence.frame, sequence.num_frames, extractor, prefetch=prefetch, oracle=oracle)
 

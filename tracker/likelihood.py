@@ -203,7 +203,7 @@ def _seen_projections(camera: Camera, image_size: tuple[int, int], prev_position
 FLOW_OUTLIER_RULES = ("reject", "robust", "weighted")
 # Where eq. 9's flow targets come from: the dense flow (flow_targets), part matching
 # (part_flow_targets) or Lucas-Kanade at the nodes (lk_flow_targets).
-FLOW_SOURCES = ("dense", "parts", "parts+dense", "lk", "lk+dense")
+FLOW_SOURCES = ("dense", "parts", "parts+dense", "lk", "lk+dense", "parts+lk")
 
 
 def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
@@ -287,32 +287,36 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
 
 
 def part_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
-                      prev_labels: np.ndarray, node_body: np.ndarray, *, dense: str | None = None) -> FlowTargets:
+                      prev_labels: np.ndarray, node_body: np.ndarray, *,
+                      fallback: tuple[FlowTargets, FlowTargets] | None = None) -> FlowTargets:
     """flow_targets' targets from part matching (tracker.part_motion): a node seen at the previous
     pose (prev_positions_cam (N, 3), prev_labels (N,)) is carried by its part's (node_body (N,))
     matched motion, where the part has one and it lands in the image. The template of each part: its
-    nodes visible at the previous pose. dense: None, part matching alone; else a FLOW_OUTLIER_RULES
-    rule, and a part whose template the dense flow explains as well as its match does, or that has
-    no unique match, keeps flow_targets' targets under that rule. Requires features with both
-    frames' grey images (FeatureConfig.grey)."""
+    nodes visible at the previous pose. fallback: None, part matching alone; else another
+    measurement's targets of the same nodes, (every defined vector, the vectors its outlier rule
+    keeps): a part whose template the first explains as well as its match does, or that has no
+    unique match, keeps the second (flow_source 'parts+dense': flow_targets'; 'parts+lk':
+    lk_flow_targets' with the dense fill). Requires features with both frames' grey images
+    (FeatureConfig.grey)."""
     if features.prev_grey is None or features.grey is None:
         raise ValueError("part_flow_targets needs features of a frame with a predecessor, with grey on")
     uv, valid = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     visible = valid & (prev_labels == NodeLabel.VISIBLE)
     uv0 = np.where(valid[:, None], uv, 0.0)
-    flow = dense_motion = None
-    if dense is not None:
-        # A part's pixels are judged with all its defined vectors; its targets follow the rule.
-        every = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers="robust")
-        flow = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=dense)
-        dense_motion = np.where(every.valid[:, None], every.target - uv0, np.nan)
-    motion, matched = part_motion(features.prev_grey, features.grey, uv0, node_body, valid, visible, dense_motion)
+    other_motion = None
+    if fallback is not None:
+        # A part's pixels are judged with all the other measurement's defined vectors; its targets
+        # follow that measurement's rule.
+        every = fallback[0]
+        other_motion = np.where(every.valid[:, None], every.target - uv0, np.nan)
+    motion, matched = part_motion(features.prev_grey, features.grey, uv0, node_body, valid, visible, other_motion)
     target = uv0 + motion
     w, h = features.image_size
     with np.errstate(invalid="ignore"):
         valid = matched & (target[:, 0] >= 0) & (target[:, 0] <= w - 1) & (target[:, 1] >= 0) & (target[:, 1] <= h - 1)
-    if flow is None:
+    if fallback is None:
         return FlowTargets(np.where(valid[:, None], target, 0.0), valid, np.zeros(len(uv)))
+    flow = fallback[1]
     keep = ~matched & flow.valid
     return FlowTargets(np.where(valid[:, None], target, flow.target), valid | keep, np.where(keep, flow.extra_var, 0.0))
 

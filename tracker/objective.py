@@ -61,6 +61,19 @@ class ObjectiveConfig(Settings):
     # so hiding undercuts their fits. 1.2 stays the default, the same for every variant; below 1,
     # hidden nodes out of view cost nu (tracker.likelihood), or the whole body behind the camera
     # becomes a minimum (css-fig6 did that on body-complex-dark at 0.5 before that rule).
+    # body-complex-dark's error is a body turn css does not follow: started at the truth (seeds
+    # 0-1), the hip line turns +73 degrees in the camera's x-z plane over the sequence, css's -36
+    # and -31, and its best of 7 modes errs about as much as its estimate. On seed 0 the
+    # estimate costs less than the true pose's basin (each anchored on its own previous pose) in
+    # most frames 30-86 (by 25-47 temperature units), mostly through the hidden nodes: at frame
+    # 80 it saves 0.049 in occluded and 0.0095 in back-facing nodes (each costing nu), while the
+    # truth is cheaper in edges (0.022) and flow (0.036). Back-facing nodes at 0.3 nu with k_occ
+    # 0.36 (the paper's rule: both near a good fit's error per node) make the truth's basin the
+    # cheaper at frames 40, 60 and 80, yet css from the truth (paired to the defaults, seeds 0-5)
+    # is no better: body-complex-dark +2 ± 3, arm-clutter +27 ± 27, body-pivot-clutter -3 ± 2,
+    # ci-arm -3 ± 5, ci-body +1 ± 2; k_occ 0.3 alone +2 ± 2, +40 ± 28, -1 ± 1, +0 ± 3, +2 ± 4.
+    # The turning torso's nodes move a median 0.64 px a frame there (frames 40-80), and
+    # Lucas-Kanade errs by 0.45 px on them, measuring 0.81 of the motion where it has a target.
     k_occ: float = setting(1.2, "occluded-node cost in view, in units of nu (out of view: at least nu)", min=0.0)
     k_unmeasured: float = setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
                                    "no valid flow), in units of nu", min=0.0)
@@ -98,7 +111,14 @@ class ObjectiveConfig(Settings):
     # head and clavicles: ci-body +10 ± 8, body-pivot-clutter -3 ± 4 (the upper arms and thighs too:
     # +5 ± 7 / -1 ± 3). It helps where a thin limb moves fast and hurts on the slow full-body
     # scenes, at 2-3 times the tracker's time (ci-arm 3 -> 7 s, body-pivot-clutter 11 -> 35 s per
-    # 40 frames), so it is an option.
+    # 40 frames), so it is an option. 'parts+lk' (the same beside the default 'lk+dense'), from the
+    # truth, paired to 'lk+dense' (sequence seeds 0-5): ci-arm -10 ± 5 (lower on 4 of 6),
+    # arm-clutter -28 ± 24 (4 of 6), body-complex-dark -3 ± 8, body-pivot-clutter +16 ± 3 and
+    # ci-body +41 ± 5 (0 of 6), at 2-3 times css's time per frame. Gated, not kept: a part's match
+    # used only where it moves the part's nodes 8 px or more (median, at 640 px wide; Lucas-Kanade's
+    # tracks there find about none of the motion, bench flow) ci-arm -10 ± 5, arm-clutter -5 ± 8,
+    # the full-body scenes within 3; only where it lies more than 3 px from Lucas-Kanade's, ci-arm
+    # -12 ± 5, arm-clutter -14 ± 13, ci-body +13 ± 4, body-pivot-clutter +8 ± 2.
     # Lucas-Kanade at the nodes (tracker.likelihood.lk_flow_targets, 7 px windows, under 'reject')
     # measures more of the motion than DIS on the moving nodes (bench flow), since its window does
     # not reach into the still background beside a thin limb; where it has no target (a flat or
@@ -119,7 +139,8 @@ class ObjectiveConfig(Settings):
                                "its vectors chosen by flow_outliers); 'parts', each body part's own rigid image "
                                "motion matched on the pixels the model covers (tracker.part_motion); "
                                "'parts+dense', a part's match where it explains the part's pixels better than "
-                               "the DIS flow does, else the DIS flow under flow_outliers; 'lk', pyramidal "
+                               "the DIS flow does, else the DIS flow under flow_outliers; 'parts+lk', the same beside "
+                               "'lk+dense''s targets instead of the DIS flow's; 'lk', pyramidal "
                                "Lucas-Kanade from each node's previous projection (its round trip's error "
                                "in place of the dense checks under flow_outliers); 'lk+dense', Lucas-Kanade's "
                                "target where it has one, else the DIS flow's", choices=FLOW_SOURCES)
@@ -225,14 +246,25 @@ def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatu
                    prev_labels: np.ndarray, node_body: np.ndarray) -> FlowTargets:
     """Eq. 9's targets of the nodes seen at the previous pose (prev_positions_cam (N, 3), prev_labels
     (N,), node_body (N,)), measured as config.flow_source says, under config.flow_outliers."""
-    if config.flow_source in ("lk", "lk+dense"):
-        return lk_flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=config.flow_outliers,
-                               window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px,
-                               dense=config.flow_source == "lk+dense")
-    if config.flow_source in ("parts", "parts+dense"):
-        return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body,
-                                 dense=config.flow_outliers if config.flow_source == "parts+dense" else None)
-    return flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=config.flow_outliers)
+    def dense(outliers: str) -> FlowTargets:
+        return flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers)
+
+    def lk(outliers: str, fill: bool) -> FlowTargets:
+        return lk_flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers,
+                               window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px, dense=fill)
+
+    source = config.flow_source
+    if source in ("lk", "lk+dense"):
+        return lk(config.flow_outliers, source == "lk+dense")
+    if source == "parts":
+        return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body)
+    if source in ("parts+dense", "parts+lk"):
+        if source == "parts+dense":
+            fallback = (dense("robust"), dense(config.flow_outliers))
+        else:
+            fallback = (lk("robust", True), lk(config.flow_outliers, True))
+        return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body, fallback=fallback)
+    return dense(config.flow_outliers)
 
 
 def interpenetration_term(model: BodyModel, config: ObjectiveConfig) -> InterpenetrationTerm:
