@@ -18,6 +18,19 @@ def test_registered():
     assert TARGETS["flow-oracle"] == target.__name__ and target.RESULTS_FILE == "results/flow_oracle.md"
 
 
+def test_every_mix_reaches_the_dense_flow_term_and_the_measured_row_is_the_variant():
+    """The mixes replace the DIS flow, which only flow_source 'dense' reads: every oracle row runs it,
+    as does the DIS-alone row they are compared with; the measured row is the variant as it is."""
+    from tracker.variants import load_variant
+
+    assert fo.row_config(fo.MEASURED) == load_variant(fo.VARIANT)
+    assert load_variant(fo.VARIANT).objective.flow_source != "dense"
+    for row, mix in fo.ROWS.items():
+        if row != fo.MEASURED:
+            assert fo.row_config(row).objective.flow_source == "dense", row
+            assert fo.row_config(row).objective.motion_term == "flow", row
+
+
 def test_true_flow_marks_undefined_pixels():
     flow, bad = fo.true_flow(TRUE, MEASURED, OUTLIER)
     assert bad.tolist() == [[False, True], [False, False]]

@@ -2,9 +2,12 @@
 
 css is started at the true pose of frame 0 (bench accuracy's truth protocol: the body model fitted
 to the clicks, the initialization's covariance, tracker seed = sequence seed, 300 evaluations per
-frame) and tracks every frame of the CI scenes, sequence seeds 0-5, once per row:
+frame) and tracks every frame of SCENES, sequence seeds 0-5, once per row:
 
-- measured: the variant as users run it (DIS flow, its forward-backward outlier mask);
+- measured: the variant as users run it (its flow_source: Lucas-Kanade at the nodes, the DIS flow
+  where it has none);
+- measured, DIS alone: the dense flow term on the DIS flow and its forward-backward outlier mask
+  (flow_source 'dense'), the measurement the rows below mix with the truth;
 - oracle: the generator's true image motion (simbench.oracle, as `css+oracle-flow`);
 - oracle, shortened: the true motion times SHORT_FACTOR, about the median measured / true of the
   DIS flow on the moving nodes of ci-arm (results/bench_flow.md): the cost of a flow that is short;
@@ -13,8 +16,10 @@ frame) and tracks every frame of the CI scenes, sequence seeds 0-5, once per row
 - measured where valid, oracle elsewhere: DIS where it passes its own checks, the truth where it
   does not: the cost of the measured values themselves.
 
-Every row but the first is an oracle run (it reads flow/ of the sequence), labelled as such. Cells:
-mean ± SD over the seeds of the root-aligned MPJPE (mm) and the tracked fraction.
+Every row but the first two is an oracle run (it reads flow/ of the sequence), labelled as such,
+and like `css+oracle-flow` runs the dense flow term alone (simbench.oracle.with_oracle_overrides):
+the true motion reaches no other motion measurement. Cells: mean ± SD over the seeds of the
+root-aligned MPJPE (mm) and the tracked fraction.
 """
 
 from __future__ import annotations
@@ -30,11 +35,12 @@ from simbench.stats import mean_sd_cell
 
 DESCRIPTION = "css from the truth with the measured flow, the true flow, and the true flow degraded one way at a time"
 RESULTS_FILE = "results/flow_oracle.md"
-SCENES = ("ci-arm", "ci-body")
+SCENES = ("ci-arm", "ci-body", "body-complex-dark")
 SEEDS = (0, 1, 2, 3, 4, 5)
 VARIANT = "css"
 SHORT_FACTOR = 0.6
 MEASURED = "measured"
+DIS_ALONE = "measured, DIS alone"
 
 
 def true_flow(true: np.ndarray, measured_flow: np.ndarray, measured_outlier: np.ndarray):
@@ -62,6 +68,7 @@ def measured_where_valid(true, measured_flow, measured_outlier):
 # Row label -> how the oracle's flow is made from (true flow, measured flow, measured outliers).
 ROWS: dict[str, Callable | None] = {
     MEASURED: None,
+    DIS_ALONE: None,
     "oracle": true_flow,
     f"oracle, shortened (x{SHORT_FACTOR})": shortened,
     "oracle, measured outliers": with_measured_outliers,
@@ -85,15 +92,27 @@ class MixedFlowOracle:
         return dataclasses.replace(features, flow=flow, flow_outlier=outlier, flow_fb_error=None)
 
 
+def row_config(row: str):
+    """The resolved variant config of a row: the variant as it is ('measured'), on the DIS flow alone
+    (DIS_ALONE), or as a flow oracle runs it (every mix)."""
+    from simbench.oracle import with_oracle_overrides
+    from tracker.variants import load_variant
+
+    if row == MEASURED:
+        return load_variant(VARIANT)
+    if row == DIS_ALONE:
+        return load_variant(VARIANT, {"objective": {"flow_source": "dense"}})
+    return load_variant(VARIANT, with_oracle_overrides(None, ("flow",)))
+
+
 def _job(args) -> tuple:
     """One (scene, seed, row) run from the truth; returns its root-aligned MPJPE and tracked fraction."""
     scene, seed, row, seq_dir, out_dir = args
     from simbench.sequence import load_flow, load_ground_truth
     from simbench.track_output import variant_tracker
     from tracker.sequence_input import load_sequence_input
-    from tracker.variants import load_variant
 
-    config = load_variant(VARIANT)
+    config = row_config(row)
     mix = ROWS[row]
     oracle = None if mix is None else MixedFlowOracle(lambda t: load_flow(seq_dir, t), mix)
     result = variant_tracker(load_sequence_input(seq_dir), config, seed=seed, oracle=oracle,
@@ -120,7 +139,8 @@ def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS)) -> str:
         "",
         f"Command: `simbench bench flow-oracle`. {VARIANT} started at the true pose of frame 0 (bench accuracy's "
         f"truth protocol), scenes {', '.join(scenes)}, sequence seeds {seeds[0]}-{seeds[-1]}, tracker seed = sequence "
-        "seed. Every row but `measured` is an oracle run (the generator's true image motion, flow/). "
+        "seed. Every row but the two measured ones is an oracle run (the generator's true image motion, "
+        "flow/, through the dense flow term alone). "
         f"Shortened: the true motion times {SHORT_FACTOR}; measured outliers: no motion measurement where the "
         "measured flow fails its own checks; measured where valid: DIS's values where they pass those checks, "
         "the truth elsewhere. Cells: mean ± SD over the seeds; MPJPE root-aligned, mm.",
