@@ -114,7 +114,9 @@ class ObjectiveConfig(Settings):
     # 40 frames), so it is an option. 'parts+lk' (the same beside the default 'lk+dense'), from the
     # truth, paired to 'lk+dense' (sequence seeds 0-5): ci-arm -10 ± 5 (lower on 4 of 6),
     # arm-clutter -28 ± 24 (4 of 6), body-complex-dark -3 ± 8, body-pivot-clutter +16 ± 3 and
-    # ci-body +41 ± 5 (0 of 6), at 2-3 times css's time per frame. Gated, not kept: a part's match
+    # ci-body +41 ± 5 (0 of 6), at 2-3 times css's time per frame; from the clicks arm-clutter
+    # -36 ± 26 (4 of 6; tracked 0.45 -> 0.54), body-complex-dark -6 ± 6 (0.37 -> 0.56),
+    # body-pivot-clutter +30 ± 5 (0 of 6). Gated, not kept: a part's match
     # used only where it moves the part's nodes 8 px or more (median, at 640 px wide; Lucas-Kanade's
     # tracks there find about none of the motion, bench flow) ci-arm -10 ± 5, arm-clutter -5 ± 8,
     # the full-body scenes within 3; only where it lies more than 3 px from Lucas-Kanade's, ci-arm
