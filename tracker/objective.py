@@ -116,8 +116,8 @@ class ObjectiveConfig(Settings):
     # arm-clutter -28 ± 24 (4 of 6), body-complex-dark -3 ± 8, body-pivot-clutter +16 ± 3 and
     # ci-body +41 ± 5 (0 of 6), at 2-3 times css's time per frame; from the clicks arm-clutter
     # -36 ± 26 (4 of 6; tracked 0.45 -> 0.54), body-complex-dark -6 ± 6 (0.37 -> 0.56),
-    # body-pivot-clutter +30 ± 5 (0 of 6). Gated, not kept: a part's match
-    # used only where it moves the part's nodes 8 px or more (median, at 640 px wide; Lucas-Kanade's
+    # body-pivot-clutter +30 ± 5 (0 of 6). Gated, not kept (from the truth): a part's match used
+    # only where it moves the part's nodes 8 px or more (median, at 640 px wide; Lucas-Kanade's
     # tracks there find about none of the motion, bench flow) ci-arm -10 ± 5, arm-clutter -5 ± 8,
     # the full-body scenes within 3; only where it lies more than 3 px from Lucas-Kanade's, ci-arm
     # -12 ± 5, arm-clutter -14 ± 13, ci-body +13 ± 4, body-pivot-clutter +8 ± 2.
@@ -260,13 +260,13 @@ def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatu
         return lk(config.flow_outliers, source == "lk+dense")
     if source == "parts":
         return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body)
-    if source in ("parts+dense", "parts+lk"):
-        if source == "parts+dense":
-            fallback = (dense("robust"), dense(config.flow_outliers))
-        else:
-            fallback = (lk("robust", True), lk(config.flow_outliers, True))
-        return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body, fallback=fallback)
-    return dense(config.flow_outliers)
+    if source == "parts+dense":
+        fallback = (dense("robust"), dense(config.flow_outliers))
+    elif source == "parts+lk":
+        fallback = (lk("robust", True), lk(config.flow_outliers, True))
+    else:
+        return dense(config.flow_outliers)
+    return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body, fallback=fallback)
 
 
 def interpenetration_term(model: BodyModel, config: ObjectiveConfig) -> InterpenetrationTerm:
