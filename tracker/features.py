@@ -78,8 +78,13 @@ class FeatureConfig:
         +9 ± 6 / -1 ± 6 (lower on 8 and 10 of 36; fewer of its nodes pass the round trip, 0.57 ->
         0.50 of the moving ones on seed 0). 4 px: ci-body -4 ± 4 / -9 ± 7, body-pivot-clutter
         -10 ± 4 / +1 ± 6, arm-clutter -22 ± 26 / -20 ± 17. A pyramid on the grey images refined at
-        full resolution on the texture measured in between. The texture costs about 1.5 ms per
-        640x480 frame, and Lucas-Kanade's iterations on it about a third more.
+        full resolution on the texture measured in between. The grey images smoothed by 1 px
+        before the texture is taken: on the turning torso of body-complex-dark (frames 40-80,
+        seed 0) Lucas-Kanade's error falls from 0.45 to 0.39 px, on the fast arms it rises
+        (arm-clutter 0.70 -> 0.72, ci-arm 0.72 -> 0.89), and css from the truth (paired, seeds
+        0-5) is no better: body-complex-dark +3 ± 4, ci-arm -6 ± 4, arm-clutter +29 ± 36, the
+        others within 2. The texture costs about 1.5 ms per 640x480 frame, and Lucas-Kanade's
+        iterations on it about a third more.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /

@@ -18,6 +18,11 @@ import numpy as np
 
 # Pyramid levels above the image: Lucas-Kanade's reach is about (window / 2) 2^levels pixels.
 # 3 and 5 measured the same on the moving nodes of ci-arm, ci-body and arm-clutter (bench flow's protocol).
+# A better start does not help on a fast limb: started from the true previous velocity (frames 3-31,
+# seed 0), Lucas-Kanade still moves a median 1.5-12 px per frame away from guesses a median 0.2-4 px
+# off on the arms of ci-arm and arm-clutter, and the round trip fails on most nodes moving 8 px a
+# frame or more (the median kept motion is 0), with 0, 1 or 3 levels, on the grey images as they
+# are, and with 15 px windows.
 LK_LEVELS = 3
 _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
