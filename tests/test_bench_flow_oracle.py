@@ -25,7 +25,7 @@ def test_every_mix_reaches_the_dense_flow_term_and_the_measured_row_is_the_varia
 
     assert fo.row_config(fo.MEASURED) == load_variant(fo.VARIANT)
     assert load_variant(fo.VARIANT).objective.flow_source != "dense"
-    for row, mix in fo.ROWS.items():
+    for row in fo.ROWS:
         if row != fo.MEASURED:
             assert fo.row_config(row).objective.flow_source == "dense", row
             assert fo.row_config(row).objective.motion_term == "flow", row

@@ -192,8 +192,8 @@ def test_part_matching_beside_lucas_kanade_keeps_its_targets_on_every_unmatched_
         assert np.median(np.linalg.norm(both.target[both.valid] - uv[both.valid] - [1.5, -1.0], axis=1)) < 0.3
         shares.append(from_lk[both.valid].mean())
     assert shares[0] == 1.0 and shares[1] < 0.9, shares
+    no_tracks = FeatureExtractor(FeatureConfig(grey=True, point_tracks=False), SIZE).extract(textured, moved)
     with pytest.raises(ValueError, match="point_tracks"):
-        no_tracks = FeatureExtractor(FeatureConfig(grey=True, point_tracks=False), SIZE).extract(textured, moved)
         FrameObjective(model, cam, no_tracks, q, cfg)
 
 

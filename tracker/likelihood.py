@@ -307,7 +307,7 @@ def part_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_ca
     if fallback is not None:
         # A part's pixels are judged with all the other measurement's defined vectors; its targets
         # follow that measurement's rule.
-        every = fallback[0]
+        every, kept = fallback
         other_motion = np.where(every.valid[:, None], every.target - uv0, np.nan)
     motion, matched = part_motion(features.prev_grey, features.grey, uv0, node_body, valid, visible, other_motion)
     target = uv0 + motion
@@ -316,9 +316,8 @@ def part_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_ca
         valid = matched & (target[:, 0] >= 0) & (target[:, 0] <= w - 1) & (target[:, 1] >= 0) & (target[:, 1] <= h - 1)
     if fallback is None:
         return FlowTargets(np.where(valid[:, None], target, 0.0), valid, np.zeros(len(uv)))
-    flow = fallback[1]
-    keep = ~matched & flow.valid
-    return FlowTargets(np.where(valid[:, None], target, flow.target), valid | keep, np.where(keep, flow.extra_var, 0.0))
+    keep = ~matched & kept.valid
+    return FlowTargets(np.where(valid[:, None], target, kept.target), valid | keep, np.where(keep, kept.extra_var, 0.0))
 
 
 def photometric_templates(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
