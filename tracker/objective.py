@@ -160,6 +160,9 @@ class ObjectiveConfig(Settings):
     # lies between (ci-body -16 / -14, body-pivot-clutter -23, body-complex-dark -8 with tracked
     # 0.59, arm-clutter +40 ± 31); 8 px is worse (ci-body +29 from the truth, ci-arm +38).
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
+    # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
+    # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
+    # body-pivot-clutter +7 ± 4 / +7 ± 4, body-complex-dark and ci-body within 3.
     search_window_px: int = setting(15, "half-length of the edge search along contour normals, pixels at "
                                      "reference_width_px", min=1, max=100)
     reference_width_px: int = setting(640, "image width at which sigma and search_window_px are given; they "
@@ -183,6 +186,9 @@ class ObjectiveConfig(Settings):
     # give brightness periodic minima a stripe apart, which a model started a few pixels off (the
     # fitted proportions are not the subject's) locks onto; the dense flow is biased short (bench
     # flow: 0.46-0.98 of the true motion) but has one basin. Neither term helps on every scene.
+    # Beside Lucas-Kanade (flow_source 'lk+dense'), flow+photometric from the truth (sequence seeds
+    # 0-5, paired): arm-clutter -14 ± 11, body-complex-dark -1 ± 8, body-pivot-clutter +0 ± 3,
+    # ci-body -1 ± 2, ci-arm +28 ± 27 (lower on 2 of 6), at 1.7-2 times the time per frame.
     motion_term: str = setting("flow", "how the motion from the previous pose is measured: 'flow' "
                                 "(eq. 9's dense flow residuals), 'photometric' (brightness constancy of the model's "
                                 "nodes) or both, summed per node", choices=("flow", "photometric", "flow+photometric"))

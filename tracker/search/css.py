@@ -65,6 +65,15 @@ class MixtureSearchConfig(Settings):
     """Settings shared by every sample-and-optimize mixture tracker."""
 
     samples: int = setting(24, "proposal samples per frame (N), each locally optimized", min=1)
+    # The K slots often hold copies of one interpretation: on arm-clutter (sequence seed 0, from the
+    # truth) 5 of the 7 modes at frame 13 lie within 11 mm of each other (mean over the joints) and
+    # 135 mm from the other two, which keep the forearm's true depth, until from frame 15 none does.
+    # Keeping instead the K best that stay apart (a mode dropped where every joint lies within 5 or
+    # 10 cm of the same joint of a better kept mode) did worse: css from the truth, sequence seeds
+    # 0-5, paired (mm ± SE), 5 cm: ci-arm +6 ± 1 and body-pivot-clutter +8 ± 3 (worse on 6 of 6),
+    # arm-clutter +17 ± 20, body-complex-dark +3 ± 3, ci-body +2 ± 2; 10 cm: ci-arm +38 ± 29,
+    # arm-clutter +3 ± 21, the full-body scenes +1 to +6; and slower (arm-clutter 0.064 -> 0.090-0.098
+    # s/frame: more distinct anchors to measure the motion from).
     max_modes: int = setting(7, "modes kept after pruning (K)", min=1)
     temperature: float = setting(1.0, "T: cost = T * negative log likelihood (weights and covariances)",
                                  min=1e-12)
