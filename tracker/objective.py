@@ -159,6 +159,14 @@ class ObjectiveConfig(Settings):
     # +1 ± 4 / +4 ± 3, arm-clutter +17 ± 32 (one seed 230 -> 382 mm, the others -87 to +28). 2 px
     # lies between (ci-body -16 / -14, body-pivot-clutter -23, body-complex-dark -8 with tracked
     # 0.59, arm-clutter +40 ± 31); 8 px is worse (ci-body +29 from the truth, ci-arm +38).
+    # On the arm scenes css is far more sensitive to a short flow than to a noisy one (bench
+    # flow-oracle, arm-clutter: the true motion 45 mm, times 0.9 121 mm, with 0.5 px of smooth noise
+    # 58 mm; on the full-body scenes 0.5 px of noise costs about what 20 % short does: ci-body 39 /
+    # 38 mm, body-complex-dark 62 / 71), and the measured motion is short in proportion to its length. Each residual's scale grown with its vector's
+    # length m, sqrt(flow_sigma^2 + (0.2 m)^2), so that the edges outweigh a long short vector, did
+    # worse (from the truth, sequence seeds 0-5, paired, mm ± SE): arm-clutter +23 ± 32,
+    # body-complex-dark +7 ± 5, ci-body +4 ± 2, ci-arm +2 ± 3, body-pivot-clutter +0 ± 1; 0.1 m was
+    # worse on 3 of the 4 arm-clutter seeds it ran. The edges alone do not hold a fast arm in clutter.
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
