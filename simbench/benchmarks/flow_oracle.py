@@ -11,7 +11,7 @@ frame) and tracks every frame of SCENES, sequence seeds 0-5, once per row:
 - oracle: the generator's true image motion (simbench.oracle, as `css+oracle-flow`);
 - oracle, shortened: the true motion times SHORT_FACTOR, about the median measured / true of the
   DIS flow on the moving nodes of ci-arm (results/bench_flow.md): the cost of a flow that is short;
-  and times each of SCALE_FACTORS, the shortfall of Lucas-Kanade where it has a target (0.82-0.88
+  and times each of SCALE_FACTORS, the shortfall of Lucas-Kanade where it has a target (0.82-0.87
   on arm-clutter's moving nodes, bench flow);
 - oracle, smooth noise: the true motion plus an unbiased error of NOISE_SD_PX per component
   (median end-point error 1.18 times that, about Lucas-Kanade's 0.5-1.3 px on four of the five
