@@ -73,7 +73,11 @@ class MixtureSearchConfig(Settings):
     # 0-5, paired (mm ± SE), 5 cm: ci-arm +6 ± 1 and body-pivot-clutter +8 ± 3 (worse on 6 of 6),
     # arm-clutter +17 ± 20, body-complex-dark +3 ± 3, ci-body +2 ± 2; 10 cm: ci-arm +38 ± 29,
     # arm-clutter +3 ± 21, the full-body scenes +1 to +6; and slower (arm-clutter 0.064 -> 0.090-0.098
-    # s/frame: more distinct anchors to measure the motion from).
+    # s/frame: more distinct anchors to measure the motion from). Fewer or more slots measure as 7
+    # (css, paired, mm ± SE): K = 4 from the truth, seeds 0-5 / 6-11, arm-clutter -4 ± 8 / -11 ± 12,
+    # ci-arm -2 ± 3 / +4 ± 6, the full-body scenes -1 to +3; from the clicks arm-clutter +7 ± 16,
+    # body-complex-dark -6 ± 5, body-pivot-clutter +0 ± 2, with no steady change in the time per
+    # frame; K = 12 from the truth (seeds 0-5) arm-clutter +11 ± 9, the others within 5.
     max_modes: int = setting(7, "modes kept after pruning (K)", min=1)
     temperature: float = setting(1.0, "T: cost = T * negative log likelihood (weights and covariances)",
                                  min=1e-12)
