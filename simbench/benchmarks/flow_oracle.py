@@ -15,8 +15,8 @@ frame) and tracks every frame of SCENES, sequence seeds 0-5, once per row:
   on arm-clutter's moving nodes, bench flow);
 - oracle, smooth noise: the true motion plus an unbiased error of NOISE_SD_PX per component
   (median end-point error 1.18 times that, about Lucas-Kanade's 0.5-1.3 px on four of the five
-  scenes), blurred over NOISE_CORRELATION_PX (a Gaussian's sigma), correlated as a windowed measurement's is: the cost of an
-  error that is noise, not bias;
+  scenes), blurred over NOISE_CORRELATION_PX (a Gaussian's sigma), correlated as a windowed
+  measurement's is: the cost of an error that is noise, not bias;
 - oracle, measured outliers: the true motion with the measured flow's outlier mask (no motion
   measurement where DIS has none): the cost of the missing coverage;
 - measured where valid, oracle elsewhere: DIS where it passes its own checks, the truth where it
@@ -183,8 +183,8 @@ def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS)) -> str:
         "flow/, through the dense flow term alone). "
         "Shortened: the true motion times the factor shown; smooth noise: the true motion plus a zero-mean "
         f"Gaussian error of the standard deviation shown per component (at {REFERENCE_WIDTH_PX} px wide), white "
-        f"noise blurred with a Gaussian of sigma {NOISE_CORRELATION_PX:g} px; measured outliers: no motion measurement where the "
-        "measured flow fails its own checks; measured where valid: DIS's values where they pass those checks, "
+        f"noise blurred with a Gaussian of sigma {NOISE_CORRELATION_PX:g} px; measured outliers: no motion "
+        "measurement where the measured flow fails its own checks; measured where valid: DIS's values where they pass those checks, "
         "the truth elsewhere. Cells: mean ± SD over the seeds; MPJPE root-aligned, mm.",
         "",
         "| scene | flow | MPJPE mm | tracked |",
