@@ -17,9 +17,9 @@ a pose is only as right as the history it is anchored on. Reported per scene and
 error, the fraction of frames in which the truth (and its basin) costs less than the estimate,
 and the median cost gap (estimate - truth) in units of the search temperature T, i.e. a log
 likelihood ratio (positive: the truth is the likelier). Measured (results/history.md): with its own
-history the truth's basin costs less than the estimate in 29-54 % of the frames (median gaps -9 to
-+0.7); with the estimate's history the truth almost never does (at most 1 %; -27 to -105). The truth columns read
-gt.npz after tracking: diagnostics; the tracker never sees it.
+history the truth's basin costs less than the estimate in 56-68 % of the frames (median gaps +2 to
++10); with the estimate's history the truth almost never does (at most 2 %; -66 to -279). The
+truth columns read gt.npz after tracking: diagnostics; the tracker never sees it.
 """
 
 from __future__ import annotations
