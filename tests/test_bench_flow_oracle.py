@@ -14,6 +14,19 @@ OUTLIER = np.array([[False, False], [True, False]])
 RNG = np.random.default_rng(0)
 
 
+@dataclasses.dataclass(frozen=True)
+class Features:
+    """The FrameFeatures fields a flow oracle reads and replaces (no flow: a first frame)."""
+
+    flow: object = None
+    flow_outlier: object = None
+    flow_fb_error: object = None
+
+    @property
+    def has_flow(self):
+        return self.flow is not None
+
+
 def test_registered():
     target = load_target("flow-oracle")
     assert TARGETS["flow-oracle"] == target.__name__ and target.RESULTS_FILE == "results/flow_oracle.md"
@@ -71,13 +84,6 @@ def test_smooth_noise_has_the_stated_spread_no_mean_and_a_correlation_length():
 
 
 def test_the_oracle_draws_a_fresh_noise_per_frame_from_its_seed():
-    @dataclasses.dataclass(frozen=True)
-    class Features:
-        flow: object
-        flow_outlier: object
-        flow_fb_error: object = None
-        has_flow: bool = True
-
     true = np.zeros((16, 16, 2), np.float32)
     feats = Features(true, np.zeros((16, 16), bool))
     noisy = fo.smooth_noise(1.0)
@@ -104,16 +110,6 @@ def test_measured_where_valid_takes_the_truth_only_where_the_measurement_failed(
 
 
 def test_the_oracle_leaves_a_first_frame_alone():
-    @dataclasses.dataclass(frozen=True)
-    class Features:
-        flow: object = None
-        flow_outlier: object = None
-        flow_fb_error: object = None
-
-        @property
-        def has_flow(self):
-            return self.flow is not None
-
     oracle = fo.MixedFlowOracle(lambda t: TRUE, fo.shortened, seed=0)
     first = Features()
     assert oracle.apply(0, first) is first

@@ -40,6 +40,7 @@ import numpy as np
 from simbench.benchmarks.seed_runs import map_over_sequences, score_track
 from simbench.seeding import rng as seeded_rng
 from simbench.stats import mean_sd_cell
+from tracker.objective import ObjectiveConfig
 
 DESCRIPTION = "css from the truth with the measured flow, the true flow, and the true flow degraded one way at a time"
 RESULTS_FILE = "results/flow_oracle.md"
@@ -51,7 +52,8 @@ SCALE_FACTORS = (0.9, 0.8)
 # Per-component standard deviations (px at 640 px wide) and the Gaussian correlation length of the noise.
 NOISE_SD_PX = (0.5, 1.0)
 NOISE_CORRELATION_PX = 6.0
-REFERENCE_WIDTH_PX = 640
+# The tracker's own pixel scales are given at this width (ObjectiveConfig.reference_width_px).
+REFERENCE_WIDTH_PX = ObjectiveConfig().reference_width_px
 MEASURED = "measured"
 DIS_ALONE = "measured, DIS alone"
 
@@ -184,8 +186,8 @@ def report(table: dict, scenes=SCENES, seeds=SEEDS, rows=tuple(ROWS)) -> str:
         "Shortened: the true motion times the factor shown; smooth noise: the true motion plus a zero-mean "
         f"Gaussian error of the standard deviation shown per component (at {REFERENCE_WIDTH_PX} px wide), white "
         f"noise blurred with a Gaussian of sigma {NOISE_CORRELATION_PX:g} px; measured outliers: no motion "
-        "measurement where the measured flow fails its own checks; measured where valid: DIS's values where they pass those checks, "
-        "the truth elsewhere. Cells: mean ± SD over the seeds; MPJPE root-aligned, mm.",
+        "measurement where the measured flow fails its own checks; measured where valid: DIS's values where they "
+        "pass those checks, the truth elsewhere. Cells: mean ± SD over the seeds; MPJPE root-aligned, mm.",
         "",
         "| scene | flow | MPJPE mm | tracked |",
         "|---|---|---:|---:|",
