@@ -27,7 +27,7 @@ class _Optimum:
 
 
 class _Problem:
-    def objective(self, t, reference):
+    def objective(self, t, reference, predicted=None):
         return _Objective(reference)
 
     def optimize(self, objective, x0, max_cost_evals):

@@ -52,7 +52,7 @@ class ToyProblem:
     def initial_state(self):
         return self._init
 
-    def objective(self, t, reference=None):
+    def objective(self, t, reference=None, predicted=None):
         return self._objective
 
     def optimize(self, objective, x0, max_cost_evals):
@@ -251,7 +251,7 @@ class ShiftingWells(ToyProblem):
             return ResidualObjective(lambda x: np.append(res(x), [bump(x, -1, left), bump(x, 1, right)]), lo, hi)
         self._frames = [frame(*lifts(t)) for t in range(num_frames)]
 
-    def objective(self, t, reference=None):
+    def objective(self, t, reference=None, predicted=None):
         return self._frames[t]
 
 
@@ -304,7 +304,7 @@ class MovingWells(ToyProblem):
         self._init = InitialState(np.array([1.0, 0.0]), np.diag([1 / 8, 2.0]),
                                   ((np.array([-1.0, 0.0]), np.diag([1 / 8, 2.0]), 0.4),), 0.6)
 
-    def objective(self, t, reference=None):
+    def objective(self, t, reference=None, predicted=None):
         lo, hi = self.bounds
         if reference is None:
             return ResidualObjective(lambda x: self._wells(x, t), lo, hi)
@@ -326,6 +326,38 @@ def test_each_mode_is_judged_by_the_motion_from_its_own_previous_mean(anchor):
             np.testing.assert_allclose(f.costs[order], 0.0, atol=1e-6)  # both explained by their own motion
         else:
             assert f.costs[order][0] > 0.5, "the left mode is charged the motion from the right mode's pose"
+
+
+class RecordingWells(MovingWells):
+    """MovingWells that keeps every (frame, reference, predicted) its objectives were built with."""
+
+    def __init__(self):
+        super().__init__(num_frames=4)
+        self.asked = []
+
+    def objective(self, t, reference=None, predicted=None):
+        if reference is not None:
+            self.asked.append((t, np.array(reference), None if predicted is None else np.array(predicted)))
+        return super().objective(t, reference, predicted)
+
+
+@pytest.mark.parametrize("tracker", ["css", "single"])
+def test_each_reference_comes_with_its_last_motion_carried_on(tracker):
+    """Both wells move +0.1 per frame: from frame 2 on, every objective's prediction is its
+    reference (a mode's previous mean, or the single estimate) moved on by that state's last
+    displacement; at frame 1 nothing has moved yet, so there is none."""
+    problem = RecordingWells()
+    if tracker == "css":
+        cfg = CSSConfig(samples=20, max_modes=4, scale=0.05, optimize_prior_means=True, mode_weights="likelihood")
+        CSSTracker(problem, cfg, STILL, BUDGET, np.random.default_rng(0)).run()
+    else:
+        SingleTracker(problem, SingleConfig(), STILL, BUDGET, np.random.default_rng(0)).run()
+    assert {t for t, _, _ in problem.asked} == {1, 2, 3}
+    assert all(p is None for t, _, p in problem.asked if t == 1)
+    later = [(r, p) for t, r, p in problem.asked if t >= 2]
+    assert len(later) >= (4 if tracker == "css" else 2)        # css: both modes, every frame
+    for r, p in later:
+        np.testing.assert_allclose(p - r, [0.1, 0.0], atol=2e-3)
 
 
 def test_css_starts_from_every_initial_hypothesis_with_its_weight():

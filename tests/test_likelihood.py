@@ -375,6 +375,52 @@ def test_lk_flow_targets_measure_a_thin_strip_moving_over_a_still_background(sce
     np.testing.assert_array_equal(mixed.target[filled], dense.target[filled])
 
 
+def _strip_frames(rng, x0, shift):
+    """Two frames of a 14 px wide textured strip at x0 that moves `shift` px right over a still
+    textured background."""
+    background = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
+    strip = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
+
+    def frame(s):
+        img = background.copy()
+        img[:, x0 + s:x0 + s + 14] = np.roll(strip, s, axis=1)[:, x0 + s:x0 + s + 14]
+        return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    return frame(0), frame(shift)
+
+
+def test_lk_flow_targets_started_at_a_predicted_position_follow_a_fast_thin_strip(scene):
+    """The strip moves 20 px: tracked from the previous projection through the pyramid, whose coarse
+    levels see mostly the still background, few of its nodes get its motion; started where the
+    prediction puts them (3 px short of the truth) at full resolution, nearly all do. Nodes whose
+    predicted motion is below guess_min_px (the background's: none) keep the unguided tracks, and
+    with guess_fill_only so do the nodes whose unguided track has a target."""
+    _, cam, _, _ = scene
+    x0, shift = 300, 20
+    grey = _grey_pair(*_strip_frames(np.random.default_rng(4), x0, shift))
+    ys = np.arange(100, 380, 10.0)
+    on_strip = np.c_[np.full_like(ys, x0 + 7.0), ys]
+    beside = np.c_[np.full_like(ys, x0 - 40.0), ys]
+    uv = np.r_[on_strip, beside]
+    pos, labels = _nodes_at(cam, uv)
+    n = len(ys)
+    guess_uv = uv + np.r_[np.tile([shift - 3.0, 0.0], (n, 1)), np.zeros((n, 2))]
+    guess_pos, _ = _nodes_at(cam, guess_uv)
+    kw = dict(outliers="reject", window_px=7, fb_threshold_px=1.0)
+    plain = lk_flow_targets(cam, grey, pos, labels, **kw)
+    guided = lk_flow_targets(cam, grey, pos, labels, guess_positions_cam=guess_pos, guess_min_px=2.0, **kw)
+
+    def right(ft):
+        return ft.valid[:n] & (np.abs(ft.target[:n, 0] - uv[:n, 0] - shift) < 0.5) & (np.abs(ft.target[:n, 1] - uv[:n, 1]) < 0.5)
+    assert right(plain).mean() < 0.5
+    assert right(guided).mean() > 0.8
+    np.testing.assert_array_equal(guided.valid[n:], plain.valid[n:])
+    np.testing.assert_array_equal(guided.target[n:], plain.target[n:])
+    fill = lk_flow_targets(cam, grey, pos, labels, guess_positions_cam=guess_pos, guess_min_px=2.0,
+                           guess_fill_only=True, **kw)
+    np.testing.assert_array_equal(fill.target[plain.valid], plain.target[plain.valid])
+    assert (fill.valid | ~plain.valid).all() and right(fill).sum() > right(plain).sum()
+
+
 def test_lk_flow_targets_rules_for_a_failed_round_trip(scene):
     """Where the current frame shows something else (a patch replaced), the round trip fails:
     'reject' drops those nodes, 'robust' keeps every converged one, 'weighted' keeps them with the

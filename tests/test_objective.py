@@ -165,6 +165,34 @@ def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
                        cfg)
 
 
+@pytest.mark.parametrize("rule", ["none", "velocity", "velocity-fill"])
+def test_lucas_kanade_starts_at_the_predicted_pose_only_when_asked(arm, rule):
+    """x_pred: the pose the tracker predicts. With lk_guess 'none' it is ignored; otherwise the flow
+    term's targets are lk_flow_targets' with that pose's nodes as the guess, guess_min_px scaled to
+    the frame's width (given at 1280 px wide here: 4 px there is 2 in these 640 px frames)."""
+    model, cam, q, frame = arm
+    rng = np.random.default_rng(3)
+    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
+    moved = cv2.warpAffine(textured, np.float32([[1, 0, 4.0], [0, 1, 0.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    feats = FeatureExtractor(FeatureConfig(point_tracks=True), SIZE).extract(textured, moved)
+    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="lk", lk_guess=rule,
+                          lk_guess_min_px=4.0, reference_width_px=1280)
+    x_pred = np.clip(q + 0.05, model.lower, model.upper)
+    obj = FrameObjective(model, cam, feats, q, cfg, x_pred=x_pred)
+    st, pred = obj._state(q)[0], obj._state(x_pred)[0]
+    kw = dict(outliers=cfg.flow_outliers, window_px=cfg.lk_window_px, fb_threshold_px=cfg.lk_fb_threshold_px)
+    plain = lk_flow_targets(cam, feats, st.positions, st.labels, **kw)
+    expected = plain if rule == "none" else lk_flow_targets(
+        cam, feats, st.positions, st.labels, guess_positions_cam=pred.positions,
+        guess_min_px=2.0,
+        guess_fill_only=rule == "velocity-fill", **kw)
+    np.testing.assert_array_equal(obj.likelihood.flow.valid, expected.valid)
+    np.testing.assert_array_equal(obj.likelihood.flow.target, expected.target)
+    if rule == "velocity":
+        assert not np.array_equal(expected.target, plain.target)
+
+
 def test_part_matching_beside_lucas_kanade_keeps_its_targets_on_every_unmatched_part(arm):
     """flow_source = 'parts+lk': each part's nodes take either its match (where the match explains
     its pixels better) or, all of them, 'lk+dense''s targets; nodes 'lk+dense' measures keep a target.

@@ -42,7 +42,7 @@ class LinearGaussianProblem:
     def initial_state(self):
         return InitialState(M0, P0)
 
-    def objective(self, t, reference=None):
+    def objective(self, t, reference=None, predicted=None):
         return Quadratic(self.ys[t])
 
     def joints_cam(self, x):

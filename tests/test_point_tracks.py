@@ -64,6 +64,30 @@ def test_each_point_is_tracked_once_per_window(pair, monkeypatch):
     assert asked[2:] == [(4, (9, 9))] * 2
 
 
+def test_a_guided_track_is_its_own_measurement_once_per_point_and_guess(pair, monkeypatch):
+    asked = []
+    real = cv2.calcOpticalFlowPyrLK
+
+    def counting(prev, cur, pts, nxt, **kw):
+        asked.append((len(pts), kw["maxLevel"], nxt is not None))
+        return real(prev, cur, pts, nxt, **kw)
+
+    monkeypatch.setattr(pt.cv2, "calcOpticalFlowPyrLK", counting)
+    uv = _points(np.random.default_rng(4), 20)
+    tracks = PointTracks(*pair)
+    plain = tracks.track(uv, 7)
+    guided = tracks.track(uv, 7, guess=uv + [2.0, 1.0], levels=0)
+    assert asked == [(20, pt.LK_LEVELS, False)] * 2 + [(20, 0, True)] * 2
+    tracks.track(uv, 7, guess=uv + [2.0, 1.0], levels=0)        # known: no new call
+    tracks.track(uv[:3], 7, guess=uv[:3] + [1.0, 1.0], levels=0)  # another guess: measured again
+    assert asked[4:] == [(3, 0, True)] * 2
+    good = guided[2] & (guided[1] < 0.5)
+    assert good.mean() > 0.6
+    # Started at the answer, the forward run stays there and the backward one comes home.
+    np.testing.assert_allclose(guided[0][good], uv[good] + [2.0, 1.0], atol=0.05)
+    assert not np.array_equal(plain[0], guided[0])
+
+
 def test_images_must_be_one_size_of_8_bit_grey(pair):
     grey, moved = pair
     with pytest.raises(ValueError, match="uint8"):

@@ -116,11 +116,11 @@ class ImageTrackingProblem:
     def initial_state(self) -> InitialState:
         return self._initial
 
-    def objective(self, t: int, reference: np.ndarray | None) -> Objective:
+    def objective(self, t: int, reference: np.ndarray | None, predicted: np.ndarray | None = None) -> Objective:
         if self._interpenetration is None and self.config.use_interpenetration:
             self._interpenetration = interpenetration_term(self.model, self.config)
         return FrameObjective(self.model, self.camera, self.features(t), reference, self.config,
-                              interpenetration=self._interpenetration)
+                              interpenetration=self._interpenetration, x_pred=predicted)
 
     def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:
         return fit_frame(objective, x0, settings=self.fit, max_cost_evals=max_cost_evals)

@@ -251,7 +251,9 @@ def flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np
 
 def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
                     prev_labels: np.ndarray, *, outliers: str, window_px: int, fb_threshold_px: float,
-                    dense: bool = False) -> FlowTargets:
+                    dense: bool = False, guess_positions_cam: np.ndarray | None = None,
+                    guess_min_px: float = 0.0, guess_levels: int = 0,
+                    guess_fill_only: bool = False) -> FlowTargets:
     """flow_targets' targets measured at the nodes themselves: pyramidal Lucas-Kanade (window_px
     square windows, tracker.point_tracks.LK_LEVELS levels) from each seen node's previous projection
     to this frame, then back. A node has a target where both runs converge and the target lies in
@@ -260,9 +262,15 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
     vector; 'weighted', every such vector with extra_var = e^2. It tracks on features.point_tracks'
     images (by default both frames' texture, FeatureConfig.lk_texture_sigma_px), each point once
     per frame. Unlike the dense flow, a window sees only its own few pixels, so a thin limb's
-    motion is not averaged with the still background beside it. dense: a seen node that Lucas-Kanade gives no target (a flat or
-    ambiguous window, a failed round trip) takes flow_targets' under the same rule instead
-    (flow_source 'lk+dense')."""
+    motion is not averaged with the still background beside it. guess_positions_cam: None, or (N, 3)
+    camera-frame nodes of a predicted pose (ObjectiveConfig.lk_guess): a seen node whose projection
+    there lies guess_min_px or more from its previous one is tracked again, at full resolution with
+    guess_levels pyramid levels, starting from that prediction (with guess_fill_only, only where
+    the first track gives no target), and keeps the second track's result. Through the pyramid, a
+    window on a thin limb that moves far sees mostly the still background at the coarse levels and
+    ends near no motion, often with a round trip that passes. dense: a seen node that Lucas-Kanade
+    gives no target (a flat or ambiguous window, a failed round trip) takes flow_targets' under the
+    same rule instead (flow_source 'lk+dense')."""
     if outliers not in FLOW_OUTLIER_RULES:
         raise ValueError(f"outliers must be one of {FLOW_OUTLIER_RULES}, got {outliers!r}")
     if features.point_tracks is None:
@@ -271,14 +279,30 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
     target, extra_var = np.zeros((len(uv), 2)), np.zeros(len(uv))
     if valid.any():
         w, h = features.image_size
-        moved, error, ok = features.point_tracks.track(uv[valid], window_px)
-        ok &= (moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1)
-        if outliers == "reject":
-            ok &= error <= fb_threshold_px
-        elif outliers == "weighted":
+        idx = np.flatnonzero(valid)
+
+        def kept(moved, error, ok):
+            ok = ok & (moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1)
+            return ok & (error <= fb_threshold_px) if outliers == "reject" else ok
+
+        moved, error, ok = features.point_tracks.track(uv[idx], window_px)
+        ok = kept(moved, error, ok)
+        if guess_positions_cam is not None:
+            g = np.asarray(guess_positions_cam, dtype=float)[idx]
+            z = g[:, 2]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                guess = (g @ camera.K.T)[:, :2] / z[:, None]
+                use = ((z > 1e-6) & np.all(np.isfinite(guess), axis=1)
+                       & (np.linalg.norm(guess - uv[idx], axis=1) >= guess_min_px))
+            if guess_fill_only:
+                use &= ~ok
+            if use.any():
+                gm, ge, gok = features.point_tracks.track(uv[idx][use], window_px, guess=guess[use], levels=guess_levels)
+                moved[use], error[use], ok[use] = gm, ge, kept(gm, ge, gok)
+        if outliers == "weighted":
             extra_var[valid] = np.where(ok, np.square(error), 0.0)
         target[valid] = np.where(ok[:, None], moved, 0.0)
-        valid[np.nonzero(valid)[0][~ok]] = False
+        valid[idx[~ok]] = False
     if not dense:
         return FlowTargets(target, valid, extra_var)
     fill = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers)

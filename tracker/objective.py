@@ -167,6 +167,24 @@ class ObjectiveConfig(Settings):
     # worse (from the truth, sequence seeds 0-5, paired, mm ± SE): arm-clutter +23 ± 32,
     # body-complex-dark +7 ± 5, ci-body +4 ± 2, ci-arm +2 ± 3, body-pivot-clutter +0 ± 1; 0.1 m was
     # worse on 3 of the 4 arm-clutter seeds it ran. The edges alone do not hold a fast arm in clutter.
+    # Lucas-Kanade started where the mode's last motion carries each node (tracker.point_tracks: the
+    # pyramid loses a fast thin limb to the still background around it). css, paired to 'none'
+    # (mm ± SE), from the truth, sequence seeds 0-5 / 6-11: 'velocity-fill' (2 px) arm-clutter
+    # -40 ± 22 / -30 ± 20 (tracked 0.45 -> 0.58 / 0.31 -> 0.40), ci-arm -8 ± 4 / +2 ± 10,
+    # body-complex-dark +3 ± 3 / +6 ± 4 (lower on 2 and 0 of 6), body-pivot-clutter and ci-body
+    # within 1; from the clicks (seeds 0-5) arm-clutter -9 ± 4 (5 of 6), ci-arm -3 ± 2, ci-body
+    # +7 ± 3 (1 of 6), body-pivot-clutter +2 ± 2. 'velocity' (every node moving 2 px or more
+    # guided), from the truth (seeds 0-5): arm-clutter -32 ± 18, ci-arm -17 ± 5 (5 of 6), but
+    # body-complex-dark +8 ± 3 and body-pivot-clutter +5 ± 4; at 4 px ci-arm -8 ± 3, arm-clutter
+    # +6 ± 31. Guiding also the slow nodes (0.5 px, 'velocity-fill'): ci-arm +26 ± 33, ci-body
+    # +3 ± 2.
+    lk_guess: str = setting("none", "where Lucas-Kanade starts: 'none', at each node's previous projection; "
+                            "'velocity', at its projection in the predicted pose (the mode's last motion "
+                            "carried on); 'velocity-fill', there only where the track from the previous "
+                            "projection has no target", choices=("none", "velocity", "velocity-fill"))
+    lk_guess_min_px: float = setting(2.0, "predicted motion below which a node starts as with lk_guess 'none', "
+                                     "pixels at reference_width_px", min=0.0)
+    lk_guess_levels: int = setting(0, "pyramid levels above the image of a guided track", min=0, max=5)
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
@@ -259,15 +277,19 @@ class ObjectiveBreakdown:
 
 
 def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
-                   prev_labels: np.ndarray, node_body: np.ndarray) -> FlowTargets:
+                   prev_labels: np.ndarray, node_body: np.ndarray, guess_positions_cam: np.ndarray | None = None
+                   ) -> FlowTargets:
     """Eq. 9's targets of the nodes seen at the previous pose (prev_positions_cam (N, 3), prev_labels
     (N,), node_body (N,)), measured as config.flow_source says, under config.flow_outliers."""
     def dense(outliers: str) -> FlowTargets:
         return flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers)
 
     def lk(outliers: str, fill: bool) -> FlowTargets:
+        scale = features.image_size[0] / config.reference_width_px if config.reference_width_px > 0 else 1.0
         return lk_flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers,
-                               window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px, dense=fill)
+                               window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px, dense=fill,
+                               guess_positions_cam=guess_positions_cam, guess_min_px=config.lk_guess_min_px * scale,
+                               guess_levels=config.lk_guess_levels, guess_fill_only=config.lk_guess == "velocity-fill")
 
     source = config.flow_source
     if source in ("lk", "lk+dense"):
@@ -300,7 +322,7 @@ class FrameObjective:
 
     def __init__(self, model: BodyModel, camera: Camera, features: FrameFeatures, x_prev: np.ndarray | None = None,
                  config: ObjectiveConfig | None = None, priors: Sequence[PriorTerm] = (), *,
-                 interpenetration: InterpenetrationTerm | None = None):
+                 interpenetration: InterpenetrationTerm | None = None, x_pred: np.ndarray | None = None):
         self.model, self.camera, self.features = model, camera, features
         self.config = config = config or ObjectiveConfig()
         self.dim = model.ndof
@@ -329,8 +351,13 @@ class FrameObjective:
             prev, prev_parts = state_buffers(model, None)
             place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
             prev_labels = self._labels(prev, prev_parts)
+            guess = None
+            if x_pred is not None and config.lk_guess != "none":
+                pred, pred_parts = state_buffers(model, None)
+                place_pose(model, camera, np.asarray(x_pred, dtype=float), pred, pred_parts)
+                guess = pred.positions.copy()
             if "flow" in config.motion_terms:
-                flow = motion_targets(config, camera, features, prev.positions, prev_labels, model.node_body)
+                flow = motion_targets(config, camera, features, prev.positions, prev_labels, model.node_body, guess)
             if "photometric" in config.motion_terms:
                 photometric = photometric_templates(camera, features, prev.positions, prev_labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,

@@ -18,11 +18,14 @@ import numpy as np
 
 # Pyramid levels above the image: Lucas-Kanade's reach is about (window / 2) 2^levels pixels.
 # 3 and 5 measured the same on the moving nodes of ci-arm, ci-body and arm-clutter (bench flow's protocol).
-# A better start does not help on a fast limb: started from the true previous velocity (frames 3-31,
-# seed 0), Lucas-Kanade still moves a median 1.5-12 px per frame away from guesses a median 0.2-4 px
-# off on the arms of ci-arm and arm-clutter, and the round trip fails on most nodes moving 8 px a
-# frame or more (the median kept motion is 0), with 0, 1 or 3 levels, on the grey images as they
-# are, and with 15 px windows.
+# Through the pyramid a fast thin limb is lost: at the coarse levels the window sees mostly the
+# still background. Started from a prediction at full resolution (track's guess, levels 0) it is
+# found. Node level (flow_source 'lk+dense', the true model at the true pose of t-1, frames 3-39 of
+# seed 0, the guess each node's true motion one frame earlier), measured / true motion, median:
+# arm-clutter 0.41 -> 0.80 at 8-16 px a frame (at 640 px wide), 0.00 -> 0.86 at 16 or more (end-
+# point error 22 -> 3.8 px); ci-arm 0.41 -> 0.61 and 0.00 -> 0.06 (0.41 where only the nodes
+# without a first target are guided). An earlier node check (commit 0ab4b22), also started from
+# the true velocity, found no gain; how it differed from this one is not recorded.
 LK_LEVELS = 3
 _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
@@ -35,17 +38,23 @@ class PointTracks:
             raise ValueError(f"PointTracks needs two (H, W) uint8 images of one size, got {prev.dtype} {prev.shape} "
                              f"and {cur.dtype} {cur.shape}")
         self.prev, self.cur = prev, cur
-        # window side -> {the point's float32 (x, y) bytes: (x', y', round-trip error, converged)}
-        self._known: dict[int, dict[bytes, tuple[float, float, float, bool]]] = {}
+        # (window side, levels, guided) -> {the point's float32 (x, y) bytes, and its guess's when
+        # guided: (x', y', round-trip error, converged)}
+        self._known: dict[tuple, dict[bytes, tuple[float, float, float, bool]]] = {}
 
-    def track(self, uv: np.ndarray, window_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def track(self, uv: np.ndarray, window_px: int, guess: np.ndarray | None = None,
+              levels: int = LK_LEVELS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Where the points uv (n, 2) pixels of `prev` are in `cur`: (moved (n, 2) pixels, error (n,)
         pixels: the distance from uv at which tracking moved back into `prev` ends, converged (n,)
-        bool: both runs converged). window_px: side of the square windows (odd). The points are
-        tracked at float32 precision, as OpenCV takes them."""
+        bool: both runs converged). window_px: side of the square windows (odd). guess: None, or
+        (n, 2) pixels of `cur` where each point is expected, the start of the forward run (the
+        backward run starts at the forward result less the guessed motion); levels: pyramid levels
+        above the image. The points are tracked at float32 precision, as OpenCV takes them."""
         pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float32).reshape(-1, 2))
-        known = self._known.setdefault(int(window_px), {})
-        keys = [p.tobytes() for p in pts]
+        start_at = None if guess is None else np.ascontiguousarray(np.asarray(guess, dtype=np.float32).reshape(-1, 2))
+        known = self._known.setdefault((int(window_px), int(levels), start_at is not None), {})
+        keys = [p.tobytes() if start_at is None else p.tobytes() + g.tobytes()
+                for p, g in zip(pts, pts if start_at is None else start_at)]
         first: dict[bytes, int] = {}        # each point not tracked yet -> its first index in uv
         for i, k in enumerate(keys):
             if k not in known and k not in first:
@@ -53,9 +62,16 @@ class PointTracks:
         new = list(first.values())
         if new:
             start = pts[new].reshape(-1, 1, 2)
-            lk = dict(winSize=(int(window_px), int(window_px)), maxLevel=LK_LEVELS, criteria=_CRITERIA)
-            fwd, ok_fwd, _ = cv2.calcOpticalFlowPyrLK(self.prev, self.cur, start, None, **lk)
-            back, ok_back, _ = cv2.calcOpticalFlowPyrLK(self.cur, self.prev, fwd, None, **lk)
+            lk = dict(winSize=(int(window_px), int(window_px)), maxLevel=int(levels), criteria=_CRITERIA)
+            if start_at is None:
+                fwd, ok_fwd, _ = cv2.calcOpticalFlowPyrLK(self.prev, self.cur, start, None, **lk)
+                back, ok_back, _ = cv2.calcOpticalFlowPyrLK(self.cur, self.prev, fwd, None, **lk)
+            else:
+                g = start_at[new].reshape(-1, 1, 2)
+                fwd, ok_fwd, _ = cv2.calcOpticalFlowPyrLK(self.prev, self.cur, start, g.copy(),
+                                                          flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+                back, ok_back, _ = cv2.calcOpticalFlowPyrLK(self.cur, self.prev, fwd, (fwd - (g - start)).copy(),
+                                                            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
             moved = fwd.reshape(-1, 2).astype(float)
             error = np.linalg.norm((back - start).reshape(-1, 2).astype(float), axis=1)
             ok = (ok_fwd.ravel() == 1) & (ok_back.ravel() == 1)

@@ -78,11 +78,13 @@ class TrackingProblem(Protocol):
     def initial_state(self) -> InitialState:
         """The initialization's estimate at frame 0, its covariance and alternatives (the first mixture)."""
 
-    def objective(self, t: int, reference: np.ndarray | None) -> Objective:
+    def objective(self, t: int, reference: np.ndarray | None, predicted: np.ndarray | None = None) -> Objective:
         """The objective of frame t (0 <= t < num_frames), one static energy for all hypotheses.
 
         `reference` is the previous frame's point estimate (None at t = 0): motion cues such as the
-        optical-flow term transport its projection into frame t.
+        optical-flow term transport its projection into frame t. `predicted`: where the tracker
+        expects that state now (its last motion carried on), or None; a motion measurement may
+        start its search there.
         """
 
     def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:

@@ -135,7 +135,7 @@ class Tracker(ABC):
             raise ValueError(f"frames must be stepped in order: expected {self._next_t}, got {t}")
         self._evals = 0
         start = time.perf_counter()
-        objective = self.problem.objective(t, self._reference)
+        objective = self.problem.objective(t, self._reference, self._prediction() if t > 0 else None)
         out = self._first_frame(objective) if t == 0 else self._search(t, objective)
         elapsed = time.perf_counter() - start
         self.stats.append(StepStats(t, out.estimate.modes.size, out.samples, out.distinct_minima,
@@ -152,6 +152,11 @@ class Tracker(ABC):
             if progress is not None:
                 progress(self.stats[-1])
         return TrackResult(tuple(frames), tuple(self.stats))
+
+    def _prediction(self) -> np.ndarray | None:
+        """Where the tracker expects the state whose previous value is the reference: a motion
+        measurement may start there (ObjectiveConfig.lk_guess). None (the default): no expectation."""
+        return None
 
     def _first_frame(self, objective: Objective) -> SearchOutcome:
         """Frame 0. By default the frame is searched like any other (a particle filter weights its

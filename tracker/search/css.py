@@ -169,9 +169,19 @@ class MixtureSearchTracker(Tracker):
         def objective_of(i: int) -> Objective:
             if i not in built:
                 m = means[i]
-                built[i] = objective if np.array_equal(m, self._reference) else self.problem.objective(t, m)
+                built[i] = (objective if np.array_equal(m, self._reference)
+                            else self.problem.objective(t, m, self._carried(i)))
             return built[i]
         return objective_of
+
+    def _carried(self, i: int) -> np.ndarray | None:
+        """Prior mode i's previous mean moved on by its last displacement (None: it did not move)."""
+        v = self.velocities[i]
+        return self.mixture.means[i] + v if np.any(v != 0) else None
+
+    def _prediction(self) -> np.ndarray | None:
+        same = np.flatnonzero(np.all(self.mixture.means == self._reference, axis=1)) if self._reference is not None else []
+        return self._carried(int(same[0])) if len(same) else None
 
     def _reserve(self) -> int:
         """Evaluations the sampling phase leaves for `_refine`."""

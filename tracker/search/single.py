@@ -43,6 +43,9 @@ class SingleTracker(Tracker):
         self.x = np.asarray(problem.initial_state().x, float)
         self.velocity = np.zeros(problem.dim)
 
+    def _prediction(self) -> np.ndarray | None:
+        return self.x + self.velocity if np.any(self.velocity != 0) else None
+
     def _first_frame(self, objective: Objective) -> SearchOutcome:
         cost = self._costs(objective, self.x[None])
         cov = regularize_covariance(np.asarray(self.problem.initial_state().cov, float), self._floor, self._ceiling)
