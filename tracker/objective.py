@@ -167,20 +167,24 @@ class ObjectiveConfig(Settings):
     # worse (from the truth, sequence seeds 0-5, paired, mm ± SE): arm-clutter +23 ± 32,
     # body-complex-dark +7 ± 5, ci-body +4 ± 2, ci-arm +2 ± 3, body-pivot-clutter +0 ± 1; 0.1 m was
     # worse on 3 of the 4 arm-clutter seeds it ran. The edges alone do not hold a fast arm in clutter.
-    # Lucas-Kanade started where the mode's last motion carries each node (tracker.point_tracks: the
-    # pyramid loses a fast thin limb to the still background around it). css, paired to 'none'
-    # (mm ± SE), from the truth, sequence seeds 0-5 / 6-11: 'velocity-fill' (2 px) arm-clutter
-    # -40 ± 22 / -30 ± 20 (tracked 0.45 -> 0.58 / 0.31 -> 0.40), ci-arm -8 ± 4 / +2 ± 10,
-    # body-complex-dark +3 ± 3 / +6 ± 4 (lower on 2 and 0 of 6), body-pivot-clutter and ci-body
-    # within 1; from the clicks (seeds 0-5) arm-clutter -9 ± 4 (5 of 6), ci-arm -3 ± 2, ci-body
-    # +7 ± 3 (1 of 6), body-pivot-clutter +2 ± 2. 'velocity' (every node moving 2 px or more
-    # guided), from the truth (seeds 0-5): arm-clutter -32 ± 18, ci-arm -17 ± 5 (5 of 6), but
-    # body-complex-dark +8 ± 3 and body-pivot-clutter +5 ± 4; at 4 px ci-arm -8 ± 3, arm-clutter
-    # +6 ± 31. Guiding also the slow nodes (0.5 px, 'velocity-fill'): ci-arm +26 ± 33, ci-body
-    # +3 ± 2.
-    lk_guess: str = setting("none", "where Lucas-Kanade starts: 'none', at each node's previous projection; "
-                            "'velocity', at its projection in the predicted pose (the mode's last motion "
-                            "carried on); 'velocity-fill', there only where the track from the previous "
+    # Lucas-Kanade started where the tracker's last motion carries each node (tracker.point_tracks:
+    # through the pyramid a fast thin limb is lost to the still background around it), at full
+    # resolution, for the nodes predicted to move 2 px or more whose track from the previous
+    # projection has no target ('velocity-fill'). css, paired to 'none' (mm ± SE, sequence seeds
+    # 0-5 / 6-11), from the truth: arm-clutter -40 ± 22 / -30 ± 20 (lower on 8 of 12; tracked
+    # 0.45 -> 0.58 / 0.31 -> 0.40), ci-arm -8 ± 4 / +2 ± 10, body-pivot-clutter +0 ± 1 / -0 ± 2,
+    # ci-body +0 ± 1 / -0 ± 1, body-complex-dark +3 ± 3 / +6 ± 4 (higher on 10 of 12); from the
+    # clicks: arm-clutter -9 ± 4 (lower on 5 of 6), ci-arm -3 ± 2 / -6 ± 4, ci-body +7 ± 3 /
+    # -1 ± 1, body-complex-dark -1 ± 1, body-pivot-clutter +2 ± 2; 4-5 % more time per frame
+    # (arm-clutter, body-pivot-clutter). Not kept: 'velocity' (every node predicted to move 2 px
+    # or more re-tracked), from the truth (seeds 0-5) arm-clutter -32 ± 18, ci-arm -17 ± 5 (lower
+    # on 5 of 6), but body-complex-dark +8 ± 3 and body-pivot-clutter +5 ± 4; at 4 px ci-arm
+    # -8 ± 3, arm-clutter +6 ± 31. 'velocity-fill' at 0.5 px: ci-arm +26 ± 33, ci-body +3 ± 2;
+    # at 4 px: from the clicks ci-body -0 ± 1, arm-clutter -7 ± 7, from the truth arm-clutter
+    # +7 ± 26 (seeds 0-8). A particle filter predicts nothing and tracks as with 'none'.
+    lk_guess: str = setting("velocity-fill", "where Lucas-Kanade starts: 'none', at each node's previous projection; "
+                            "'velocity', at its projection in the predicted pose (the tracker's last "
+                            "motion carried on); 'velocity-fill', there only where the track from the previous "
                             "projection has no target", choices=("none", "velocity", "velocity-fill"))
     lk_guess_min_px: float = setting(2.0, "predicted motion below which a node starts as with lk_guess 'none', "
                                      "pixels at reference_width_px", min=0.0)
