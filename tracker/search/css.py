@@ -176,6 +176,10 @@ class MixtureSearchTracker(Tracker):
 
     def _carried(self, i: int) -> np.ndarray | None:
         """Prior mode i's previous mean moved on by its last displacement (None: it did not move)."""
+        # Each mode by its own displacement, not the estimate's: moving every mode by the estimate's
+        # (ObjectiveConfig.lk_guess 'velocity-fill', paired, mm ± SE) gave, from the truth (sequence
+        # seeds 0-5), arm-clutter +34 ± 20 (higher on 5 of 6) and ci-arm -5 ± 4, and from the clicks
+        # ci-body -3 ± 2 (seeds 0-11).
         v = self.velocities[i]
         return self.mixture.means[i] + v if np.any(v != 0) else None
 
