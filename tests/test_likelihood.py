@@ -336,24 +336,29 @@ def test_lk_flow_targets_follow_a_known_translation_and_need_the_point_tracks(sc
         lk_flow_targets(cam, grey, prev.positions, prev.labels, outliers="drop", window_px=7, fb_threshold_px=1.0)
 
 
+def _strip_frames(rng, x0, shift, flat=None):
+    """Two frames of a 14 px wide textured strip at x0 that moves `shift` px right over a still
+    textured background; flat: None, or the (start, stop) columns of a flat grey band in it."""
+    background = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
+    if flat is not None:
+        background[:, flat[0]:flat[1]] = 128.0
+    strip = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
+
+    def frame(s):
+        img = background.copy()
+        img[:, x0 + s:x0 + s + 14] = np.roll(strip, s, axis=1)[:, x0 + s:x0 + s + 14]
+        return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+    return frame(0), frame(shift)
+
+
 def test_lk_flow_targets_measure_a_thin_strip_moving_over_a_still_background(scene):
     """A 14 px wide textured strip moves 3 px right over a still textured background: the nodes on
     the strip (3 px or more inside its edges) get its motion, the background's nodes none, and the
     nodes on a flat grey band (nothing for a window to lock onto) no target, unless the dense flow
     fills them in ('lk+dense')."""
     _, cam, _, _ = scene
-    rng = np.random.default_rng(3)
-    background = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
-    background[:, 480:580] = 128.0
-    strip = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
     x0 = 300
-
-    def frame(shift):
-        img = background.copy()
-        img[:, x0 + shift:x0 + shift + 14] = np.roll(strip, shift, axis=1)[:, x0 + shift:x0 + shift + 14]
-        return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
-
-    grey = _grey_pair(frame(0), frame(3))
+    grey = _grey_pair(*_strip_frames(np.random.default_rng(3), x0, 3, flat=(480, 580)))
     ys = np.arange(100, 380, 10.0)
     on_strip = np.c_[np.full_like(ys, x0 + 7.0), ys]
     beside = np.c_[np.full_like(ys, x0 - 40.0), ys]
@@ -373,19 +378,6 @@ def test_lk_flow_targets_measure_a_thin_strip_moving_over_a_still_background(sce
     filled = ~ft.valid & dense.valid
     assert filled[2 * n:].all()
     np.testing.assert_array_equal(mixed.target[filled], dense.target[filled])
-
-
-def _strip_frames(rng, x0, shift):
-    """Two frames of a 14 px wide textured strip at x0 that moves `shift` px right over a still
-    textured background."""
-    background = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
-    strip = cv2.GaussianBlur(rng.uniform(0, 255, (SIZE[1], SIZE[0])).astype(np.float32), (0, 0), 1.5)
-
-    def frame(s):
-        img = background.copy()
-        img[:, x0 + s:x0 + s + 14] = np.roll(strip, s, axis=1)[:, x0 + s:x0 + s + 14]
-        return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
-    return frame(0), frame(shift)
 
 
 def test_lk_flow_targets_started_at_a_predicted_position_follow_a_fast_thin_strip(scene):
