@@ -182,7 +182,11 @@ class ObjectiveConfig(Settings):
     # -8 ± 3, arm-clutter +6 ± 31. 'velocity-fill' at 0.5 px: ci-arm +26 ± 33, ci-body +3 ± 2;
     # at 4 px: from the clicks ci-body -0 ± 1, arm-clutter -7 ± 7, from the truth arm-clutter
     # +7 ± 26 (seeds 0-8). A particle filter predicts nothing and tracks as with 'none'.
-    lk_guess: str = setting("velocity-fill", "where Lucas-Kanade starts: 'none', at each node's previous projection; "
+    # Not the default: the CI suite's ci-body css (from the clicks, seeds 0-5) goes 51.5 -> 58.8 mm
+    # (pa_mpjpe 40.1 -> 46.6) and varies by 6.4 mm (5.8) across OpenCV's dispatch (bench ci-spread,
+    # cv-unoptimized: 52.4 / 40.8), so its gates (63 / 49 mm) would no longer hold with the margin
+    # of the gate formula; the gates are not loosened.
+    lk_guess: str = setting("none", "where Lucas-Kanade starts: 'none', at each node's previous projection; "
                             "'velocity', at its projection in the predicted pose (the tracker's last "
                             "motion carried on); 'velocity-fill', there only where the track from the previous "
                             "projection has no target", choices=("none", "velocity", "velocity-fill"))
