@@ -48,7 +48,7 @@ import numpy as np
 
 from tracker import likelihood_kernel as kern
 from tracker.likelihood_kernel import TERM_NAMES
-from tracker.camera import Camera
+from tracker.camera import Camera, project_cam
 from tracker.features import FrameFeatures
 from tracker.kinematics import Pose
 from tracker.part_motion import part_motion
@@ -185,16 +185,21 @@ class PhotometricTemplates:
     valid: np.ndarray
 
 
+def _front_projections(camera: Camera, positions_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) pixels of the camera-frame points (N, 3), NaN behind the camera, and (N,) bool: in front."""
+    p = np.asarray(positions_cam, dtype=float)
+    front = p[:, 2] > 1e-6
+    uv = np.full((len(p), 2), np.nan)
+    uv[front] = project_cam(camera.K, p[front])
+    return uv, front
+
+
 def _seen_projections(camera: Camera, image_size: tuple[int, int], prev_positions_cam: np.ndarray,
                       prev_labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 2) pixels of the nodes at the previous pose (NaN behind the camera) and (N,) bool: the
     node was visible or on the contour there, and projected inside the image."""
-    p = np.asarray(prev_positions_cam, dtype=float)
+    uv, front = _front_projections(camera, prev_positions_cam)
     w, h = image_size
-    z = p[:, 2]
-    front = z > 1e-6
-    uv = np.full((len(p), 2), np.nan)
-    uv[front] = (p[front] @ camera.K.T)[:, :2] / z[front, None]
     seen = (prev_labels == NodeLabel.VISIBLE) | (prev_labels == NodeLabel.CONTOUR)
     inside = front & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
     return uv, seen & inside
@@ -288,12 +293,9 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
         moved, error, ok = features.point_tracks.track(uv[idx], window_px)
         ok = kept(moved, error, ok)
         if guess_positions_cam is not None:
-            g = np.asarray(guess_positions_cam, dtype=float)[idx]
-            z = g[:, 2]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                guess = (g @ camera.K.T)[:, :2] / z[:, None]
-                use = ((z > 1e-6) & np.all(np.isfinite(guess), axis=1)
-                       & (np.linalg.norm(guess - uv[idx], axis=1) >= guess_min_px))
+            guess, front = _front_projections(camera, np.asarray(guess_positions_cam, dtype=float)[idx])
+            with np.errstate(invalid="ignore"):
+                use = front & (np.linalg.norm(guess - uv[idx], axis=1) >= guess_min_px)
             if guess_fill_only:
                 use &= ~ok
             if use.any():

@@ -359,12 +359,12 @@ class FrameObjective:
             prev, prev_parts = state_buffers(model, None)
             place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
             prev_labels = self._labels(prev, prev_parts)
-            guess = None
-            if x_pred is not None and config.lk_guess != "none":
-                pred, pred_parts = state_buffers(model, None)
-                place_pose(model, camera, np.asarray(x_pred, dtype=float), pred, pred_parts)
-                guess = pred.positions.copy()
             if "flow" in config.motion_terms:
+                guess = None
+                if x_pred is not None and config.lk_guess != "none":
+                    pred, pred_parts = state_buffers(model, None)
+                    place_pose(model, camera, np.asarray(x_pred, dtype=float), pred, pred_parts)
+                    guess = pred.positions
                 flow = motion_targets(config, camera, features, prev.positions, prev_labels, model.node_body, guess)
             if "photometric" in config.motion_terms:
                 photometric = photometric_templates(camera, features, prev.positions, prev_labels)

@@ -53,8 +53,8 @@ class PointTracks:
         pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float32).reshape(-1, 2))
         start_at = None if guess is None else np.ascontiguousarray(np.asarray(guess, dtype=np.float32).reshape(-1, 2))
         known = self._known.setdefault((int(window_px), int(levels), start_at is not None), {})
-        keys = [p.tobytes() if start_at is None else p.tobytes() + g.tobytes()
-                for p, g in zip(pts, pts if start_at is None else start_at)]
+        keys = ([p.tobytes() for p in pts] if start_at is None
+                else [p.tobytes() + g.tobytes() for p, g in zip(pts, start_at)])
         first: dict[bytes, int] = {}        # each point not tracked yet -> its first index in uv
         for i, k in enumerate(keys):
             if k not in known and k not in first:
