@@ -35,15 +35,16 @@ DESCRIPTION = "flip-injection trials at several frames and seeds: recovery rate 
 RESULTS_FILE = "results/flip_recovery.md"
 VARIANTS = ("css", "css-kj", "robust-single-limits", "condensation")
 # scene: (limbs flipped, injection frames, variants); arm-clutter has 200 frames, body-pivot-clutter 88.
-# Every trial tracks the whole sequence whatever its frame, so one mid-sequence frame per scene, and
-# condensation (1500 evaluations per frame, ~10 min per arm-clutter trial on two shared cores at
-# load 12) only on the shorter scene, keep the run near half an hour here; claim 6 asks for four
-# frames per scene.
+# Every trial tracks the whole sequence whatever its frame (the frames before the injection give the
+# variant's own estimate there), so a css trial costs about one tracked sequence: 4 frames per
+# scene, as claim 6 asks, over 6 seeds, 168 trials, took 2361 s on two cores shared with another
+# run (load 3-4). condensation (1500 evaluations per frame, ~10 min per arm-clutter trial on two
+# shared cores at load 12) runs only on the shorter scene.
 SCENES = {
-    "arm-clutter": (ARM_FLIP_LIMBS, (100,), VARIANTS[:3]),
-    "body-pivot-clutter": (BODY_FLIP_LIMBS, (40,), VARIANTS),
+    "arm-clutter": (ARM_FLIP_LIMBS, (40, 80, 120, 160), VARIANTS[:3]),
+    "body-pivot-clutter": (BODY_FLIP_LIMBS, (15, 30, 45, 60), VARIANTS),
 }
-SEEDS = (0, 1, 2, 3)
+SEEDS = (0, 1, 2, 3, 4, 5)
 WORKERS = 2
 SEQUENCES_DIR = Path("runs/sequences")      # the runner's default sequence cache
 TRIALS_DIR = Path("runs/bench-flips")       # a results folder of its own: trials under claims/flip-injection/
