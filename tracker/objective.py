@@ -75,6 +75,18 @@ class ObjectiveConfig(Settings):
     # The turning torso's nodes move a median 0.64 px a frame there (frames 40-80), and
     # Lucas-Kanade errs by 0.45 px on them, measuring 0.81 of the motion where it has a target.
     k_occ: float = setting(1.2, "occluded-node cost in view, in units of nu (out of view: at least nu)", min=0.0)
+    # Why a lost arm is not re-found (ci-arm, sequence seed 0, css from the truth): over frames
+    # 7-13 the hand moves 17-32 px a frame in the 320 px image, the estimate's hand ends 145 px off
+    # by frame 15 and stays off until frame 30, though the hand moves 2-6 px a frame over 15-24.
+    # Frame 15's objective, anchored on the estimate's previous pose: the truth's basin (a
+    # 60-evaluation fit from the true pose) costs 0.057 more than the estimate. Node by node: 33
+    # nodes that are visible at the estimate with a motion target fitted there turn back-facing
+    # in the truth's basin (+0.034), the 211 interior nodes visible in both fit their targets worse
+    # there (+0.017: the targets start from the estimate's nodes), and 36 forearm and hand nodes
+    # that the anchor did not see come into view without a target (at nu, as they cost hidden),
+    # while the edges prefer the truth (17 back-facing nodes become matched contour nodes, -0.014).
+    # The truth turns the forearm's measured side away: a pose that shows other nodes than the
+    # anchor's loses their fitted motion targets and gains only unmeasured ones.
     k_unmeasured: float = setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
                                    "no valid flow), in units of nu", min=0.0)
     # Whether the flagged flow vectors are dropped: measured end to end by bench flow-checks (css,
@@ -93,6 +105,14 @@ class ObjectiveConfig(Settings):
     # matched check (bench flow-checks rerun): 'robust' from the clicks -4 to -9 on the full-body
     # scenes, arm-clutter -18 ± 19, ci-arm +5 ± 44; from the truth ci-body -9 ± 1, body-pivot-
     # clutter -6 ± 4, but ci-body-skinned +7 ± 5, arm-clutter +21 ± 12, ci-arm +43 ± 35.
+    # Not kept (no code): a node's motion target dropped where its colour at the anchor in the
+    # previous frame (RGB, 5x5 mean) differs by more than 30 grey levels from its colour at the start
+    # pose in the first frame. It tells anchor nodes off their own limb (true part maps of seed 0)
+    # from those on it (area under the ROC curve 0.93 on ci-arm, 0.96 arm-clutter, 0.73
+    # body-complex-dark; at 30 it drops 74-91 % of the off-limb and 3-8 % of the on-limb nodes on
+    # the arm scenes). css from the truth, sequence seeds 0-5, paired (mm ± SE): body-pivot-clutter
+    # +8.5 ± 2.5 (higher on 6 of 6), ci-body +4.8 ± 2.6, arm-clutter -22 ± 26, ci-arm -0 ± 6,
+    # body-complex-dark -0 ± 5.
     flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
                                  "the flow's forward-backward and brightness checks; 'robust', every one that is "
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "
@@ -193,6 +213,15 @@ class ObjectiveConfig(Settings):
     lk_guess_min_px: float = setting(2.0, "predicted motion below which a node starts as with lk_guess 'none', "
                                      "pixels at reference_width_px", min=0.0)
     lk_guess_levels: int = setting(0, "pyramid levels above the image of a guided track", min=0, max=5)
+    # Not kept (no code): each Lucas-Kanade residual weighed by its window's structure tensor G (7 px,
+    # Scharr gradients of the texture image at the node's previous projection): A r with A the
+    # symmetric root of G / lambda_max, so that a window on a stripe constrains the motion across it
+    # only. The aperture is real: on the valid moving nodes (true model at the true pose, seed 0)
+    # the median eigenvalue ratio is 0.06-0.10, and the error along the weak direction is 2-5
+    # times that along the strong one (body-complex-dark 0.33-0.38 / 0.09-0.18 px, arm-clutter
+    # 0.47-0.98 / 0.16-0.23, ci-arm 0.59-1.03 / 0.20-0.24). Yet css from the truth (sequence seeds
+    # 0-5, paired, mm ± SE) tracks worse: ci-arm +43 ± 32 (higher on 5 of 6), body-complex-dark
+    # +9 ± 6, ci-body +4 ± 2.5, arm-clutter +11 ± 32, body-pivot-clutter -1 ± 2.
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
