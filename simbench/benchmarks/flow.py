@@ -14,7 +14,10 @@ not the rendered mesh, so they differ a little).
 
 (1) Dense flow, per tracker.features.FeatureExtractor configuration (DENSE_CONFIGS), and the
 measurements made at the nodes (NODE_CONFIGS: flow_source values, their targets from
-tracker.objective.motion_targets, the true model at the true pose of t-1): the measured motion at the node (the
+tracker.objective.motion_targets, the true model at the true pose of t-1; a row with an lk_guess
+starts Lucas-Kanade where the tracker's prediction would put each node were its last two
+estimates exact: the true model at q_{t-1} + (q_{t-1} - q_{t-2}), the ceiling of that option):
+the measured motion at the node (the
 flow sampled bilinearly, as tracker.likelihood.flow_targets samples it; a node measurement's target
 minus the node's projection, none where it has no measurement), and
   ratio = (measured . true) / |true|^2, the measured motion projected onto the true motion's
@@ -83,29 +86,34 @@ DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
     ("DIS finer (medium, finest 0, stride 4)",
      FeatureConfig(flow_preset="medium", flow_finest_scale=0, flow_patch_stride=4)),
 )
-# (label, flow_source, extraction): the rows of the motion table measured at the nodes, each as the
-# objective builds its targets (tracker.objective.motion_targets, default ObjectiveConfig otherwise).
+# (label, flow_source, extraction, lk_guess): the rows of the motion table measured at the nodes, each
+# as the objective builds its targets (tracker.objective.motion_targets, default ObjectiveConfig
+# otherwise; a guided row's guess from the true poses, see the module docstring).
 _NODE_FEATURES = FeatureConfig(grey=True, point_tracks=True)
 _AS_IS = dataclasses.replace(_NODE_FEATURES, lk_texture_sigma_px=0.0)
-NODE_CONFIGS: tuple[tuple[str, str, FeatureConfig], ...] = (
-    ("part matching (flow_source 'parts')", "parts", _NODE_FEATURES),
-    ("part matching beside DIS default (flow_source 'parts+dense')", "parts+dense", _NODE_FEATURES),
+_GUIDED_LABEL = ("the default, each node without a target tracked again from the true previous motion "
+                 "(lk_guess 'velocity-fill' at the true poses t-2, t-1)")
+NODE_CONFIGS: tuple[tuple[str, str, FeatureConfig, str], ...] = (
+    ("part matching (flow_source 'parts')", "parts", _NODE_FEATURES, "none"),
+    ("part matching beside DIS default (flow_source 'parts+dense')", "parts+dense", _NODE_FEATURES, "none"),
     (f"Lucas-Kanade at the nodes on the grey images as they are (flow_source 'lk', "
-     f"{ObjectiveConfig().lk_window_px} px windows, lk_texture_sigma_px 0)", "lk", _AS_IS),
-    ("the same, DIS default where it has none ('lk+dense', lk_texture_sigma_px 0)", "lk+dense", _AS_IS),
+     f"{ObjectiveConfig().lk_window_px} px windows, lk_texture_sigma_px 0)", "lk", _AS_IS, "none"),
+    ("the same, DIS default where it has none ('lk+dense', lk_texture_sigma_px 0)", "lk+dense", _AS_IS, "none"),
     (f"Lucas-Kanade at the nodes on the texture images (flow_source 'lk', lk_texture_sigma_px "
-     f"{_NODE_FEATURES.lk_texture_sigma_px:g})", "lk", _NODE_FEATURES),
-    ("the same, DIS default where it has none ('lk+dense', the default)", "lk+dense", _NODE_FEATURES),
+     f"{_NODE_FEATURES.lk_texture_sigma_px:g})", "lk", _NODE_FEATURES, "none"),
+    ("the same, DIS default where it has none ('lk+dense', the default)", "lk+dense", _NODE_FEATURES, "none"),
+    (_GUIDED_LABEL, "lk+dense", _NODE_FEATURES, "velocity-fill"),
 )
 SPEED_FRAMES = tuple(range(3, 32, 2))
 SPEED_SEEDS = (0, 1)
 SPEED_BINS_PX = (MOVING_PX, 3.0, 8.0, 16.0, 32.0, np.inf)
-# (label, dense FeatureConfig or None, flow_source or None): the dense flow as configured by default,
-# the finer one, and the default node measurement.
-SPEED_CONFIGS: tuple[tuple[str, FeatureConfig | None, str | None], ...] = (
-    DENSE_CONFIGS[0] + (None,),
-    DENSE_CONFIGS[2] + (None,),
-    ("Lucas-Kanade at the nodes, DIS default where it has none ('lk+dense', the default)", None, "lk+dense"),
+# (label, dense FeatureConfig or None, flow_source or None, lk_guess): the dense flow as configured by
+# default, the finer one, the default node measurement, and the same guided from the true poses.
+SPEED_CONFIGS: tuple[tuple[str, FeatureConfig | None, str | None, str], ...] = (
+    DENSE_CONFIGS[0] + (None, "none"),
+    DENSE_CONFIGS[2] + (None, "none"),
+    ("Lucas-Kanade at the nodes, DIS default where it has none ('lk+dense', the default)", None, "lk+dense", "none"),
+    (_GUIDED_LABEL, None, "lk+dense", "velocity-fill"),
 )
 # (label, ObjectiveConfig overrides on the variant's objective): add rows here.
 FIT_ROWS: tuple[tuple[str, dict], ...] = (
@@ -264,24 +272,32 @@ def measure_dense_flow(sequence: Sequence, frames, config: FeatureConfig, repeat
 
 
 def measure_node_flow(sequence: Sequence, frames, flow_source: str, repeats: int = 1,
-                      features: FeatureConfig = _NODE_FEATURES) -> DenseFlowResult:
+                      features: FeatureConfig = _NODE_FEATURES, lk_guess: str = "none") -> DenseFlowResult:
     """The motion a node measurement (ObjectiveConfig.flow_source `flow_source`) finds at the moving
-    nodes of each frame t in `frames`, the true model at the true pose of t-1 giving its starting
-    points. A node without a measurement counts as measuring no motion (ratio 0) and as not valid;
-    the times are the extraction (`features`: by default FeatureConfig's, both kinds of grey images
-    on) plus the measurement."""
+    nodes of each frame t in `frames` (t >= 2), the true model at the true pose of t-1 giving its
+    starting points. lk_guess (ObjectiveConfig.lk_guess): other than 'none', Lucas-Kanade starts
+    where the true model at q_{t-1} + (q_{t-1} - q_{t-2}) puts each node. A node without a
+    measurement counts as measuring no motion (ratio 0) and as not valid; the times are the
+    extraction (`features`: by default FeatureConfig's, both kinds of grey images on) plus the
+    measurement."""
     m, cam = sequence.model, sequence.camera
-    config = ObjectiveConfig(flow_source=flow_source)
+    config = ObjectiveConfig(flow_source=flow_source, lk_guess=lk_guess)
+    if lk_guess != "none" and min(frames) < 2:
+        raise ValueError(f"a guided measurement needs frames t >= 2 (the true poses t-2, t-1), got {min(frames)}")
     ex = FeatureExtractor(features, image_size=cam.image_size)
     ratio, speed, epe, valid, gap, wall, cpu = [], [], [], [], [], [], []
     ex.extract(sequence.seq.frame(0), sequence.seq.frame(1))     # warm-up, as measure_dense_flow
     for t in frames:
         prev, cur = sequence.seq.frame(t - 1), sequence.seq.frame(t)
         view = view_nodes(m, m.forward(sequence.gt.qpos[t - 1]), cam)
+        guess = None
+        if lk_guess != "none":
+            q = sequence.gt.qpos
+            guess = view_nodes(m, m.forward(q[t - 1] + (q[t - 1] - q[t - 2])), cam).positions_cam
         for _ in range(repeats):
             w0, c0 = time.perf_counter(), time.process_time()
             feats = ex.extract(prev, cur)
-            found = motion_targets(config, cam, feats, view.positions_cam, view.labels, m.node_body)
+            found = motion_targets(config, cam, feats, view.positions_cam, view.labels, m.node_body, guess)
             wall.append(time.perf_counter() - w0)
             cpu.append(time.process_time() - c0)
         nodes = sequence.moving_nodes(t)
@@ -343,9 +359,9 @@ def speed_rows(tmp: Path, scenes: tuple[str, ...] = SCENES, offsets: tuple[int, 
         frames = tuple(FRAME_START.get(name, 0) + f for f in offsets)
         seqs = [Sequence(generate_with_parts(name, tmp / f"{name}-speed-{seed}", max(frames) + 1, seed))
                 for seed in seeds]
-        for label, dense_config, source in SPEED_CONFIGS:
-            found = [measure_dense_flow(s, frames, dense_config) if source is None else measure_node_flow(s, frames, source)
-                     for s in seqs]
+        for label, dense_config, source, guess in SPEED_CONFIGS:
+            found = [measure_dense_flow(s, frames, dense_config) if source is None
+                     else measure_node_flow(s, frames, source, lk_guess=guess) for s in seqs]
             ratio, speed, epe = (np.concatenate([getattr(r, k) for r in found]) for k in ("ratio", "speed", "epe"))
             cells = []
             for lo, hi in zip(SPEED_BINS_PX[:-1], SPEED_BINS_PX[1:]):
@@ -380,8 +396,8 @@ def run(repeats: int = 3) -> str:
             s = Sequence(generate_with_parts(name, Path(tmp) / name, max(frames) + 1))
             w, h = s.camera.image_size
             results = [(label, measure_dense_flow(s, frames, cfg, repeats)) for label, cfg in DENSE_CONFIGS]
-            results += [(label, measure_node_flow(s, frames, source, repeats, feats))
-                        for label, source, feats in NODE_CONFIGS]
+            results += [(label, measure_node_flow(s, frames, source, repeats, feats, guess))
+                        for label, source, feats, guess in NODE_CONFIGS]
             for label, result in results:
                 r = result.summary()
                 if (w, h) == (640, 480):
