@@ -104,7 +104,21 @@ class ObjectiveConfig(Settings):
     # backward flow, the default until FeatureConfig.backward_preset = 'matched'.) Against the
     # matched check (bench flow-checks rerun): 'robust' from the clicks -4 to -9 on the full-body
     # scenes, arm-clutter -18 ± 19, ci-arm +5 ± 44; from the truth ci-body -9 ± 1, body-pivot-
-    # clutter -6 ± 4, but ci-body-skinned +7 ± 5, arm-clutter +21 ± 12, ci-arm +43 ± 35.
+    # clutter -6 ± 4, but ci-body-skinned +7 ± 5, arm-clutter +21 ± 12, ci-arm +43 ± 35. (All
+    # of these with the DIS flow alone, flow_source 'dense'.) Under 'lk+dense', where 'reject' also
+    # drops the Lucas-Kanade tracks whose round trip errs by more than lk_fb_threshold_px and lets
+    # DIS fill those nodes in, the pattern turns round (bench flow-checks rerun, sequence seeds
+    # 0-5, paired, from the truth / from the clicks): 'robust' ci-arm -12.6 ± 5.1 / -9.3 ± 2.6,
+    # arm-clutter -45.6 ± 16.6 / -4.5 ± 8.4, but ci-body +3.0 ± 1.4 / +3.6 ± 1.6,
+    # body-pivot-clutter +1.7 ± 1.8 / +4.5 ± 1.2, ci-body-skinned +1.7 ± 2.2 / +1.2 ± 3.9;
+    # 'weighted' ci-arm -5.7 ± 3.1 / -6.8 ± 2.0, arm-clutter -18.9 ± 20.9 / -44.5 ± 22.9, ci-body
+    # +2.1 ± 2.7 / +2.1 ± 3.0, body-pivot-clutter +1.7 ± 1.9 / +2.2 ± 0.6, ci-body-skinned
+    # +2.5 ± 2.4 / +2.3 ± 1.9; 'robust' on body-complex-dark (diagnostic runs, the same protocols)
+    # +10.8 ± 4.8 (higher on 6 of 6) / -0.6 ± 4.4, and from the truth on seeds 6-11 arm-clutter
+    # +5.1 ± 22.0 (its gain on 0-5 does not repeat), ci-arm -29 ± 26, body-complex-dark +9.1 ± 6.6,
+    # ci-body +0.6 ± 1.1. Every full-body scene pays, so 'reject' stays. lk_fb_threshold_px 3
+    # instead of 1 (from the truth, seeds 0-5): every scene within its spread (arm-clutter -8 ± 19,
+    # body-complex-dark +5 ± 7, ci-arm -3.8 ± 3.0, ci-body +1.8 ± 2.0, body-pivot-clutter -1 ± 3).
     # Not kept (no code): a node's motion target dropped where its colour at the anchor in the
     # previous frame (RGB, 5x5 mean) differs by more than 30 grey levels from its colour at the start
     # pose in the first frame. It tells anchor nodes off their own limb (true part maps of seed 0)
