@@ -76,7 +76,7 @@ def test_speed_rows_bin_the_moving_nodes_of_each_measurement(tmp_path):
 
 @pytest.mark.render
 def test_the_guided_row_starts_from_the_true_previous_motion(tmp_path):
-    """On ci-arm's fast swing (the hand moves 18-32 px a frame from frame 7 on) the guided row
+    """On ci-arm's fast swing (the hand moves 17-32 px a frame over frames 7-13) the guided row
     re-tracks the nodes the default measurement has no Lucas-Kanade target for and finds more of the
     motion; it needs the true poses of t-2 and t-1."""
     from simbench.benchmarks import flow as bench
