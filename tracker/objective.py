@@ -126,7 +126,11 @@ class ObjectiveConfig(Settings):
     # body-complex-dark; at 30 it drops 74-91 % of the off-limb and 3-8 % of the on-limb nodes on
     # the arm scenes). css from the truth, sequence seeds 0-5, paired (mm ± SE): body-pivot-clutter
     # +8.5 ± 2.5 (higher on 6 of 6), ci-body +4.8 ± 2.6, arm-clutter -22 ± 26, ci-arm -0 ± 6,
-    # body-complex-dark -0 ± 5.
+    # body-complex-dark -0 ± 5: shading and plaid change the on-limb colours too (at 30 the gate
+    # drops 33-36 % of ci-body's and body-pivot-clutter's on-limb nodes). On chromaticity (255 r /
+    # (r + g + b) and the same for g, gate 20; it drops 4-11 % of those): body-pivot-clutter +4.7 ±
+    # 2.6 (higher on 6 of 6), body-complex-dark +3.7 ± 4.9, ci-body +0.3 ± 1.3, arm-clutter -17 ± 20,
+    # ci-arm -4.2 ± 4.2.
     flow_outliers: str = setting("reject", "which flow vectors the motion term uses: 'reject', only those passing "
                                  "the flow's forward-backward and brightness checks; 'robust', every one that is "
                                  "defined and lands in the image (the robust potential bounds a wrong one's cost); "
