@@ -293,11 +293,15 @@ class ObjectiveConfig(Settings):
         """The motion terms this config evaluates: () without use_flow, else motion_term's parts."""
         return tuple(self.motion_term.split("+")) if self.use_flow else ()
 
+    def pixel_scale(self, image_width: int | None) -> float:
+        """The factor on the pixel settings for frames `image_width` pixels wide (None: 1, unscaled)."""
+        if image_width is None or self.reference_width_px <= 0:
+            return 1.0
+        return image_width / self.reference_width_px
+
     def observation_params(self, image_width: int | None = None) -> ObservationParams:
         """The observation settings for frames `image_width` pixels wide (None: unscaled)."""
-        scale = 1.0
-        if image_width is not None and self.reference_width_px > 0:
-            scale = image_width / self.reference_width_px
+        scale = self.pixel_scale(image_width)
         window = max(2, int(round(self.search_window_px * scale)))
         return ObservationParams(make_potential(self.potential, self.sigma * scale, self.nu), self.k_occ,
                                  window, self.k_motion, self.edge_threshold,
@@ -340,7 +344,7 @@ def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatu
         return flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers)
 
     def lk(outliers: str, fill: bool) -> FlowTargets:
-        scale = features.image_size[0] / config.reference_width_px if config.reference_width_px > 0 else 1.0
+        scale = config.pixel_scale(features.image_size[0])
         return lk_flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers,
                                window_px=config.lk_window_px, fb_threshold_px=config.lk_fb_threshold_px, dense=fill,
                                guess_positions_cam=guess_positions_cam, guess_min_px=config.lk_guess_min_px * scale,
