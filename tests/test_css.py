@@ -55,6 +55,9 @@ class ToyProblem:
     def objective(self, t, reference=None, predicted=None):
         return self._objective
 
+    def prepare(self, t, references):
+        """Nothing to measure ahead: the cost is given."""
+
     def optimize(self, objective, x0, max_cost_evals):
         return minimize(objective, x0, max_cost_evals=max_cost_evals)
 
@@ -334,11 +337,15 @@ class RecordingWells(MovingWells):
     def __init__(self):
         super().__init__(num_frames=4)
         self.asked = []
+        self.prepared = []
 
     def objective(self, t, reference=None, predicted=None):
         if reference is not None:
             self.asked.append((t, np.array(reference), None if predicted is None else np.array(predicted)))
         return super().objective(t, reference, predicted)
+
+    def prepare(self, t, references):
+        self.prepared.append((t, np.array(references)))
 
 
 @pytest.mark.parametrize("tracker", ["css", "single"])
@@ -383,3 +390,25 @@ def test_initial_state_components_put_the_best_first():
     np.testing.assert_allclose(weights, [0.6, 0.4])
     single = InitialState(np.zeros(2), np.eye(2)).components()
     assert single[0].shape == (1, 2) and single[2].tolist() == [1.0]
+
+
+@pytest.mark.parametrize("tracker", ["css", "single"])
+def test_css_prepares_each_frame_on_the_means_its_objectives_are_built_on(tracker):
+    """css anchors each mode's objective on that mode's previous mean (motion_anchor 'mode'): before
+    building any of frame t's, it hands the problem all of those means at once (TrackingProblem.
+    prepare), and every reference an objective of frame t is then built on is one of them. A single-
+    hypothesis tracker has one reference a frame and prepares nothing."""
+    problem = RecordingWells()
+    if tracker == "css":
+        cfg = CSSConfig(samples=20, max_modes=4, scale=0.05, optimize_prior_means=True, mode_weights="likelihood")
+        CSSTracker(problem, cfg, STILL, BUDGET, np.random.default_rng(0)).run()
+    else:
+        SingleTracker(problem, SingleConfig(), STILL, BUDGET, np.random.default_rng(0)).run()
+    if tracker == "single":
+        assert problem.prepared == []
+        return
+    assert [t for t, _ in problem.prepared] == [1, 2, 3]
+    for t, refs in problem.prepared:
+        assert refs.shape == (2, 2)                             # both wells' modes
+        asked = [r for u, r, _ in problem.asked if u == t]
+        assert asked and all(any(np.array_equal(r, m) for m in refs) for r in asked)

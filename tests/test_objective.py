@@ -12,8 +12,9 @@ from tracker.errors import InputError
 from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.irls import fit_frame
 from tracker.likelihood import lk_flow_targets, part_flow_targets
-from tracker.objective import FrameObjective, ObjectiveConfig
+from tracker.objective import FrameObjective, ObjectiveConfig, measure_motion
 from tracker.optimizer import minimize
+import tracker.point_tracks as pt
 from tracker.skeleton import skeleton
 
 SIZE = (640, 480)
@@ -163,6 +164,36 @@ def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
     with pytest.raises(ValueError, match="point_tracks"):
         FrameObjective(model, cam, FeatureExtractor(FeatureConfig(point_tracks=False), SIZE).extract(textured, moved), q,
                        cfg)
+
+
+@pytest.mark.parametrize("source", ["lk+dense", "parts+lk", "dense"])
+def test_measuring_a_frame_s_anchors_at_once_changes_no_objective(arm, source, monkeypatch):
+    """measure_motion tracks the nodes seen at several previous poses in one Lucas-Kanade run (forward
+    and back: two OpenCV calls); the FrameObjectives then built on those poses find every track made,
+    and their targets are those of objectives built on the same frame pair without it. A flow source
+    without Lucas-Kanade measures nothing ahead."""
+    model, cam, q, frame = arm
+    rng = np.random.default_rng(4)
+    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
+    moved = cv2.warpAffine(textured, np.float32([[1, 0, 2.0], [0, 1, 1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    extract = lambda: FeatureExtractor(FeatureConfig(grey=True, point_tracks=True), SIZE).extract(textured, moved)
+    cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source=source)
+    anchors = np.stack([q, np.clip(q + 0.08, model.lower, model.upper), np.clip(q - 0.1, model.lower, model.upper)])
+    alone = [FrameObjective(model, cam, extract(), a, cfg).likelihood.flow for a in anchors]
+    calls = []
+    real = pt.cv2.calcOpticalFlowPyrLK
+    monkeypatch.setattr(pt.cv2, "calcOpticalFlowPyrLK", lambda *a, **kw: calls.append(len(a[2])) or real(*a, **kw))
+    feats = extract()
+    measure_motion(model, cam, feats, anchors, cfg)
+    assert len(calls) == (0 if source == "dense" else 2)
+    prepared = [FrameObjective(model, cam, feats, a, cfg).likelihood.flow for a in anchors]
+    assert len(calls) == (0 if source == "dense" else 2)       # every objective's tracks were made ahead
+    for a, b in zip(alone, prepared):
+        assert a.valid.sum() > 50
+        np.testing.assert_array_equal(a.valid, b.valid)
+        np.testing.assert_array_equal(a.target, b.target)
+        np.testing.assert_array_equal(a.extra_var, b.extra_var)
 
 
 @pytest.mark.parametrize("rule", ["none", "velocity", "velocity-fill"])

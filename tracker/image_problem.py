@@ -28,7 +28,7 @@ from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.initialization import InitResult
 from tracker.model_view import ModelView
 from tracker.irls import FitSettings, fit_frame
-from tracker.objective import FrameObjective, ObjectiveConfig, interpenetration_term
+from tracker.objective import FrameObjective, ObjectiveConfig, interpenetration_term, measure_motion
 from tracker.optimizer import Objective
 from tracker.problem import InitialState, LocalOptimum
 from tracker.sequence_input import SequenceInput
@@ -121,6 +121,10 @@ class ImageTrackingProblem:
             self._interpenetration = interpenetration_term(self.model, self.config)
         return FrameObjective(self.model, self.camera, self.features(t), reference, self.config,
                               interpenetration=self._interpenetration, x_pred=predicted)
+
+    def prepare(self, t: int, references: np.ndarray) -> None:
+        """Tracks, in one Lucas-Kanade run, the nodes every reference saw (objective.measure_motion)."""
+        measure_motion(self.model, self.camera, self.features(t), references, self.config)
 
     def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:
         return fit_frame(objective, x0, settings=self.fit, max_cost_evals=max_cost_evals)

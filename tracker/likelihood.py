@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -310,6 +311,24 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
     fill = flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers)
     return FlowTargets(np.where(valid[:, None], target, fill.target), valid | fill.valid,
                        np.where(valid, extra_var, fill.extra_var))
+
+
+def track_seen_nodes(camera: Camera, features: FrameFeatures, previous: Sequence[tuple[np.ndarray, np.ndarray]],
+                     window_px: int) -> None:
+    """Track now, in one Lucas-Kanade run, the nodes seen at each of several previous poses
+    (`previous`: (positions_cam (N, 3), labels (N,)) per pose), as lk_flow_targets from each pose
+    would (window_px square windows, no guess). features.point_tracks keeps every track and a track
+    depends on its point alone, so lk_flow_targets' targets are then the same as without this call:
+    what changes is only that the frame's poses share one run (two OpenCV calls, each building both
+    images' pyramids) instead of one run each."""
+    if features.point_tracks is None:
+        raise ValueError("track_seen_nodes needs features of a frame with a predecessor, with point_tracks on")
+    seen = []
+    for positions, labels in previous:
+        uv, valid = _seen_projections(camera, features.image_size, positions, labels)
+        seen.append(uv[valid])
+    if seen:
+        features.point_tracks.track(np.concatenate(seen), window_px)
 
 
 def part_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,

@@ -37,7 +37,7 @@ from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.likelihood import (FLOW_OUTLIER_RULES, FLOW_SOURCES, Associations, CostBreakdown, FlowTargets,
                                 NodeState, ObservationLikelihood, ObservationParams, flow_targets, lk_flow_targets,
-                                part_flow_targets, photometric_templates)
+                                part_flow_targets, photometric_templates, track_seen_nodes)
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.robust import POTENTIALS, make_potential
 from tracker.settings import Settings, setting
@@ -364,6 +364,39 @@ def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatu
     return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body, fallback=fallback)
 
 
+def _node_labels(model: BodyModel, state: NodeState, parts: PartFrames, semi_axes: np.ndarray,
+                 contour_cos: float) -> np.ndarray:
+    """(N,) visibility labels of the camera-frame model (state, parts); semi_axes: (P, 3) contiguous."""
+    return visibility(state.positions, state.normals, model.node_body, model.node_neighbours, parts.centres,
+                      parts.rotations, semi_axes, contour_cos)
+
+
+def _nodes_at(model: BodyModel, camera: Camera, x: np.ndarray, semi_axes: np.ndarray,
+              contour_cos: float) -> tuple[np.ndarray, np.ndarray]:
+    """((N, 3) camera-frame nodes, (N,) their visibility labels) of the model at pose x (D,)."""
+    state, parts = state_buffers(model, None)
+    place_pose(model, camera, np.asarray(x, dtype=float), state, parts)
+    return state.positions, _node_labels(model, state, parts, semi_axes, contour_cos)
+
+
+# The flow sources whose targets come from features.point_tracks (without a guess).
+_TRACKED_SOURCES = ("lk", "lk+dense", "parts+lk")
+
+
+def measure_motion(model: BodyModel, camera: Camera, features: FrameFeatures, anchors: np.ndarray,
+                   config: ObjectiveConfig) -> None:
+    """Measure now, at once, what FrameObjectives of this frame anchored on each of `anchors` (K, D)
+    (their x_prev) will ask of features.point_tracks (likelihood.track_seen_nodes). It changes none
+    of their values; they then find their tracks already made. A no-op unless config's flow term
+    uses Lucas-Kanade and the frame has a predecessor."""
+    if not ("flow" in config.motion_terms and features.has_flow and config.flow_source in _TRACKED_SOURCES):
+        return
+    semi_axes = np.ascontiguousarray(model.shape.values[:, :3])
+    track_seen_nodes(camera, features, [_nodes_at(model, camera, x, semi_axes, config.contour_cos)
+                                        for x in np.asarray(anchors, dtype=float).reshape(-1, model.ndof)],
+                     config.lk_window_px)
+
+
 def interpenetration_term(model: BodyModel, config: ObjectiveConfig) -> InterpenetrationTerm:
     """The non-interpenetration prior a FrameObjective of `model` under `config` uses."""
     return InterpenetrationTerm(model, weight=config.interpenetration_weight)
@@ -407,18 +440,16 @@ class FrameObjective:
         self._semi_axes = np.ascontiguousarray(model.shape.values[:, :3])
         flow = photometric = None
         if config.motion_terms and features.has_flow and x_prev is not None:
-            prev, prev_parts = state_buffers(model, None)
-            place_pose(model, camera, np.asarray(x_prev, dtype=float), prev, prev_parts)
-            prev_labels = self._labels(prev, prev_parts)
+            prev_positions, prev_labels = _nodes_at(model, camera, x_prev, self._semi_axes, config.contour_cos)
             if "flow" in config.motion_terms:
                 guess = None
                 if x_pred is not None and config.lk_guess != "none":
                     pred, pred_parts = state_buffers(model, None)
                     place_pose(model, camera, np.asarray(x_pred, dtype=float), pred, pred_parts)
                     guess = pred.positions
-                flow = motion_targets(config, camera, features, prev.positions, prev_labels, model.node_body, guess)
+                flow = motion_targets(config, camera, features, prev_positions, prev_labels, model.node_body, guess)
             if "photometric" in config.motion_terms:
-                photometric = photometric_templates(camera, features, prev.positions, prev_labels)
+                photometric = photometric_templates(camera, features, prev_positions, prev_labels)
         self.likelihood = ObservationLikelihood(camera, features, model.tree.ancestor,
                                                 config.observation_params(features.image_size[0]), flow, photometric)
         # The evaluator compiles the stabiliser and the interpenetration prior in; other terms are
@@ -429,9 +460,7 @@ class FrameObjective:
         self.n_evals = 0
 
     def _labels(self, state: NodeState, parts: PartFrames) -> np.ndarray:
-        m = self.model
-        return visibility(state.positions, state.normals, m.node_body, m.node_neighbours, parts.centres,
-                          parts.rotations, self._semi_axes, self.config.contour_cos)
+        return _node_labels(self.model, state, parts, self._semi_axes, self.config.contour_cos)
 
     def _state(self, x: np.ndarray) -> tuple[NodeState, PartFrames]:
         """(NodeState, part frames), both in the camera frame, at joint vector x (D,) contiguous

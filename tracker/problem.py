@@ -87,6 +87,11 @@ class TrackingProblem(Protocol):
         start its search there.
         """
 
+    def prepare(self, t: int, references: np.ndarray) -> None:
+        """Frame t's objectives are about to be built on each of `references` (K, D): a problem may
+        measure now, in one go, what they will ask of frame t's features. It changes no objective,
+        so doing nothing is a valid implementation."""
+
     def optimize(self, objective: Objective, x0: np.ndarray, max_cost_evals: int) -> LocalOptimum:
         """Local constrained optimization of `objective` from x0 spending at most max_cost_evals."""
 

@@ -135,6 +135,9 @@ class Tracker(ABC):
             raise ValueError(f"frames must be stepped in order: expected {self._next_t}, got {t}")
         self._evals = 0
         start = time.perf_counter()
+        anchors = self._anchors() if t > 0 else None
+        if anchors is not None:
+            self.problem.prepare(t, anchors)
         objective = self.problem.objective(t, self._reference, self._prediction() if t > 0 else None)
         out = self._first_frame(objective) if t == 0 else self._search(t, objective)
         elapsed = time.perf_counter() - start
@@ -156,6 +159,12 @@ class Tracker(ABC):
     def _prediction(self) -> np.ndarray | None:
         """Where the tracker expects the state whose previous value is the reference: a motion
         measurement may start there (ObjectiveConfig.lk_guess). None (the default): no expectation."""
+        return None
+
+    def _anchors(self) -> np.ndarray | None:
+        """(K, D) previous states frame t's objectives will be built on, when there are several
+        (the problem may then measure what they share at once: TrackingProblem.prepare), else None
+        (the default: one objective per frame, built on the reference)."""
         return None
 
     def _first_frame(self, objective: Objective) -> SearchOutcome:

@@ -174,6 +174,9 @@ class MixtureSearchTracker(Tracker):
             return built[i]
         return objective_of
 
+    def _anchors(self) -> np.ndarray | None:
+        return self.mixture.means if self.settings.motion_anchor == "mode" else None
+
     def _carried(self, i: int) -> np.ndarray | None:
         """Prior mode i's previous mean moved on by its last displacement (None: it did not move)."""
         # Each mode by its own displacement, not the estimate's: moving every mode by the estimate's
