@@ -40,9 +40,10 @@ class PointTracks:
             raise ValueError(f"PointTracks needs two (H, W) uint8 images of one size, got {prev.dtype} {prev.shape} "
                              f"and {cur.dtype} {cur.shape}")
         self.prev, self.cur = prev, cur
-        # (window side, levels, guided) -> {the point's float32 (x, y) bytes, and its guess's when
-        # guided: (x', y', round-trip error, converged)}
-        self._known: dict[tuple, dict[bytes, tuple[float, float, float, bool]]] = {}
+        # (window side, levels, guided) -> (a key per point tracked -> its row, the rows: (n, 4)
+        # (x', y', round-trip error, converged)). A point's key: its float32 (x, y) bits as an
+        # integer, paired with its guess's when guided.
+        self._known: dict[tuple, tuple[dict, np.ndarray]] = {}
 
     def track(self, uv: np.ndarray, window_px: int, guess: np.ndarray | None = None,
               levels: int = LK_LEVELS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -54,15 +55,16 @@ class PointTracks:
         above the image. The points are tracked at float32 precision, as OpenCV takes them."""
         pts = np.ascontiguousarray(np.asarray(uv, dtype=np.float32).reshape(-1, 2))
         start_at = None if guess is None else np.ascontiguousarray(np.asarray(guess, dtype=np.float32).reshape(-1, 2))
-        known = self._known.setdefault((int(window_px), int(levels), start_at is not None), {})
-        keys = ([p.tobytes() for p in pts] if start_at is None
-                else [p.tobytes() + g.tobytes() for p, g in zip(pts, start_at)])
-        first: dict[bytes, int] = {}        # each point not tracked yet -> its first index in uv
+        kind = (int(window_px), int(levels), start_at is not None)
+        row_of, data = self._known.get(kind, ({}, np.empty((0, 4))))
+        bits = pts.view(np.uint64).ravel().tolist()
+        keys = bits if start_at is None else list(zip(bits, start_at.view(np.uint64).ravel().tolist()))
+        first: dict = {}                    # each point not tracked yet -> its first index in uv
         for i, k in enumerate(keys):
-            if k not in known and k not in first:
+            if k not in row_of and k not in first:
                 first[k] = i
-        new = list(first.values())
-        if new:
+        if first:
+            new = np.fromiter(first.values(), dtype=np.int64, count=len(first))
             start = pts[new].reshape(-1, 1, 2)
             lk = dict(winSize=(int(window_px), int(window_px)), maxLevel=int(levels), criteria=_CRITERIA)
             if start_at is None:
@@ -74,11 +76,12 @@ class PointTracks:
                                                           flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
                 back, ok_back, _ = cv2.calcOpticalFlowPyrLK(self.cur, self.prev, fwd, (fwd - (g - start)).copy(),
                                                             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-            moved = fwd.reshape(-1, 2).astype(float)
-            error = np.linalg.norm((back - start).reshape(-1, 2).astype(float), axis=1)
-            ok = (ok_fwd.ravel() == 1) & (ok_back.ravel() == 1)
-            for j, i in enumerate(new):
-                known[keys[i]] = (moved[j, 0], moved[j, 1], error[j], bool(ok[j]))
-        rows = [known[k] for k in keys]
-        out = np.array(rows, dtype=float).reshape(-1, 4)
+            block = np.empty((len(new), 4))
+            block[:, :2] = fwd.reshape(-1, 2)
+            block[:, 2] = np.linalg.norm((back - start).reshape(-1, 2).astype(float), axis=1)
+            block[:, 3] = (ok_fwd.ravel() == 1) & (ok_back.ravel() == 1)
+            row_of.update(zip(first, range(len(data), len(data) + len(new))))
+            data = np.concatenate([data, block])
+            self._known[kind] = (row_of, data)
+        out = data[np.fromiter((row_of[k] for k in keys), dtype=np.int64, count=len(keys))]
         return out[:, :2].copy(), out[:, 2].copy(), out[:, 3] > 0.5
