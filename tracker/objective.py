@@ -184,6 +184,18 @@ class ObjectiveConfig(Settings):
                                "Lucas-Kanade from each node's previous projection (its round trip's error "
                                "in place of the dense checks under flow_outliers); 'lk+dense', Lucas-Kanade's "
                                "target where it has one, else the DIS flow's", choices=FLOW_SOURCES)
+    # Not kept (no code): the nodes Lucas-Kanade gives no target filled, before DIS, by their part's
+    # motion: the 2D affine map fitted by least squares to the part's Lucas-Kanade targets (a
+    # translation where those span less than 2 px across), on parts with 4 targets or more. Why
+    # tried: at speed a valid track is about right but few pass, and DIS's fill is short (bench
+    # flow). css, paired (mm ± SE), from the truth, sequence seeds 0-5 / 6-11: ci-arm -5.5 ± 4.5 /
+    # -29 ± 25, arm-clutter -24 ± 18 / +20 ± 32, body-pivot-clutter +1 ± 2 / +4 ± 3,
+    # body-complex-dark -4 ± 7 / +4 ± 8, ci-body +3.5 ± 1.4 / +0.3 ± 0.7. Only on parts whose
+    # median track moves 4 px or more (at 640 px wide): ci-arm -13 ± 6 / -32 ± 28 (lower on 9 of
+    # 12), arm-clutter -2 ± 7 / +7 ± 16, ci-body -3 ± 1 / -0 ± 1, body-pivot-clutter +2.7 ± 1.2 /
+    # +2.6 ± 1.5 (lower on 2 of 12), body-complex-dark +1 ± 1 / +1.5 ± 0.6; but from the clicks
+    # (seeds 0-5) ci-arm +9 ± 13, ci-body +4.4 ± 2.7, body-pivot-clutter +2.4 ± 1.0 (lower on 0 of
+    # 6), arm-clutter +0 ± 7, body-complex-dark +1 ± 1.
     lk_window_px: int = setting(7, "side of flow_source 'lk''s square windows, pixels", min=3, max=31)
     lk_fb_threshold_px: float = setting(1.0, "largest forward-backward error of an 'lk' vector under "
                                         "flow_outliers 'reject', pixels", min=1e-3)
@@ -231,6 +243,11 @@ class ObjectiveConfig(Settings):
     lk_guess_min_px: float = setting(2.0, "predicted motion below which a node starts as with lk_guess 'none', "
                                      "pixels at reference_width_px", min=0.0)
     lk_guess_levels: int = setting(0, "pyramid levels above the image of a guided track", min=0, max=5)
+    # Not kept either (no code): guided from the DIS flow instead, each node Lucas-Kanade gives no
+    # target tracked again from its DIS target (every defined vector) with one pyramid level, where
+    # that moves it 2 px or more. css from the truth (seeds 0-5, paired): ci-arm -3.9 ± 2.7,
+    # ci-body -1.2 ± 1.2, body-pivot-clutter -0.6 ± 1.8, body-complex-dark +1.2 ± 1.9,
+    # arm-clutter +11 ± 32: nothing beyond the spread.
     # Not kept (no code): each Lucas-Kanade residual weighed by its window's structure tensor G (7 px,
     # Scharr gradients of the texture image at the node's previous projection): A r with A the
     # symmetric root of G / lambda_max, so that a window on a stripe constrains the motion across it
