@@ -348,17 +348,23 @@ class RecordingWells(MovingWells):
         self.prepared.append((t, np.array(references)))
 
 
-@pytest.mark.parametrize("tracker", ["css", "single"])
-def test_each_reference_comes_with_its_last_motion_carried_on(tracker):
-    """Both wells move +0.1 per frame: from frame 2 on, every objective's prediction is its
-    reference (a mode's previous mean, or the single estimate) moved on by that state's last
-    displacement; at frame 1 nothing has moved yet, so there is none."""
+def _recorded_run(tracker: str) -> RecordingWells:
+    """RecordingWells after a whole run of css (both wells' modes kept) or of the single tracker."""
     problem = RecordingWells()
     if tracker == "css":
         cfg = CSSConfig(samples=20, max_modes=4, scale=0.05, optimize_prior_means=True, mode_weights="likelihood")
         CSSTracker(problem, cfg, STILL, BUDGET, np.random.default_rng(0)).run()
     else:
         SingleTracker(problem, SingleConfig(), STILL, BUDGET, np.random.default_rng(0)).run()
+    return problem
+
+
+@pytest.mark.parametrize("tracker", ["css", "single"])
+def test_each_reference_comes_with_its_last_motion_carried_on(tracker):
+    """Both wells move +0.1 per frame: from frame 2 on, every objective's prediction is its
+    reference (a mode's previous mean, or the single estimate) moved on by that state's last
+    displacement; at frame 1 nothing has moved yet, so there is none."""
+    problem = _recorded_run(tracker)
     assert {t for t, _, _ in problem.asked} == {1, 2, 3}
     assert all(p is None for t, _, p in problem.asked if t == 1)
     later = [(r, p) for t, r, p in problem.asked if t >= 2]
@@ -398,12 +404,7 @@ def test_css_prepares_each_frame_on_the_means_its_objectives_are_built_on(tracke
     building any of frame t's, it hands the problem all of those means at once (TrackingProblem.
     prepare), and every reference an objective of frame t is then built on is one of them. A single-
     hypothesis tracker has one reference a frame and prepares nothing."""
-    problem = RecordingWells()
-    if tracker == "css":
-        cfg = CSSConfig(samples=20, max_modes=4, scale=0.05, optimize_prior_means=True, mode_weights="likelihood")
-        CSSTracker(problem, cfg, STILL, BUDGET, np.random.default_rng(0)).run()
-    else:
-        SingleTracker(problem, SingleConfig(), STILL, BUDGET, np.random.default_rng(0)).run()
+    problem = _recorded_run(tracker)
     if tracker == "single":
         assert problem.prepared == []
         return
