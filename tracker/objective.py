@@ -174,7 +174,9 @@ class ObjectiveConfig(Settings):
     # -41 ± 8, the full-body scenes -7 to +0, arm-clutter +12 ± 29 / +9 ± 14. 5 and 9 px windows
     # measured as 7 on ci-arm and ci-body ('lk', seeds 0-5), 11 px worse on ci-arm. Lucas-Kanade
     # takes 19-23 ms of a css step on arm-clutter, 47-49 on body-pivot-clutter (each point tracked
-    # once per frame, tracker.point_tracks; bench track: css 0.103 / 0.127 s/frame on an AMD EPYC).
+    # once per frame, tracker.point_tracks; bench track: css 0.103 / 0.127 s/frame on an AMD EPYC);
+    # with all modes' points in one run a frame (TrackingProblem.prepare), 10 ms of a css frame on
+    # arm-clutter (seed 0, frames 3-22, under the profiler: 2 OpenCV calls a frame instead of 14).
     flow_source: str = setting("lk+dense", "where the flow term's targets come from: 'dense', the DIS flow (eq. 9, "
                                "its vectors chosen by flow_outliers); 'parts', each body part's own rigid image "
                                "motion matched on the pixels the model covers (tracker.part_motion); "
