@@ -245,6 +245,15 @@ class ObjectiveConfig(Settings):
     lk_guess_min_px: float = setting(2.0, "predicted motion below which a node starts as with lk_guess 'none', "
                                      "pixels at reference_width_px", min=0.0)
     lk_guess_levels: int = setting(0, "pyramid levels above the image of a guided track", min=0, max=5)
+    # Not kept (no code): motion targets only for nodes interior at the previous pose, since a
+    # window on a node that was on the contour straddles the background. css, paired (mm ± SE),
+    # from the truth, seeds 0-5 / 6-11: arm-clutter -23 ± 18 / -4 ± 4, body-pivot-clutter
+    # +1.6 ± 0.9 / +4.3 ± 2.3, body-complex-dark +3 ± 7 / +3.0 ± 1.6, ci-arm -0.4 ± 2.8 /
+    # -1.2 ± 4.7, ci-body +0.8 ± 2.1 / +1.1 ± 0.8; from the clicks (seeds 0-5) arm-clutter
+    # +4 ± 18, the others -2 to +3 (standard errors 1.6-3.4). Also dropping interior nodes within 3.5 px (at 640 px wide) of a
+    # contour node's projection, so that no window reaches outside the model: arm-clutter
+    # -30 ± 18 (lower on 5 of 6) but ci-body +19 ± 3 and body-pivot-clutter +27 ± 7 (seeds 0-5,
+    # from the truth): too few nodes keep a target on the full-body scenes.
     # Not kept either (no code): guided from the DIS flow instead, each node Lucas-Kanade gives no
     # target tracked again from its DIS target (every defined vector) with one pyramid level, where
     # that moves it 2 px or more. css from the truth (seeds 0-5, paired): ci-arm -3.9 ± 2.7,
