@@ -86,7 +86,10 @@ class ObjectiveConfig(Settings):
     # that the anchor did not see come into view without a target (at nu, as they cost hidden),
     # while the edges prefer the truth (17 back-facing nodes become matched contour nodes, -0.014).
     # The truth turns the forearm's measured side away: a pose that shows other nodes than the
-    # anchor's loses their fitted motion targets and gains only unmeasured ones.
+    # anchor's loses their fitted motion targets and gains only unmeasured ones. Cheaper unmeasured
+    # nodes alone do not change that end to end: k_unmeasured 0.5, css from the truth (sequence
+    # seeds 0-5, paired, mm ± SE): ci-arm -4 ± 6, arm-clutter -8 ± 23, ci-body -0.2 ± 2.5,
+    # body-pivot-clutter +2.1 ± 2.1, body-complex-dark +3.7 ± 4.4 (tracked 0.49 -> 0.38).
     k_unmeasured: float = setting(1.0, "cost of a visible node without a measurement (no edge in its window, "
                                    "no valid flow), in units of nu", min=0.0)
     # Whether the flagged flow vectors are dropped: measured end to end by bench flow-checks (css,
