@@ -162,7 +162,7 @@ class MixtureSearchTracker(Tracker):
         'mode' its motion term starts at that mode's previous mean (`objective`, anchored on the
         previous estimate, serves the mode that estimate came from), else `objective` for all."""
         means = self.mixture.means
-        if self.settings.motion_anchor != "mode" or t == 0:
+        if t == 0 or self._anchors() is None:
             return lambda i: objective
         built: dict[int, Objective] = {}
 
@@ -175,6 +175,8 @@ class MixtureSearchTracker(Tracker):
         return objective_of
 
     def _anchors(self) -> np.ndarray | None:
+        """The prior modes' means with motion_anchor 'mode' (each mode's objective anchored on its
+        own), else None (every seed shares the reference's objective)."""
         return self.mixture.means if self.settings.motion_anchor == "mode" else None
 
     def _carried(self, i: int) -> np.ndarray | None:
