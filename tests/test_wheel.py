@@ -18,6 +18,9 @@ import sysconfig
 from pathlib import Path
 
 import pytest
+from numba.core.caching import _CacheLocator
+
+from tracker.numba_cache import PACKAGES, configure, source_digest
 
 REPO = Path(__file__).resolve().parents[1]
 # Four frames of the built-in ci-arm scene, and a small tracker budget: the commands, not accuracy.
@@ -32,21 +35,29 @@ def _run(cmd: list[str], cwd: Path, env: dict) -> str:
 
 
 def _share_numba_cache(fresh_site: Path) -> None:
-    """Let the installed copy reuse the checkout's numba compile cache (half a minute of compiling
-    otherwise): numba keys a cached function by its source file's mtime and size, so each installed
-    module that is byte-identical to the checkout's gets the checkout's mtime and cache files. The
-    code that runs is still the wheel's; a module that differs compiles afresh."""
-    for package in ("tracker", "simbench"):
+    """Let the installed copy reuse the checkout's compiled kernels (half a minute of compiling
+    otherwise). Both keep them in a folder named by their sources' digest (tracker.numba_cache),
+    under the base that the inherited NUMBA_CACHE_DIR gives; inside it numba files a module's
+    kernels under a name made from the module's folder, so each installed module that is
+    byte-identical to the checkout's gets the checkout's cache files under its own folder's name,
+    and the checkout's mtime. The code that runs is still the wheel's; a module that differs
+    compiles afresh."""
+    ours = configure()
+    if ours is None:
+        return
+    theirs = ours.parent / f"sources-{source_digest(fresh_site)}"
+    for package in PACKAGES:
         for src in (REPO / package).rglob("*.py"):
             installed = fresh_site / src.relative_to(REPO)
-            cache = src.parent / "__pycache__"
+            cache = ours / _CacheLocator.get_suitable_cache_subpath(str(src))
             if not (installed.is_file() and cache.is_dir()) or installed.read_bytes() != src.read_bytes():
                 continue
             stat = src.stat()
             os.utime(installed, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+            dest = theirs / _CacheLocator.get_suitable_cache_subpath(str(installed))
             for f in cache.glob(f"{src.stem}.*.nb[ic]"):
-                (installed.parent / "__pycache__").mkdir(exist_ok=True)
-                shutil.copy2(f, installed.parent / "__pycache__" / f.name)
+                dest.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(f, dest / f.name)
 
 
 @pytest.fixture(scope="module")
