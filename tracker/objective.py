@@ -222,6 +222,12 @@ class ObjectiveConfig(Settings):
     # worse (from the truth, sequence seeds 0-5, paired, mm ± SE): arm-clutter +23 ± 32,
     # body-complex-dark +7 ± 5, ci-body +4 ± 2, ci-arm +2 ± 3, body-pivot-clutter +0 ± 1; 0.1 m was
     # worse on 3 of the 4 arm-clutter seeds it ran. The edges alone do not hold a fast arm in clutter.
+    # Nor does bounding a wrong vector's pull: a node's flow cost capped at the unmeasured cost (the
+    # Lorentzian's 0.5 nu log(1 + s / flow_sigma^2) passes it at 2.5 flow_sigma) or at twice it, no
+    # force beyond, did worse (from the truth, sequence seeds 0-5, paired, mm ± SE): cap 1 ci-arm
+    # +40 ± 8 (higher on 6 of 6); cap 2 ci-arm +11 ± 3 (6 of 6), arm-clutter +55 ± 15 (6 of 6).
+    # A quadratic flow potential (no robustness at all) did too: ci-arm +44 ± 40, arm-clutter
+    # +43 ± 42. The Lorentzian's unbounded, slowly growing cost is what holds the arm.
     # Lucas-Kanade started where the tracker's last motion carries each node (tracker.point_tracks:
     # through the pyramid a fast thin limb is lost to the still background around it), at full
     # resolution, for the nodes predicted to move 2 px or more whose track from the previous
