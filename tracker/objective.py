@@ -49,6 +49,10 @@ class ObjectiveConfig(Settings):
     """Everything that defines a frame objective (a variant's [objective] table)."""
 
     potential: str = setting("lorentzian", "robust potential of the observation term", choices=tuple(POTENTIALS))
+    # Stiffer edges do not hold the arm either: css from the truth (sequence seeds 0-5, paired to 4,
+    # mm ± SE), sigma 2: arm-clutter -26 ± 22, but ci-body +5.5 ± 2.6 and body-pivot-clutter
+    # +6.3 ± 1.5 (higher on 6 of 6), ci-arm +3.2 ± 2.4, body-complex-dark +2.3 ± 6.8; sigma 3: every
+    # scene within its spread (ci-arm -3.8 ± 2.7, arm-clutter -7 ± 20, the others -0 to +4).
     sigma: float = setting(4.0, "inlier scale of the potential, pixels at reference_width_px", min=1e-3)
     nu: float = setting(1.0, "outlier weight nu (back-facing cost; rho'(0) = nu / sigma^2)", min=1e-9)
     # The paper's rule (section 3) sets k_occ a little above a good fit's error per node, which here
@@ -228,6 +232,20 @@ class ObjectiveConfig(Settings):
     # +40 ± 8 (higher on 6 of 6); cap 2 ci-arm +11 ± 3 (6 of 6), arm-clutter +55 ± 15 (6 of 6).
     # A quadratic flow potential (no robustness at all) did too: ci-arm +44 ± 40, arm-clutter
     # +43 ± 42. The Lorentzian's unbounded, slowly growing cost is what holds the arm.
+    # What shortens the measured motion on arm-clutter is its striped clothing's aperture, not the
+    # tracker's measurement: on the moving nodes (bench flow's protocol, seeds 0-1, frames 2-15)
+    # Lucas-Kanade measures 0.81 of the true motion (end-point error 0.70 px); the same scene
+    # rendered with loose-plaid clothing 0.94 (0.30 px), with flat lighting 0.85, with tight
+    # clothing 0.78; frame t-1 warped by the true motion, with fresh pixel noise of sigma 2 or
+    # without, 0.93-0.98. A window on a stripe sees no motion along it. Not kept (no code): each
+    # Lucas-Kanade target's component along its window's weak direction (7 px structure tensor of
+    # the texture image) moved towards the mode's predicted motion (its last displacement carried
+    # on) by 1 - lambda_min / lambda_max. On the true model at the true poses, with the truth's
+    # own last motion as the prediction, it lowers the end-point error on arm-clutter from 0.76
+    # to 0.32 px (ci-arm 0.80 -> 0.45, ci-body 0.54 -> 0.41). Tracking, where the prediction is
+    # the tracker's own last motion, it feeds back (from the truth, seeds 0-5, paired): ci-arm
+    # +68 ± 28, body-pivot-clutter +29 ± 5, ci-body +17 ± 3 (higher on 6 of 6 each),
+    # arm-clutter +17 ± 18.
     # Lucas-Kanade started where the tracker's last motion carries each node (tracker.point_tracks:
     # through the pyramid a fast thin limb is lost to the still background around it), at full
     # resolution, for the nodes predicted to move 2 px or more whose track from the previous
