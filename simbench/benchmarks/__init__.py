@@ -30,6 +30,7 @@ TARGETS: dict[str, str] = {
     "generate": "simbench.benchmarks.generate",
     "history": "simbench.benchmarks.history",
     "subject": "simbench.benchmarks.subject",
+    "texture": "simbench.benchmarks.texture",
     "track": "simbench.benchmarks.track",
     "tracker": "simbench.benchmarks.tracker",
 }

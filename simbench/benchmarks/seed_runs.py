@@ -16,15 +16,20 @@ import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Mapping, Sequence
+
+if TYPE_CHECKING:
+    from simbench.generation.scene import SceneSpec
 
 
 def map_over_sequences(prefix: str, scenes: Sequence[str], seeds: Sequence[int],
                        jobs_of: Callable[[str, int, Path, str], Iterable[tuple]], job: Callable[[tuple], object],
-                       *, workers: int = 2, parts: bool = False) -> list:
+                       *, workers: int = 2, parts: bool = False,
+                       edit: Callable[[SceneSpec], SceneSpec] | None = None) -> list:
     """[job(j) for every j in jobs_of(scene, seed, sequence folder, temporary folder)], over the
     scenes and then the seeds, in `workers` processes. `job` must be a module-level function.
-    parts: also write the part maps (parts/, which the edges oracle reads) whatever the scene says."""
+    parts: also write the part maps (parts/, which the edges oracle reads) whatever the scene says.
+    edit: None, or a change made to each scene before it is generated (in this process)."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from simbench.generation.generate import generate
     from simbench.generation.scenes import load_scene
@@ -33,6 +38,8 @@ def map_over_sequences(prefix: str, scenes: Sequence[str], seeds: Sequence[int],
         jobs: list[tuple] = []
         for scene in scenes:
             spec = load_scene(scene)
+            if edit is not None:
+                spec = edit(spec)
             if parts:
                 spec = dataclasses.replace(spec, outputs=dataclasses.replace(spec.outputs, parts=True))
             for seed in seeds:
