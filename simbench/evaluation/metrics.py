@@ -327,7 +327,9 @@ def best_mode_mpjpe_mm(modes_joints_cam: np.ndarray, modes_w: np.ndarray, gt_cam
     gt = np.asarray(gt_cam, float)
     live = _live_modes(mj, modes_w, w_min)
     aligned = (mj - mj[:, :, root:root + 1]) - (gt - gt[:, root:root + 1])[:, None]
-    err = np.linalg.norm(np.nan_to_num(aligned), axis=-1).mean(axis=-1) * 1e3  # (T, K)
+    # A mode with a non-finite joint is not live; zeroed (not nan_to_num's 1.8e308, whose square
+    # overflows) so that its error is finite and then masked.
+    err = np.linalg.norm(np.where(np.isfinite(aligned), aligned, 0.0), axis=-1).mean(axis=-1) * 1e3  # (T, K)
     best = np.where(live, err, np.inf).min(axis=1)
     ok = np.isfinite(best)
     return float(best[ok].mean()) if ok.any() else float("nan")
