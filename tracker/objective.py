@@ -179,7 +179,9 @@ class ObjectiveConfig(Settings):
     # (ci-body +5 ± 6 / +6 ± 7) and arm-clutter +36 ± 24 / +15 ± 36. 'lk+dense' taking DIS also
     # where Lucas-Kanade moves a node by less than 2 px (at reference_width_px): ci-arm -38 ± 13 /
     # -41 ± 8, the full-body scenes -7 to +0, arm-clutter +12 ± 29 / +9 ± 14. 5 and 9 px windows
-    # measured as 7 on ci-arm and ci-body ('lk', seeds 0-5), 11 px worse on ci-arm. Lucas-Kanade
+    # measured as 7 on ci-arm and ci-body ('lk', seeds 0-5), 11 px worse on ci-arm; 15 px, whose
+    # window spans more than one stripe, css from the truth (seeds 0-5, paired): body-complex-dark
+    # +5.0 ± 4.7, arm-clutter +28 ± 20 (higher on 4 of 6 each). Lucas-Kanade
     # takes 19-23 ms of a css step on arm-clutter, 47-49 on body-pivot-clutter (each point tracked
     # once per frame, tracker.point_tracks; bench track: css 0.103 / 0.127 s/frame on an AMD EPYC);
     # with all modes' points in one run a frame (TrackingProblem.prepare), 10 ms of a css frame on
