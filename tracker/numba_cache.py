@@ -22,7 +22,7 @@ from pathlib import Path
 PACKAGES = ("tracker", "simbench")
 """The packages whose sources name the cache folder (both define numba kernels)."""
 KEEP_FOLDERS = 4
-"""Cache folders kept beside the current one's base (the most recently used), the rest removed."""
+"""Cache folders a base keeps: the one in use and the most recently used others; the rest are removed."""
 _ROOT = Path(__file__).resolve().parent.parent
 _configured: Path | None = None
 
