@@ -8,8 +8,8 @@ camera and clutter), and measures on each:
 
 - the motion measurement: the default one (flow_source 'lk+dense', tracker.objective.motion_targets)
   from the true model at the true pose of t-1, measured / true motion on the moving nodes (bench
-  flow's protocol: simbench.benchmarks.flow.measure_node_flow, frames FRAMES from bench flow's
-  FRAME_START), median over the nodes pooled over the seeds, and its median end-point error;
+  flow's protocol: simbench.benchmarks.flow.measure_node_flow, its FRAMES from FRAME_START), median
+  over the nodes pooled over the seeds, and its median end-point error;
 - css started at the truth (bench accuracy's truth protocol, tracker seed = sequence seed): the
   root-aligned MPJPE and the tracked fraction, mean ± SD over the seeds, and the paired difference
   to the scene as it is (mean ± standard error over the seeds).
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.benchmarks.flow import FRAME_START, FRAMES
+from simbench.benchmarks.flow import FRAMES
 from simbench.benchmarks.seed_runs import map_over_sequences, score_track
 from simbench.stats import mean_sd_cell, paired_difference_cell
 
@@ -36,6 +36,10 @@ TEXTURES = ("stripes", "loose-plaid", "plain")
 SEEDS = (0, 1, 2, 3, 4, 5)
 VARIANT = "css"
 FLOW_SOURCE = "lk+dense"
+# Where each scene's measured frames start: body-complex-dark's torso turns slowly over frames
+# 10-100 (50 fps), where the stripes run along its motion; bench flow measures its reach instead
+# (from frame 76), where the measurement finds about all of the motion in either clothing.
+FRAME_START = {"body-complex-dark": 40}
 
 
 def dressed(texture: str):
@@ -83,7 +87,10 @@ def report(table: dict, scenes=SCENES, textures=TEXTURES, seeds=SEEDS) -> str:
         f"Command: `simbench bench texture`. Each scene rendered with the subject's clothing texture shown "
         f"(the first: the scene as it is), sequence seeds {seeds[0]}-{seeds[-1]}. Motion: flow_source "
         f"'{FLOW_SOURCE}' (the default) from the true model at the true pose of t-1, measured / true on the moving "
-        "nodes (bench flow's protocol; a node without a measurement counts as none), median over the nodes "
+        "nodes (bench flow's protocol; a node without a measurement counts as none) of frames "
+        + ", ".join(f"{name} {FRAME_START.get(name, 0) + FRAMES[0]}-{FRAME_START.get(name, 0) + FRAMES[-1]}"
+                    for name in scenes)
+        + f" (every {FRAMES[1] - FRAMES[0]}nd), median over the nodes "
         "pooled over the seeds, and the median end-point error. css: started at the truth, root-aligned MPJPE "
         "and tracked fraction, mean ± SD over the seeds; the paired difference to the scene as it is, mean ± "
         "standard error over the seeds.",
