@@ -42,6 +42,11 @@ FLOW_SOURCE = "lk+dense"
 FRAME_START = {"body-complex-dark": 40}
 
 
+def measured_frames(scene: str) -> tuple[int, ...]:
+    """The frames t (motion t-1 -> t) whose motion is measured on `scene`."""
+    return tuple(FRAME_START.get(scene, 0) + f for f in FRAMES)
+
+
 def dressed(texture: str):
     """The scene edit that puts the subject in clothing `texture` (simbench.generation.scene.TEXTURES)."""
     def edit(spec):
@@ -59,8 +64,7 @@ def _job(args) -> tuple:
     from tracker.sequence_input import load_sequence_input
     from tracker.variants import load_variant
 
-    frames = tuple(FRAME_START.get(scene, 0) + f for f in FRAMES)
-    flow = measure_node_flow(Sequence(seq_dir), frames, FLOW_SOURCE)
+    flow = measure_node_flow(Sequence(seq_dir), measured_frames(scene), FLOW_SOURCE)
     config = load_variant(VARIANT)
     result = variant_tracker(load_sequence_input(seq_dir), config, seed=seed,
                              start_at=load_ground_truth(seq_dir).qpos[0]).run()
@@ -88,9 +92,8 @@ def report(table: dict, scenes=SCENES, textures=TEXTURES, seeds=SEEDS) -> str:
         f"(the first: the scene as it is), sequence seeds {seeds[0]}-{seeds[-1]}. Motion: flow_source "
         f"'{FLOW_SOURCE}' (the default) from the true model at the true pose of t-1, measured / true on the moving "
         "nodes (bench flow's protocol; a node without a measurement counts as none) of frames "
-        + ", ".join(f"{name} {FRAME_START.get(name, 0) + FRAMES[0]}-{FRAME_START.get(name, 0) + FRAMES[-1]}"
-                    for name in scenes)
-        + f" (every {FRAMES[1] - FRAMES[0]}nd), median over the nodes "
+        + ", ".join(f"{name} {measured_frames(name)[0]}-{measured_frames(name)[-1]}" for name in scenes)
+        + f" (step {FRAMES[1] - FRAMES[0]}), median over the nodes "
         "pooled over the seeds, and the median end-point error. css: started at the truth, root-aligned MPJPE "
         "and tracked fraction, mean ± SD over the seeds; the paired difference to the scene as it is, mean ± "
         "standard error over the seeds.",
