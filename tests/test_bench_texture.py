@@ -28,13 +28,17 @@ def test_every_scene_is_striped_as_it_is():
 
 
 def test_report_pools_nodes_and_pairs_seeds_to_the_scene_as_it_is():
-    # seed -> (ratios, end-point errors, mpjpe mm, tracked)
+    # seed -> (ratios, end-point errors, mpjpe mm, tracked, the oracle run's mpjpe mm, its tracked)
     table = {
-        ("ci-arm", "stripes"): {0: ([0.2, 0.4], [2.0, 1.0], 100.0, 0.5), 1: ([0.6], [3.0], 120.0, 0.7)},
-        ("ci-arm", "loose-plaid"): {0: ([0.9, 1.0], [0.2, 0.4], 40.0, 1.0), 1: ([0.8], [0.3], 80.0, 0.9)},
+        ("ci-arm", "stripes"): {0: ([0.2, 0.4], [2.0, 1.0], 100.0, 0.5, 30.0, 1.0),
+                                1: ([0.6], [3.0], 120.0, 0.7, 20.0, 0.9)},
+        ("ci-arm", "loose-plaid"): {0: ([0.9, 1.0], [0.2, 0.4], 40.0, 1.0, 34.0, 1.0),
+                                    1: ([0.8], [0.3], 80.0, 0.9, 30.0, 0.8)},
     }
     out = tx.report(table, scenes=("ci-arm",), textures=("stripes", "loose-plaid"), seeds=(0, 1))
+    assert f"{tx.ORACLE_VARIANT} (oracle) MPJPE mm" in out.splitlines()[4]
     rows = [line for line in out.splitlines() if line.startswith("| ci-arm")]
-    assert rows[0] == "| ci-arm | stripes | 0.40 | 2.00 | 110 ± 14 | - | 0.60 ± 0.14 |"
-    # plaid - stripes per seed: -60 and -40 -> mean -50, SE 10
-    assert rows[1] == "| ci-arm | loose-plaid | 0.90 | 0.30 | 60 ± 28 | -50.0 ± 10.0 | 0.95 ± 0.07 |"
+    assert rows[0] == "| ci-arm | stripes | 0.40 | 2.00 | 110 ± 14 | - | 0.60 ± 0.14 | 25 ± 7 | - | 0.95 ± 0.07 |"
+    # plaid - stripes per seed: measured -60 and -40 -> mean -50, SE 10; oracle +4 and +10 -> +7, SE 3
+    assert rows[1] == ("| ci-arm | loose-plaid | 0.90 | 0.30 | 60 ± 28 | -50.0 ± 10.0 | 0.95 ± 0.07 "
+                       "| 32 ± 3 | +7.0 ± 3.0 | 0.90 ± 0.14 |")

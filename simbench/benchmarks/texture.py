@@ -12,10 +12,13 @@ camera and clutter), and measures on each:
   over the nodes pooled over the seeds, and its median end-point error;
 - css started at the truth (bench accuracy's truth protocol, tracker seed = sequence seed): the
   root-aligned MPJPE and the tracked fraction, mean ± SD over the seeds, and the paired difference
-  to the scene as it is (mean ± standard error over the seeds).
+  to the scene as it is (mean ± standard error over the seeds);
+- the same for ORACLE_VARIANT, css fed the generator's true image motion instead of the measured
+  one (simbench.oracle): what the clothing costs css apart from the motion measurement (its edges,
+  and the search), labelled oracle in the report.
 
-A diagnostic of the benchmark's scenes, not of a tracker option: nothing reads the truth while
-tracking.
+A diagnostic of the benchmark's scenes, not of a tracker option: only the oracle rows read the
+truth while tracking, as their label says.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ SCENES = ("ci-arm", "arm-clutter", "body-complex-dark")
 TEXTURES = ("stripes", "loose-plaid", "plain")
 SEEDS = (0, 1, 2, 3, 4, 5)
 VARIANT = "css"
+ORACLE_VARIANT = "css+oracle-flow"
 FLOW_SOURCE = "lk+dense"
 # Where each scene's measured frames start: body-complex-dark's torso turns slowly over frames
 # 10-100 (50 fps), where the stripes run along its motion; bench flow measures its reach instead
@@ -56,31 +60,37 @@ def dressed(texture: str):
 
 def _job(args) -> tuple:
     """One (scene, texture, seed): the motion measurement's per-node ratios and end-point errors,
-    and css from the truth (its root-aligned MPJPE and tracked fraction)."""
+    and css from the truth with the measured and with the true motion (each run's root-aligned
+    MPJPE and tracked fraction)."""
     scene, texture, seed, seq_dir, out_dir = args
     from simbench.benchmarks.flow import Sequence, measure_node_flow
+    from simbench.oracle import split_oracle, with_oracle_overrides
     from simbench.sequence import load_ground_truth
-    from simbench.track_output import variant_tracker
-    from tracker.sequence_input import load_sequence_input
+    from simbench.track_output import run_variant
     from tracker.variants import load_variant
 
     flow = measure_node_flow(Sequence(seq_dir), measured_frames(scene), FLOW_SOURCE)
-    config = load_variant(VARIANT)
-    result = variant_tracker(load_sequence_input(seq_dir), config, seed=seed,
-                             start_at=load_ground_truth(seq_dir).qpos[0]).run()
-    m = score_track(seq_dir, result, config, Path(out_dir) / f"{scene}-{texture}-{seed}.npz")
-    return scene, texture, seed, flow.ratio.tolist(), flow.epe.tolist(), m["mpjpe_root_mm"], m["tracked_frac"]
+    start = load_ground_truth(seq_dir).qpos[0]
+    scores = []
+    for variant in (VARIANT, ORACLE_VARIANT):
+        name, oracle = split_oracle(variant)
+        config = load_variant(name, with_oracle_overrides(None, oracle))
+        result = run_variant(seq_dir, config, seed=seed, oracle=oracle, start_at=start)
+        m = score_track(seq_dir, result, config, Path(out_dir) / f"{scene}-{texture}-{seed}-{variant}.npz", oracle)
+        scores += [m["mpjpe_root_mm"], m["tracked_frac"]]
+    return (scene, texture, seed, flow.ratio.tolist(), flow.epe.tolist(), *scores)
 
 
 def study(scenes=SCENES, textures=TEXTURES, seeds=SEEDS, *, workers: int = 2) -> dict:
-    """{(scene, texture): {seed: (ratios, end-point errors, mpjpe_root_mm, tracked_frac)}}."""
+    """{(scene, texture): {seed: (ratios, end-point errors, mpjpe_root_mm, tracked_frac, the oracle run's
+    mpjpe_root_mm, its tracked_frac)}}."""
     table: dict = {}
     for texture in textures:
         done = map_over_sequences(f"bench-texture-{texture}-", scenes, seeds,
                                   lambda scene, seed, seq, tmp, tx=texture: [(scene, tx, seed, seq, tmp)],
                                   _job, workers=workers, parts=True, edit=dressed(texture))
-        for scene, tx, seed, ratio, epe, mpjpe, tracked in done:
-            table.setdefault((scene, tx), {})[seed] = (ratio, epe, mpjpe, tracked)
+        for scene, tx, seed, *cells in done:
+            table.setdefault((scene, tx), {})[seed] = tuple(cells)
     return table
 
 
@@ -96,22 +106,26 @@ def report(table: dict, scenes=SCENES, textures=TEXTURES, seeds=SEEDS) -> str:
         + f" (step {FRAMES[1] - FRAMES[0]}), median over the nodes "
         "pooled over the seeds, and the median end-point error. css: started at the truth, root-aligned MPJPE "
         "and tracked fraction, mean ± SD over the seeds; the paired difference to the scene as it is, mean ± "
-        "standard error over the seeds.",
+        f"standard error over the seeds. {ORACLE_VARIANT} (oracle): the same css fed the generator's true image "
+        "motion instead of the measured one.",
         "",
-        "| scene | clothing | measured / true | end-point error px | css MPJPE mm | paired to as it is, mm | tracked |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        f"| scene | clothing | measured / true | end-point error px | css MPJPE mm | paired to as it is, mm | tracked "
+        f"| {ORACLE_VARIANT} (oracle) MPJPE mm | paired to as it is, mm | tracked |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for scene in scenes:
-        as_is = {s: v[2] for s, v in table[scene, textures[0]].items()}
+        as_is = [{s: v[k] for s, v in table[scene, textures[0]].items()} for k in (2, 4)]
         for texture in textures:
             runs = table[scene, texture]
             ratio = np.concatenate([np.asarray(v[0], float) for v in runs.values()])
             epe = np.concatenate([np.asarray(v[1], float) for v in runs.values()])
-            mpjpe = {s: v[2] for s, v in runs.items()}
-            paired = "-" if texture == textures[0] else paired_difference_cell(mpjpe, as_is)
-            lines.append(f"| {scene} | {texture} | {np.median(ratio):.2f} | {np.median(epe):.2f} | "
-                         f"{mean_sd_cell(list(mpjpe.values()))} | {paired} | "
-                         f"{mean_sd_cell([v[3] for v in runs.values()])} |")
+            cells = []
+            for k, reference in zip((2, 4), as_is):
+                mpjpe = {s: v[k] for s, v in runs.items()}
+                paired = "-" if texture == textures[0] else paired_difference_cell(mpjpe, reference)
+                cells.append(f"{mean_sd_cell(list(mpjpe.values()))} | {paired} | "
+                             f"{mean_sd_cell([v[k + 1] for v in runs.values()])}")
+            lines.append(f"| {scene} | {texture} | {np.median(ratio):.2f} | {np.median(epe):.2f} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
