@@ -89,7 +89,10 @@ class FeatureConfig:
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
         ci-arm, seed 1, 16 draws) end 26 / 6.5 mm from the truth against 23 / 31, and single
-        trackers started on the truth drift less (ObjectiveConfig.motion_term).
+        trackers started on the truth drift less (ObjectiveConfig.motion_term). 6 px, wider than
+        the stripes, with flow+photometric (css from the truth, sequence seeds 0-5, paired to
+        motion_term 'flow', mm ± SE): ci-arm -3.2 ± 3.4, arm-clutter +22 ± 32, body-complex-dark
+        +2.8 ± 5.0, ci-body +3.4 ± 3.0, body-pivot-clutter +1.1 ± 1.9: no better.
     contrast_window_px: side of the box window of the local RMS gradient (odd).
     contrast_floor: grey levels per pixel added to the local RMS gradient, so flat noisy regions
         are not amplified into edges.

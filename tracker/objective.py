@@ -78,6 +78,12 @@ class ObjectiveConfig(Settings):
     # ci-arm -3 ± 5, ci-body +1 ± 2; k_occ 0.3 alone +2 ± 2, +40 ± 28, -1 ± 1, +0 ± 3, +2 ± 4.
     # The turning torso's nodes move a median 0.64 px a frame there (frames 40-80), and
     # Lucas-Kanade errs by 0.45 px on them, measuring 0.81 of the motion where it has a target.
+    # Fed the true image motion (css+oracle-flow, from the truth, seeds 0-5, paired to 1.2), k_occ
+    # 0.3 helps: ci-arm -10 ± 9 (lower on 5 of 6; its lost seed 107 -> 52 mm), body-complex-dark
+    # -7.2 ± 4.2 (5 of 6), arm-clutter +6.1 ± 4.5. That seed (4) is lost to the hidden nodes: at
+    # frame 15 a mode 192 mm off costs 21 temperature units less than one 22 mm off, which is
+    # cheaper in flow by 21 units and in unmatched contour nodes by 10 but hides 34 more of its
+    # nodes (42 units at 1.2 nu). With the measured motion 0.3 does not help (above).
     k_occ: float = setting(1.2, "occluded-node cost in view, in units of nu (out of view: at least nu)", min=0.0)
     # Why a lost arm is not re-found (ci-arm, sequence seed 0, css from the truth): over frames
     # 7-13 the hand moves 17-32 px a frame in the 320 px image, the estimate's hand ends 145 px off

@@ -49,6 +49,12 @@ class DynamicsConfig(Settings):
     """
 
     model: str = setting("diffusion", "dynamical model", choices=("diffusion", "constant_velocity"))
+    # The generated motions' joint speeds have their 90th percentile at 0.5-2.2 rad/s (the moving
+    # angles of the five CI and paper scenes, seeds 0-5, per scene). Twice 1.5 (wider proposals,
+    # and a prior density that charges a fast-moving mode less) is no better: css from the truth,
+    # sequence seeds 0-5, paired (mm ± SE), arm-clutter +10 ± 9 (lower on 1 of 6),
+    # body-complex-dark +3.4 ± 3.0 (1 of 6), body-pivot-clutter +3.2 ± 3.9, ci-body +1.9 ± 1.4,
+    # ci-arm -0.1 ± 2.6.
     rot_speed_rad_s: float = setting(1.5, "typical joint angular speed (rad/s): diffusion noise", min=0.0)
     trans_speed_m_s: float = setting(0.5, "typical root speed (m/s): diffusion noise", min=0.0)
     velocity_damping: float = setting(0.8, "fraction of the last displacement kept (constant_velocity)",

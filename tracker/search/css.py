@@ -91,6 +91,12 @@ class MixtureSearchConfig(Settings):
     cov_max_std_rad: float = setting(0.5, "ceiling on a mode's angular standard deviation", min=1e-9)
     cov_max_std_m: float = setting(0.3, "ceiling on a mode's translational standard deviation", min=1e-9)
     optimize_prior_means: bool = setting(False, "also optimize each predicted prior mean as a seed")
+    # Without the prior's density ('likelihood': the frame's evidence alone) css tracks worse. From
+    # the truth, sequence seeds 0-5, paired to 'posterior' (mm ± SE): body-pivot-clutter +10.7 ± 4.4
+    # (higher on 6 of 6), arm-clutter +18 ± 19, ci-body +2.5 ± 1.2, ci-arm -2.9 ± 3.3,
+    # body-complex-dark -0 ± 3; fed the true image motion (css+oracle-flow) ci-arm -8 ± 13 (lower
+    # on 2 of 6, one of them the seed the default loses: 107 -> 36 mm), arm-clutter +8 ± 26,
+    # body-complex-dark +5.5 ± 3.2.
     mode_weights: str = setting(
         "posterior", "how the optimized modes are weighted: 'posterior', exp(-cost / T) times the temporal "
         "prior's density at the mode (eq. 3); 'likelihood', exp(-cost / T) alone; 'fig6', Figure 6 step 5 as "
