@@ -303,6 +303,17 @@ class ObjectiveConfig(Settings):
     # 0.47-0.98 / 0.16-0.23, ci-arm 0.59-1.03 / 0.20-0.24). Yet css from the truth (sequence seeds
     # 0-5, paired, mm ± SE) tracks worse: ci-arm +43 ± 32 (higher on 5 of 6), body-complex-dark
     # +9 ± 6, ci-body +4 ± 2.5, arm-clutter +11 ± 32, body-pivot-clutter -1 ± 2.
+    # Nor is the aperture itself what the true motion needs: fed the true motion (css+oracle-flow)
+    # with only its component along the gradient on the windows a stripe limits (7 px structure
+    # tensor of the previous grey frame, lambda_min < 0.1 lambda_max: 50-65 % of the nodes seen on
+    # ci-arm, arm-clutter and body-complex-dark, seed 0, frames 1-11) and none on the flat ones
+    # (lambda_max below 1 % of the frame's 99th percentile: 12-30 %), css from the truth (seeds
+    # 0-5, paired to the whole true motion, mm ± SE) ci-arm +3 ± 16, body-complex-dark +2 ± 6,
+    # arm-clutter +40 ± 19. The same rule on the measured targets did worse (paired to them):
+    # body-complex-dark +13.5 ± 5.7 (higher on 5 of 6), ci-arm +16 ± 17, body-pivot-clutter
+    # +7.8 ± 3.9, ci-body +4.3 ± 2.6, arm-clutter +9 ± 29; with the flat windows' targets kept,
+    # ci-body +5.8 ± 2.1, ci-arm +14 ± 17, the others within 4. What the stripes cost is in the
+    # measured vectors, not only in the component they cannot see.
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
