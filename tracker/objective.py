@@ -312,7 +312,9 @@ class ObjectiveConfig(Settings):
     # arm-clutter +40 ± 19. The same rule on the measured targets did worse (paired to them):
     # body-complex-dark +13.5 ± 5.7 (higher on 5 of 6), ci-arm +16 ± 17, body-pivot-clutter
     # +7.8 ± 3.9, ci-body +4.3 ± 2.6, arm-clutter +9 ± 29; with the flat windows' targets kept,
-    # ci-body +5.8 ± 2.1, ci-arm +14 ± 17, the others within 4. What the stripes cost is in the
+    # ci-body +5.8 ± 2.1, ci-arm +14 ± 17, the others within 4; on Lucas-Kanade's targets alone
+    # (no DIS fill), body-complex-dark +3.8 ± 2.4, ci-body +9.0 ± 3.6, ci-arm +16 ± 19,
+    # arm-clutter -11 ± 24, body-pivot-clutter -1.0 ± 1.5. What the stripes cost is in the
     # measured vectors, not only in the component they cannot see.
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
