@@ -314,8 +314,12 @@ class ObjectiveConfig(Settings):
     # +7.8 ± 3.9, ci-body +4.3 ± 2.6, arm-clutter +9 ± 29; with the flat windows' targets kept,
     # ci-body +5.8 ± 2.1, ci-arm +14 ± 17, the others within 4; on Lucas-Kanade's targets alone
     # (no DIS fill), body-complex-dark +3.8 ± 2.4, ci-body +9.0 ± 3.6, ci-arm +16 ± 19,
-    # arm-clutter -11 ± 24, body-pivot-clutter -1.0 ± 1.5. What the stripes cost is in the
-    # measured vectors, not only in the component they cannot see.
+    # arm-clutter -11 ± 24, body-pivot-clutter -1.0 ± 1.5. The component a window can see is
+    # measured short too: on the moving nodes (true model at the true pose of t-1, seeds 0-1, bench
+    # flow's protocol), the median measured / true component along the gradient is 0.58-0.63 on
+    # body-complex-dark's stripe-limited windows in its turn (frames 43-53) and 0.68-0.77 on its
+    # textured ones, 0.70-0.80 on ci-arm's and 0.86-0.97 on arm-clutter's (frames 3-13); along
+    # the stripes 0.07-0.20 on body-complex-dark, 0.42-0.89 on ci-arm, 0.38-0.49 on arm-clutter.
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
