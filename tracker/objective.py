@@ -320,6 +320,10 @@ class ObjectiveConfig(Settings):
     # body-complex-dark's stripe-limited windows in its turn (frames 43-53) and 0.68-0.77 on its
     # textured ones, 0.70-0.80 on ci-arm's and 0.86-0.97 on arm-clutter's (frames 3-13); along
     # the stripes 0.07-0.20 on body-complex-dark, 0.42-0.89 on ci-arm, 0.38-0.49 on arm-clutter.
+    # Part of body-complex-dark's shortfall is its glossy clothing (highlights stay with the light):
+    # rendered with specular off, the same medians are 0.65-0.68 on the stripe-limited windows,
+    # 0.84-0.87 on the textured ones and 0.44-0.52 along the stripes, yet css from the truth
+    # (seeds 0-5, paired to the scene as it is) is within its spread: -7.7 ± 10.0 mm.
     flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
