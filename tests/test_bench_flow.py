@@ -25,9 +25,10 @@ def test_flow_benchmark_target_is_registered():
     assert target.SPEED_CONFIGS[0][1] == FeatureConfig() and target.SPEED_CONFIGS[-2][2:] == ("lk+dense", "none")
     bins = np.array(target.SPEED_BINS_PX)
     assert bins[0] == target.MOVING_PX and np.all(np.diff(bins) > 0) and np.isinf(bins[-1])
-    # Lucas-Kanade both on the grey images as they are and on their texture (the default).
-    assert {f.lk_texture_sigma_px for _, source, f, _ in target.NODE_CONFIGS if source == "lk"} == {
-        0.0, FeatureConfig().lk_texture_sigma_px}
+    # Lucas-Kanade on the grey images as they are, on their texture, and on the colour texture (the default).
+    assert {(f.lk_texture_sigma_px, f.lk_colour) for _, source, f, _ in target.NODE_CONFIGS if source == "lk"} == {
+        (0.0, False), (FeatureConfig().lk_texture_sigma_px, False), (FeatureConfig().lk_texture_sigma_px, True)}
+    assert FeatureConfig().lk_colour
 
 
 @pytest.mark.render

@@ -246,16 +246,44 @@ def test_point_tracks_hold_8_bit_frames_and_are_optional():
     on = FeatureExtractor(image_size=SIZE).extract(photo, moved)      # on by default: the default tracker reads them
     off = FeatureExtractor(FeatureConfig(point_tracks=False), SIZE).extract(photo, moved)
     as_is = FeatureExtractor(FeatureConfig(lk_texture_sigma_px=0.0), SIZE).extract(photo, moved)
+    grey_as_is = FeatureExtractor(FeatureConfig(lk_texture_sigma_px=0.0, lk_colour=False), SIZE).extract(photo, moved)
+    grey = FeatureExtractor(FeatureConfig(lk_colour=False), SIZE).extract(photo, moved)
     assert off.point_tracks is None and on.grey is None
     for name in ("edge", "edge_dir", "flow", "flow_outlier", "motion_potential", "intensity"):
         np.testing.assert_array_equal(getattr(on, name), getattr(off, name), err_msg=name)
-    for img, got in ((photo, as_is.point_tracks.prev), (moved, as_is.point_tracks.cur)):
-        assert got.dtype == np.uint8
-        np.testing.assert_array_equal(got, cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
-    assert on.point_tracks.cur.dtype == np.uint8 and on.point_tracks.cur.shape == (SIZE[1], SIZE[0])
+        np.testing.assert_array_equal(getattr(on, name), getattr(grey, name), err_msg=name)
+    for img, got, got_grey in ((photo, as_is.point_tracks.prev, grey_as_is.point_tracks.prev),
+                               (moved, as_is.point_tracks.cur, grey_as_is.point_tracks.cur)):
+        assert got.dtype == np.uint8 and got_grey.dtype == np.uint8
+        np.testing.assert_array_equal(got, img)
+        np.testing.assert_array_equal(got_grey, cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
+    assert on.point_tracks.cur.dtype == np.uint8 and on.point_tracks.cur.shape == (SIZE[1], SIZE[0], 3)
+    assert grey.point_tracks.cur.shape == (SIZE[1], SIZE[0])
     assert FeatureExtractor(image_size=SIZE).extract(None, photo).point_tracks is None
     with pytest.raises(InputError, match="lk_texture_sigma_px"):
         FeatureConfig(lk_texture_sigma_px=-1.0)
+
+
+def test_colour_lucas_kanade_follows_an_isoluminant_pattern_that_grey_loses():
+    """A gravel photograph painted in purple and green of one grey level (as the built-in scenes'
+    clothing nearly is), moved by (1.5, -1.0) px: on the grey images there is nothing to track; on
+    the colour texture the motion is found."""
+    mix = cv2.resize(skimage.data.gravel(), SIZE).astype(float)[..., None] / 255.0
+    purple, green = np.array([165.0, 109.0, 217.0]), np.array([126.0, 160.0, 98.0])
+    luminance = np.array([0.299, 0.587, 0.114])
+    green *= (purple @ luminance) / (green @ luminance)
+    image = (mix * purple + (1 - mix) * green).astype(np.float32)
+    frames = [np.clip(np.rint(img), 0, 255).astype(np.uint8) for img in (image, shifted(image, 1.5, -1.0))]
+    assert np.ptp(cv2.cvtColor(frames[0], cv2.COLOR_RGB2GRAY)) <= 1
+    uv = np.random.default_rng(3).uniform([40, 40], [SIZE[0] - 40, SIZE[1] - 40], (100, 2))
+    found = {}
+    for colour in (False, True):
+        tracks = FeatureExtractor(FeatureConfig(lk_colour=colour), SIZE).extract(*frames).point_tracks
+        moved, error, ok = tracks.track(uv, 7)
+        good = ok & (error < 0.5)
+        found[colour] = (good.mean(), np.linalg.norm(moved[good] - uv[good] - [1.5, -1.0], axis=1))
+    assert found[True][0] > 0.9 and np.median(found[True][1]) < 0.1
+    assert found[False][0] < 0.1
 
 
 def test_the_texture_lucas_kanade_tracks_on_discounts_a_smooth_shading():

@@ -88,9 +88,23 @@ def test_a_guided_track_is_its_own_measurement_once_per_point_and_guess(pair, mo
     assert not np.array_equal(plain[0], guided[0])
 
 
-def test_images_must_be_one_size_of_8_bit_grey(pair):
+def test_images_must_be_one_shape_of_8_bit_levels(pair):
     grey, moved = pair
     with pytest.raises(ValueError, match="uint8"):
         PointTracks(grey.astype(np.float32), moved)
-    with pytest.raises(ValueError, match="one size"):
-        PointTracks(grey, moved[:-1])
+    for other in (moved[:-1], np.dstack([moved] * 3)):
+        with pytest.raises(ValueError, match="one shape"):
+            PointTracks(grey, other)
+
+
+def test_colour_images_are_tracked_on_all_their_channels(pair):
+    """Three channels carrying the pair's grey levels track as the grey pair does (up to where
+    OpenCV's iterations stop: its eigenvalue and step tests scale with the channels)."""
+    grey, moved = pair
+    uv = _points(np.random.default_rng(4), 100)
+    as_grey = PointTracks(grey, moved).track(uv, 7)
+    as_colour = PointTracks(np.dstack([grey] * 3), np.dstack([moved] * 3)).track(uv, 7)
+    ok = as_grey[2] & as_colour[2]
+    assert ok.mean() > 0.6
+    gap = np.abs(as_colour[0][ok] - as_grey[0][ok]).max(axis=1)
+    assert np.mean(gap < 0.01) > 0.9 and gap.max() < 0.1

@@ -61,9 +61,10 @@ class FeatureConfig:
         tracker.likelihood.lk_flow_targets), unsmoothed: on the moving nodes of ci-arm, ci-body and
         arm-clutter its end-point error is 0.05-0.4 px lower on the grey images as they are than on
         the smoothed ones rounded back to 8 bits.
-    lk_texture_sigma_px: what Lucas-Kanade tracks (point_tracks): with 0, the grey images as they
-        are; with sigma > 0, their texture, the log grey image less its Gaussian blur at sigma
-        pixels. Under a key light the shading of a limb stays with the light while the limb turns,
+    lk_texture_sigma_px: what Lucas-Kanade tracks (point_tracks): with 0, the images as they
+        are (the colour or the grey ones, lk_colour); with sigma > 0, their texture, the log image
+        less its Gaussian blur at sigma pixels (each channel's). The measurements below are on the
+        grey images (lk_colour off). Under a key light the shading of a limb stays with the light while the limb turns,
         and shading multiplies the clothing's albedo; in the log image it adds, and varies slowly
         over a limb, so the blur takes most of it away and leaves the clothing's pattern, which
         moves with the surface. With the key light on (ci-body, seed 0), warping frame t to t-1 by
@@ -85,6 +86,29 @@ class FeatureConfig:
         0-5) is no better: body-complex-dark +3 ± 4, ci-arm -6 ± 4, arm-clutter +29 ± 36, the
         others within 2. The texture costs about 1.5 ms per 640x480 frame, and Lucas-Kanade's
         iterations on it about a third more.
+    lk_colour: what Lucas-Kanade tracks on (point_tracks): the three colour channels (their texture,
+        each channel's as lk_texture_sigma_px says; OpenCV's Lucas-Kanade sums its normal equations
+        over the channels), or the grey image alone. The clothing patterns of the built-in scenes are
+        near isoluminant: body-complex-dark's purple and green stripes differ by 3-6 grey levels
+        and by 40-120 levels in each channel, so the grey image keeps little of the pattern that
+        moves with the surface, against the shading that does not. On the moving nodes (bench
+        flow's protocol, the true model at the true pose of t-1, seeds 0-1; Lucas-Kanade alone /
+        with DIS's fill), measured / true motion and end-point error, grey -> colour: arm-clutter
+        0.63-0.70 -> 0.92-0.93 and 1.0 -> 0.25-0.32 px / 0.73-0.78 -> 0.92-0.94 and 0.83 -> 0.24-0.32 px;
+        ci-arm 0.00-0.26 -> 0.60-0.76 and 1.5-2.3 -> 0.54-1.55 px / 0.50-0.57 -> 0.70-0.77 and
+        1.4-1.9 -> 0.52-1.13 px; body-complex-dark (its turn and reach) 0.45-0.59 -> 0.63-0.78 and
+        0.53-0.57 -> 0.39-0.47 px. css, paired to the grey texture (sequence seeds 0-5, mm ± SE),
+        from the truth at the flow's old inlier scale (ObjectiveConfig.flow_sigma 1 px):
+        arm-clutter -44 ± 22 (lower on 5 of 6; tracked 0.45 -> 0.58), ci-arm -6.6 ± 2.5 (5 of 6),
+        ci-body -3.1 ± 2.2, body-complex-dark -3.2 ± 5.4, body-pivot-clutter +5.3 ± 4.7; with
+        flow_sigma 0.5 px, which the measurement's lower error allows: arm-clutter -55.5 ± 19.2
+        (6 of 6; tracked 0.64), body-pivot-clutter -8.1 ± 2.1 (6 of 6), ci-body -8.3 ± 2.9 (5 of 6),
+        body-complex-dark -10.5 ± 10.2, ci-arm -5.9 ± 3.5; from the clicks arm-clutter -52 ± 44
+        (4 of 6; tracked 0.45 -> 0.57), body-complex-dark -5.8 ± 4.0 (0.37 -> 0.48),
+        body-pivot-clutter -4.3 ± 1.0 (6 of 6), ci-body -4.7 ± 1.6 (5 of 6), ci-arm -5.4 ± 5.5.
+        Lucas-Kanade alone on the colour texture (flow_source 'lk', at 1 px), paired to 'lk+dense'
+        on it, from the truth: arm-clutter +24 ± 10 (higher on 5 of 6), ci-arm -4.9 ± 4.9, the others
+        -2.9 to +2.7: DIS's fill stays.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -157,6 +181,7 @@ class FeatureConfig:
     grey: bool = False
     point_tracks: bool = True
     lk_texture_sigma_px: float = 2.0
+    lk_colour: bool = True
     intensity: bool = True
     intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15
@@ -230,7 +255,8 @@ class FrameFeatures:
         are computed from); prev_grey: the previous frame smoothed alike (None for a first frame).
         Part matching (tracker.part_motion) compares them; both None when FeatureConfig.grey is off.
     point_tracks: tracker.point_tracks.PointTracks between the previous frame's and this frame's
-        8-bit images for Lucas-Kanade at the nodes (their texture, or the grey images as they are:
+        8-bit images for Lucas-Kanade at the nodes ((H, W, 3) colour or (H, W) grey,
+        FeatureConfig.lk_colour: their texture, or the images as they are,
         FeatureConfig.lk_texture_sigma_px); it keeps every point's track, so the frame's objectives
         measure each point once. None for a first frame, or when FeatureConfig.point_tracks is off.
     """
@@ -293,7 +319,7 @@ class FeatureExtractor:
         else:
             self._dis_back = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.config.backward_preset])
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward-flow")
-        # (grey, its Lucas-Kanade image) of the last frame: in a sequence that frame is the next one's
+        # (frame, its Lucas-Kanade image) of the last frame: in a sequence that frame is the next one's
         # predecessor.
         self._last_lk: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -336,7 +362,10 @@ class FeatureExtractor:
         edge, edge_dir = self._edges(smooth)
         flow, outlier_prev, fb_error, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
         keep = self.config.grey
-        tracks = PointTracks(self._lk_image(prev_grey), self._lk_image(grey)) if self.config.point_tracks else None
+        tracks = None
+        if self.config.point_tracks:
+            before, after = (prev, rgb) if self.config.lk_colour else (prev_grey, grey)
+            tracks = PointTracks(self._lk_image(before), self._lk_image(after))
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
                              self._intensity(grey), self._intensity(prev_grey), fb_error,
                              smooth if keep else None, self._smooth(prev_grey) if keep else None,
@@ -349,18 +378,19 @@ class FeatureExtractor:
         flow_h = self._dis.calc(prev_h, cur_h, None)
         return cv2.resize(flow_h * np.float32(2.0), (grey.shape[1], grey.shape[0]), interpolation=cv2.INTER_LINEAR)
 
-    def _lk_image(self, grey: np.ndarray) -> np.ndarray:
-        """The 8-bit image Lucas-Kanade tracks on (FeatureConfig.lk_texture_sigma_px)."""
+    def _lk_image(self, image: np.ndarray) -> np.ndarray:
+        """The 8-bit image Lucas-Kanade tracks on, from a grey (H, W) or an RGB (H, W, 3) frame: its
+        texture, channel by channel (FeatureConfig.lk_texture_sigma_px), or the frame as it is."""
         sigma = self.config.lk_texture_sigma_px
         if sigma == 0:
-            return grey
-        if self._last_lk is not None and np.array_equal(self._last_lk[0], grey):
+            return image
+        if self._last_lk is not None and np.array_equal(self._last_lk[0], image):
             return self._last_lk[1]
-        log = _LOG_GREY[grey]
+        log = _LOG_GREY[image]
         detail = log - cv2.GaussianBlur(log, (0, 0), sigma)
-        image = np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
-        self._last_lk = (grey, image)
-        return image
+        texture = np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
+        self._last_lk = (image, texture)
+        return texture
 
     def _smooth(self, grey: np.ndarray) -> np.ndarray:
         return cv2.GaussianBlur(grey.astype(np.float32), (0, 0), self.config.smooth_sigma_px)

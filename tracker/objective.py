@@ -324,7 +324,17 @@ class ObjectiveConfig(Settings):
     # rendered with specular off, the same medians are 0.65-0.68 on the stripe-limited windows,
     # 0.84-0.87 on the textured ones and 0.44-0.52 along the stripes, yet css from the truth
     # (seeds 0-5, paired to the scene as it is) is within its spread: -7.7 ± 10.0 mm.
-    flow_sigma: float = setting(1.0, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
+    # 0.5 px since Lucas-Kanade tracks on the colour texture (FeatureConfig.lk_colour), whose
+    # end-point error on the moving nodes fell to 0.24-0.47 px on arm-clutter and body-complex-dark
+    # (seeds 0-1, bench flow's protocol). css from the truth (sequence seeds 0-5, paired, mm ± SE),
+    # colour at 0.5 px against colour at 1 px: arm-clutter -11 ± 9, body-complex-dark -7 ± 10,
+    # body-pivot-clutter -13.5 ± 5.0 (lower on 5 of 6), ci-body -5.2 ± 2.2 (5 of 6), ci-arm
+    # +0.7 ± 2.8; 0.35 px against 0.5: arm-clutter +10 ± 12, the others -1.5 to -0.6.
+    # Not kept (no code): edges from the colour structure tensor (Di Zenzo's largest eigenvalue over
+    # the three channels, its eigenvector's direction) instead of the grey gradient, at 0.5 px:
+    # arm-clutter +22 ± 16, body-complex-dark +8.6 ± 7.0, body-pivot-clutter +2.3 ± 1.4, ci-arm
+    # -2.6 ± 3.9, ci-body -0.2 ± 2.5.
+    flow_sigma: float = setting(0.5, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
     # body-pivot-clutter +7 ± 4 / +7 ± 4, body-complex-dark and ci-body within 3.

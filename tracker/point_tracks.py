@@ -33,12 +33,13 @@ _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
 
 class PointTracks:
-    """Tracks between two (H, W) uint8 grey images: `prev` (the earlier frame) and `cur`."""
+    """Tracks between two uint8 images of one shape, (H, W) grey or (H, W, C) with C channels whose
+    brightness constancy Lucas-Kanade imposes together: `prev` (the earlier frame) and `cur`."""
 
     def __init__(self, prev: np.ndarray, cur: np.ndarray):
-        if prev.dtype != np.uint8 or cur.dtype != np.uint8 or prev.ndim != 2 or prev.shape != cur.shape:
-            raise ValueError(f"PointTracks needs two (H, W) uint8 images of one size, got {prev.dtype} {prev.shape} "
-                             f"and {cur.dtype} {cur.shape}")
+        if prev.dtype != np.uint8 or cur.dtype != np.uint8 or prev.ndim not in (2, 3) or prev.shape != cur.shape:
+            raise ValueError(f"PointTracks needs two (H, W) or (H, W, C) uint8 images of one shape, got {prev.dtype} "
+                             f"{prev.shape} and {cur.dtype} {cur.shape}")
         self.prev, self.cur = prev, cur
         # (window side, levels, guided) -> (a key per point tracked -> its row, the rows: (n, 4)
         # (x', y', round-trip error, converged)). A point's key: its float32 (x, y) bits as an

@@ -90,7 +90,8 @@ DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
 # as the objective builds its targets (tracker.objective.motion_targets, default ObjectiveConfig
 # otherwise; a guided row's guess from the true poses, see the module docstring).
 _NODE_FEATURES = FeatureConfig(grey=True, point_tracks=True)
-_AS_IS = dataclasses.replace(_NODE_FEATURES, lk_texture_sigma_px=0.0)
+_GREY = dataclasses.replace(_NODE_FEATURES, lk_colour=False)
+_AS_IS = dataclasses.replace(_GREY, lk_texture_sigma_px=0.0)
 _GUIDED_LABEL = ("the default, each node without a target tracked again from the true previous motion "
                  "(lk_guess 'velocity-fill' at the true poses t-2, t-1)")
 NODE_CONFIGS: tuple[tuple[str, str, FeatureConfig, str], ...] = (
@@ -99,8 +100,11 @@ NODE_CONFIGS: tuple[tuple[str, str, FeatureConfig, str], ...] = (
     (f"Lucas-Kanade at the nodes on the grey images as they are (flow_source 'lk', "
      f"{ObjectiveConfig().lk_window_px} px windows, lk_texture_sigma_px 0)", "lk", _AS_IS, "none"),
     ("the same, DIS default where it has none ('lk+dense', lk_texture_sigma_px 0)", "lk+dense", _AS_IS, "none"),
-    (f"Lucas-Kanade at the nodes on the texture images (flow_source 'lk', lk_texture_sigma_px "
-     f"{_NODE_FEATURES.lk_texture_sigma_px:g})", "lk", _NODE_FEATURES, "none"),
+    (f"Lucas-Kanade at the nodes on the grey texture images (flow_source 'lk', lk_texture_sigma_px "
+     f"{_NODE_FEATURES.lk_texture_sigma_px:g}, lk_colour off)", "lk", _GREY, "none"),
+    ("the same, DIS default where it has none ('lk+dense', lk_colour off)", "lk+dense", _GREY, "none"),
+    ("Lucas-Kanade at the nodes on the colour texture images (flow_source 'lk', lk_colour)", "lk", _NODE_FEATURES,
+     "none"),
     ("the same, DIS default where it has none ('lk+dense', the default)", "lk+dense", _NODE_FEATURES, "none"),
     (_GUIDED_LABEL, "lk+dense", _NODE_FEATURES, "velocity-fill"),
 )
