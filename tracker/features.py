@@ -42,6 +42,12 @@ _DIS_PRESETS = {
 # maps to 0..255 (a look-up table: np.log on the image costs ten times as much), its detail amplified
 # 3 times about mid-grey, so that a clothing pattern's few levels of contrast fill more of the 8 bits
 # OpenCV's Lucas-Kanade tracks on (it takes 8-bit images only).
+# Not kept: the log into 16-bit levels (1/256 of a level) and OpenCV's blur of those, 3.8 ms
+# against 9.3 on a 640x480 colour frame (one run under load). It moves the texture by one level on
+# 0.4 % of the pixels, and css from the truth (sequence seeds 0-5, paired, mm ± SE) by
+# arm-clutter +11.7 ± 8.2, body-complex-dark +11.7 ± 7.9 (higher on 5 of 6), ci-body -1.9 ± 1.3,
+# ci-arm -0.7 ± 3.0, body-pivot-clutter +0.1 ± 1.6: a measure of how far a perturbation that
+# should change nothing moves this chaotic tracker's six-seed means.
 _LOG_GREY = (255.0 / np.log(256.0) * np.log1p(np.arange(256))).astype(np.float32)
 _TEXTURE_GAIN = 3.0
 

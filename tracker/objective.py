@@ -83,7 +83,10 @@ class ObjectiveConfig(Settings):
     # -7.2 ± 4.2 (5 of 6), arm-clutter +6.1 ± 4.5. That seed (4) is lost to the hidden nodes: at
     # frame 15 a mode 192 mm off costs 21 temperature units less than one 22 mm off, which is
     # cheaper in flow by 21 units and in unmatched contour nodes by 10 but hides 34 more of its
-    # nodes (42 units at 1.2 nu). With the measured motion 0.3 does not help (above).
+    # nodes (42 units at 1.2 nu). With the measured motion 0.3 does not help (above), nor with the
+    # colour Lucas-Kanade at flow_sigma 0.5 (from the truth, seeds 0-5, paired): arm-clutter
+    # +5.5 ± 14.0, body-complex-dark +1.7 ± 11.7, ci-arm -0.3 ± 1.5, ci-body +0.2 ± 0.9,
+    # body-pivot-clutter -0.4 ± 2.3.
     k_occ: float = setting(1.2, "occluded-node cost in view, in units of nu (out of view: at least nu)", min=0.0)
     # Why a lost arm is not re-found (ci-arm, sequence seed 0, css from the truth): over frames
     # 7-13 the hand moves 17-32 px a frame in the 320 px image, the estimate's hand ends 145 px off
@@ -272,7 +275,9 @@ class ObjectiveConfig(Settings):
     # Not the default: the CI suite's ci-body css (from the clicks, seeds 0-5) goes 51.5 -> 58.8 mm
     # (pa_mpjpe 40.1 -> 46.6) and varies by 6.4 mm (5.8) across OpenCV's dispatch (bench ci-spread,
     # cv-unoptimized: 52.4 / 40.8), so its gates (63 / 49 mm) would no longer hold with the margin
-    # of the gate formula; the gates are not loosened.
+    # of the gate formula; the gates are not loosened. With the colour Lucas-Kanade at flow_sigma
+    # 0.5 (from the truth, seeds 0-5, paired): ci-arm -6.7 ± 2.5, body-pivot-clutter +3.8 ± 3.4
+    # (higher on 5 of 6), arm-clutter +2.0 ± 8.6, ci-body -1.1 ± 1.5, body-complex-dark +0.4 ± 0.8.
     lk_guess: str = setting("none", "where Lucas-Kanade starts: 'none', at each node's previous projection; "
                             "'velocity', at its projection in the predicted pose (the tracker's last "
                             "motion carried on); 'velocity-fill', there only where the track from the previous "

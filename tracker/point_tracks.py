@@ -28,6 +28,12 @@ import numpy as np
 # point error 22 -> 3.8 px); ci-arm 0.41 -> 0.61 and 0.00 -> 0.06 (0.41 where only the nodes
 # without a first target are guided). An earlier node check (commit 0ab4b22), also started from
 # the true velocity, found no gain; how it differed from this one is not recorded.
+# Nor does hiding the background help (not kept, no code): the previous frame's texture image set
+# flat outside the subject (its rendered part map at t-1, dilated by 0 / 3 / 6 px: an upper bound on
+# a mask from the model), on the moving nodes, frames 3-31 of seed 0, the colour texture: measured
+# / true 0.70 -> 0.24 / 0.46 / 0.46 on ci-arm, 0.90 -> 0.64 / 0.74 / 0.81 on arm-clutter, and no
+# better at speed (ci-arm at 8-16 px a frame 0.00 either way, arm-clutter at 16-32 px 0.18 ->
+# 0.00 / 0.00 / 0.08).
 LK_LEVELS = 3
 _CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 
