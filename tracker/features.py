@@ -163,7 +163,9 @@ class FeatureConfig:
         default motion measurement prefers, still converges, round trip included, on about no
         motion: the finer flow only fills the nodes it gives up on; and the finer flow alone
         (flow_source 'dense'), from the truth: ci-arm +11 ± 7, arm-clutter +24 ± 26,
-        body-complex-dark +0 ± 4.
+        body-complex-dark +0 ± 4. Level 0 with stride 4 under the colour Lucas-Kanade (lk_colour,
+        flow_sigma 0.5), from the truth: body-complex-dark +14.7 ± 5.7 (higher on 5 of 6),
+        arm-clutter +6 ± 15, ci-arm +1.8 ± 5.7, body-pivot-clutter -1.8 ± 1.2, ci-body +0.0 ± 0.9.
     flow_descent_iterations, flow_refinement_iterations: the forward flow's gradient-descent
         iterations per patch and variational-refinement iterations per level. The 'fast' preset
         has 16 and 5; 12 and 4 measured the same end-point error on the moving nodes of arm-clutter,

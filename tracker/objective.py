@@ -216,6 +216,11 @@ class ObjectiveConfig(Settings):
     # +2.6 ± 1.5 (lower on 2 of 12), body-complex-dark +1 ± 1 / +1.5 ± 0.6; but from the clicks
     # (seeds 0-5) ci-arm +9 ± 13, ci-body +4.4 ± 2.7, body-pivot-clutter +2.4 ± 1.0 (lower on 0 of
     # 6), arm-clutter +0 ± 7, body-complex-dark +1 ± 1.
+    # On the colour texture (FeatureConfig.lk_colour) at flow_sigma 0.5, from the truth (sequence
+    # seeds 0-5, paired, mm ± SE): 9 px windows arm-clutter +21 ± 14, body-complex-dark +11 ± 9,
+    # ci-arm +3.5 ± 2.3, body-pivot-clutter -4.2 ± 2.0, ci-body -1.1 ± 1.9; a round trip of 0.5 px
+    # arm-clutter +12 ± 5 (higher on 5 of 6), the others -0.7 to +4.3; of 2 px arm-clutter
+    # +7.7 ± 12.7, body-complex-dark +8.5 ± 9.4, the others -1.6 to +1.9. Both stay.
     lk_window_px: int = setting(7, "side of flow_source 'lk''s square windows, pixels", min=3, max=31)
     lk_fb_threshold_px: float = setting(1.0, "largest forward-backward error of an 'lk' vector under "
                                         "flow_outliers 'reject', pixels", min=1e-3)
