@@ -286,6 +286,24 @@ def test_colour_lucas_kanade_follows_an_isoluminant_pattern_that_grey_loses():
     assert found[False][0] < 0.1
 
 
+def test_the_specular_free_texture_ignores_a_white_highlight():
+    """A highlight that adds the same to every channel (a white light's, unsaturated) leaves the
+    specular-free texture as it was, away from the highlight's rim; the colour texture changes."""
+    image = (0.6 * photo("coffee")).astype(np.uint8)
+    lit = image.copy()
+    lit[150:330, 200:440] += 60
+    inner = np.s_[162:318, 212:428]      # 12 px inside the highlight: beyond the 2 px blur's reach
+    for free in (False, True):
+        ex = FeatureExtractor(FeatureConfig(lk_specular_free=free), SIZE)
+        a = ex.extract(image, image).point_tracks.cur
+        b = FeatureExtractor(FeatureConfig(lk_specular_free=free), SIZE).extract(lit, lit).point_tracks.cur
+        gap = np.abs(a.astype(int) - b.astype(int))[inner]
+        if free:
+            assert gap.max() <= 1
+        else:
+            assert np.mean(gap > 1) > 0.1
+
+
 def test_the_texture_lucas_kanade_tracks_on_discounts_a_smooth_shading():
     """The same pattern under a light that falls off across the image by a factor 3: the grey images
     differ by up to half their range, their texture images (log detail) by a few levels."""

@@ -115,6 +115,22 @@ class FeatureConfig:
         Lucas-Kanade alone on the colour texture (flow_source 'lk', at 1 px), paired to 'lk+dense'
         on it, from the truth: arm-clutter +24 ± 10 (higher on 5 of 6), ci-arm -4.9 ± 4.9, the others
         -2.9 to +2.7: DIS's fill stays.
+    lk_specular_free: with lk_colour and a texture (lk_texture_sigma_px > 0), each pixel's smallest
+        channel is taken from all three before the texture: under a white light a highlight adds about the same to every channel, and the
+        highlight stays with the light while the surface moves. It also takes away the texture of
+        grey surfaces, which has no chroma, so it is an option: none of the built-in scenes'
+        clothing is grey (its colours are drawn per channel). On the moving nodes (bench flow's
+        protocol, 'lk+dense', seed 0), measured / true and end-point error: ci-arm (frames 3-31)
+        0.70 -> 0.85 and 1.11 -> 0.79 px, body-complex-dark's turn (frames 20-59, seeds 0 / 1) 0.47
+        -> 0.53 / 0.55 -> 0.60, its reach (76-99) 0.30 -> 0.25 px, but arm-clutter (3-31) 0.54 ->
+        0.92 px. css, paired to the default (sequence seeds 0-5, mm ± SE), from the truth: ci-arm
+        -13.1 ± 3.0 (lower on 5 of 6), arm-clutter -1.0 ± 3.6, body-pivot-clutter -0.4 ± 2.0,
+        body-complex-dark -0.2 ± 1.3, ci-body +0.2 ± 2.4; from the clicks: ci-arm -12.4 ± 4.2 (5 of
+        6; tracked 0.74 -> 0.81), arm-clutter -9.6 ± 8.0, body-complex-dark -2.1 ± 1.4, ci-body
+        +1.1 ± 4.2, body-pivot-clutter +1.4 ± 1.8. Not the default: two colours that differ by
+        the same amount in every channel (a light and a dark shade of one hue) look alike once
+        the smallest channel is taken away, and the built-in scenes draw each colour's channels
+        independently, so such a pair is unlikely there and not impossible elsewhere.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -190,6 +206,7 @@ class FeatureConfig:
     point_tracks: bool = True
     lk_texture_sigma_px: float = 2.0
     lk_colour: bool = True
+    lk_specular_free: bool = False
     intensity: bool = True
     intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15
@@ -388,13 +405,17 @@ class FeatureExtractor:
 
     def _lk_image(self, image: np.ndarray) -> np.ndarray:
         """The 8-bit image Lucas-Kanade tracks on, from a grey (H, W) or an RGB (H, W, 3) frame: its
-        texture, channel by channel (FeatureConfig.lk_texture_sigma_px), or the frame as it is."""
+        texture, channel by channel (FeatureConfig.lk_texture_sigma_px; of the frame less its
+        smallest channel with lk_specular_free), or the frame as it is."""
         sigma = self.config.lk_texture_sigma_px
         if sigma == 0:
             return image
         if self._last_lk is not None and np.array_equal(self._last_lk[0], image):
             return self._last_lk[1]
-        log = _LOG_GREY[image]
+        source = image
+        if self.config.lk_specular_free and image.ndim == 3:
+            source = image - image.min(axis=2, keepdims=True)
+        log = _LOG_GREY[source]
         detail = log - cv2.GaussianBlur(log, (0, 0), sigma)
         texture = np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
         self._last_lk = (image, texture)
