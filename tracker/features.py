@@ -70,8 +70,8 @@ class FeatureConfig:
     lk_texture_sigma_px: what Lucas-Kanade tracks (point_tracks): with 0, the images as they
         are (the colour or the grey ones, lk_colour); with sigma > 0, their texture, the log image
         less its Gaussian blur at sigma pixels (each channel's). The measurements below are on the
-        grey images (lk_colour off). Under a key light the shading of a limb stays with the light while the limb turns,
-        and shading multiplies the clothing's albedo; in the log image it adds, and varies slowly
+        grey images (lk_colour off). Under a key light the shading of a limb stays with the light
+        while the limb turns, and shading multiplies the clothing's albedo; in the log image it adds, and varies slowly
         over a limb, so the blur takes most of it away and leaves the clothing's pattern, which
         moves with the surface. With the key light on (ci-body, seed 0), warping frame t to t-1 by
         s times the true motion matches best at s = 0.8, with it off at s = 1.0. On the moving
@@ -116,10 +116,9 @@ class FeatureConfig:
         on it, from the truth: arm-clutter +24 ± 10 (higher on 5 of 6), ci-arm -4.9 ± 4.9, the others
         -2.9 to +2.7: DIS's fill stays.
     lk_specular_free: with lk_colour and a texture (lk_texture_sigma_px > 0), each pixel's smallest
-        channel is taken from all three before the texture: under a white light a highlight adds about the same to every channel, and the
-        highlight stays with the light while the surface moves. It also takes away the texture of
-        grey surfaces, which has no chroma, so it is an option: none of the built-in scenes'
-        clothing is grey (its colours are drawn per channel). On the moving nodes (bench flow's
+        channel is taken from all three before the texture: under a white light a highlight adds
+        about the same to every channel, and the highlight stays with the light while the surface
+        moves. It also takes away the texture of grey surfaces, which have no chroma. On the moving nodes (bench flow's
         protocol, 'lk+dense', seed 0), measured / true and end-point error: ci-arm (frames 3-31)
         0.70 -> 0.85 and 1.11 -> 0.79 px, body-complex-dark's turn (frames 20-59, seeds 0 / 1) 0.47
         -> 0.53 / 0.55 -> 0.60, its reach (76-99) 0.30 -> 0.25 px, but arm-clutter (3-31) 0.54 ->
