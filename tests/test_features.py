@@ -288,18 +288,21 @@ def test_colour_lucas_kanade_follows_an_isoluminant_pattern_that_grey_loses():
 
 def test_the_specular_free_texture_ignores_a_white_highlight():
     """A highlight that adds the same to every channel (a white light's, unsaturated) leaves the
-    specular-free texture as it was, away from the highlight's rim; the colour texture changes."""
+    specular-free channels' texture as it was, away from the highlight's rim; the colour texture
+    and the grey channel beside the specular-free ones change."""
     image = (0.6 * photo("coffee")).astype(np.uint8)
     lit = image.copy()
     lit[150:330, 200:440] += 60
     inner = np.s_[162:318, 212:428]      # 12 px inside the highlight: beyond the 2 px blur's reach
     for free in (False, True):
-        ex = FeatureExtractor(FeatureConfig(lk_specular_free=free), SIZE)
-        a = ex.extract(image, image).point_tracks.cur
-        b = FeatureExtractor(FeatureConfig(lk_specular_free=free), SIZE).extract(lit, lit).point_tracks.cur
+        a, b = (FeatureExtractor(FeatureConfig(lk_specular_free=free), SIZE).extract(img, img).point_tracks.cur
+                for img in (image, lit))
+        assert a.shape == (SIZE[1], SIZE[0], 4 if free else 3)
         gap = np.abs(a.astype(int) - b.astype(int))[inner]
         if free:
-            assert gap.max() <= 1
+            assert gap[..., :3].max() <= 1 and np.mean(gap[..., 3] > 1) > 0.1
+            grey = FeatureExtractor(FeatureConfig(lk_colour=False), SIZE).extract(image, image).point_tracks.cur
+            np.testing.assert_array_equal(a[..., 3], grey)
         else:
             assert np.mean(gap > 1) > 0.1
 

@@ -115,21 +115,26 @@ class FeatureConfig:
         Lucas-Kanade alone on the colour texture (flow_source 'lk', at 1 px), paired to 'lk+dense'
         on it, from the truth: arm-clutter +24 ± 10 (higher on 5 of 6), ci-arm -4.9 ± 4.9, the others
         -2.9 to +2.7: DIS's fill stays.
-    lk_specular_free: with lk_colour and a texture (lk_texture_sigma_px > 0), each pixel's smallest
-        channel is taken from all three before the texture: under a white light a highlight adds
-        about the same to every channel, and the highlight stays with the light while the surface
-        moves. It also takes away the texture of grey surfaces, which have no chroma. On the moving nodes (bench flow's
-        protocol, 'lk+dense', seed 0), measured / true and end-point error: ci-arm (frames 3-31)
-        0.70 -> 0.85 and 1.11 -> 0.79 px, body-complex-dark's turn (frames 20-59, seeds 0 / 1) 0.47
-        -> 0.53 / 0.55 -> 0.60, its reach (76-99) 0.30 -> 0.25 px, but arm-clutter (3-31) 0.54 ->
-        0.92 px. css, paired to the default (sequence seeds 0-5, mm ± SE), from the truth: ci-arm
-        -13.1 ± 3.0 (lower on 5 of 6), arm-clutter -1.0 ± 3.6, body-pivot-clutter -0.4 ± 2.0,
-        body-complex-dark -0.2 ± 1.3, ci-body +0.2 ± 2.4; from the clicks: ci-arm -12.4 ± 4.2 (5 of
-        6; tracked 0.74 -> 0.81), arm-clutter -9.6 ± 8.0, body-complex-dark -2.1 ± 1.4, ci-body
-        +1.1 ± 4.2, body-pivot-clutter +1.4 ± 1.8. Not the default: two colours that differ by
-        the same amount in every channel (a light and a dark shade of one hue) look alike once
-        the smallest channel is taken away, and the built-in scenes draw each colour's channels
-        independently, so such a pair is unlikely there and not impossible elsewhere.
+    lk_specular_free: with lk_colour and a texture (lk_texture_sigma_px > 0), Lucas-Kanade tracks
+        on four channels: the three less each pixel's smallest one, and the grey image. Under a
+        white light a highlight adds about the same to every channel, so the first three drop it
+        (it stays with the light while the surface moves); they also drop the difference between a
+        light and a dark shade of one hue, which the grey channel keeps. The three alone, on the
+        moving nodes (bench flow's protocol, 'lk+dense', seed 0), measured / true and end-point
+        error against the colour texture: ci-arm (frames 3-31) 0.70 -> 0.85 and 1.11 -> 0.79 px,
+        body-complex-dark's turn (frames 20-59, seeds 0 / 1) 0.47 -> 0.53 / 0.55 -> 0.60, its
+        reach (76-99) 0.30 -> 0.25 px, but arm-clutter (3-31) 0.54 -> 0.92 px; css, paired to the
+        colour texture (sequence seeds 0-5, mm ± SE), from the truth: ci-arm -13.1 ± 3.0 (lower on
+        5 of 6), arm-clutter -1.0 ± 3.6, body-pivot-clutter -0.4 ± 2.0, body-complex-dark
+        -0.2 ± 1.3, ci-body +0.2 ± 2.4; from the clicks: ci-arm -12.4 ± 4.2 (5 of 6; tracked 0.74
+        -> 0.81), arm-clutter -9.6 ± 8.0, body-complex-dark -2.1 ± 1.4, ci-body +1.1 ± 4.2,
+        body-pivot-clutter +1.4 ± 1.8. With the grey channel as well (this option), paired to the
+        colour texture, from the truth: ci-arm -14.0 ± 2.7 (lower on 6 of 6), body-complex-dark
+        -7.6 ± 3.2 (6 of 6), arm-clutter +2.6 ± 5.0, body-pivot-clutter +1.0 ± 1.9, ci-body
+        +0.2 ± 2.1; from the clicks: ci-arm -12.6 ± 5.0 (5 of 6; tracked 0.74 -> 0.80), arm-clutter
+        -18 ± 15 (0.57 -> 0.69), body-complex-dark -6.0 ± 1.6 (6 of 6), ci-body +0.9 ± 3.0,
+        body-pivot-clutter +4.2 ± 2.5 (higher on 4 of 6). It costs a fourth channel in every
+        track. Not yet the default: bench flow and the results files are measured without it.
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -279,8 +284,9 @@ class FrameFeatures:
         are computed from); prev_grey: the previous frame smoothed alike (None for a first frame).
         Part matching (tracker.part_motion) compares them; both None when FeatureConfig.grey is off.
     point_tracks: tracker.point_tracks.PointTracks between the previous frame's and this frame's
-        8-bit images for Lucas-Kanade at the nodes ((H, W, 3) colour or (H, W) grey,
-        FeatureConfig.lk_colour: their texture, or the images as they are,
+        8-bit images for Lucas-Kanade at the nodes ((H, W, 4) specular-free colour and grey, (H, W,
+        3) colour or (H, W) grey, FeatureConfig.lk_colour and lk_specular_free: their texture, or
+        the images as they are,
         FeatureConfig.lk_texture_sigma_px); it keeps every point's track, so the frame's objectives
         measure each point once. None for a first frame, or when FeatureConfig.point_tracks is off.
     """
@@ -404,8 +410,8 @@ class FeatureExtractor:
 
     def _lk_image(self, image: np.ndarray) -> np.ndarray:
         """The 8-bit image Lucas-Kanade tracks on, from a grey (H, W) or an RGB (H, W, 3) frame: its
-        texture, channel by channel (FeatureConfig.lk_texture_sigma_px; of the frame less its
-        smallest channel with lk_specular_free), or the frame as it is."""
+        texture, channel by channel (FeatureConfig.lk_texture_sigma_px; with lk_specular_free, of
+        the frame less its smallest channel and of its grey image), or the frame as it is."""
         sigma = self.config.lk_texture_sigma_px
         if sigma == 0:
             return image
@@ -413,7 +419,8 @@ class FeatureExtractor:
             return self._last_lk[1]
         source = image
         if self.config.lk_specular_free and image.ndim == 3:
-            source = image - image.min(axis=2, keepdims=True)
+            source = np.concatenate([image - image.min(axis=2, keepdims=True),
+                                     cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)[..., None]], axis=2)
         log = _LOG_GREY[source]
         detail = log - cv2.GaussianBlur(log, (0, 0), sigma)
         texture = np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
