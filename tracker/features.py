@@ -392,10 +392,8 @@ class FeatureExtractor:
         edge, edge_dir = self._edges(smooth)
         flow, outlier_prev, fb_error, outlier_cur = self._flow(prev_h, cur_h, smooth, forward, spawn)
         keep = self.config.grey
-        tracks = None
-        if self.config.point_tracks:
-            before, after = (prev, rgb) if self.config.lk_colour else (prev_grey, grey)
-            tracks = PointTracks(self._lk_image(before), self._lk_image(after))
+        tracks = (PointTracks(self._lk_image(prev, prev_grey), self._lk_image(rgb, grey))
+                  if self.config.point_tracks else None)
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
                              self._intensity(grey), self._intensity(prev_grey), fb_error,
                              smooth if keep else None, self._smooth(prev_grey) if keep else None,
@@ -408,21 +406,22 @@ class FeatureExtractor:
         flow_h = self._dis.calc(prev_h, cur_h, None)
         return cv2.resize(flow_h * np.float32(2.0), (grey.shape[1], grey.shape[0]), interpolation=cv2.INTER_LINEAR)
 
-    def _lk_image(self, image: np.ndarray) -> np.ndarray:
-        """The 8-bit image Lucas-Kanade tracks on, from a grey (H, W) or an RGB (H, W, 3) frame: its
-        texture, channel by channel (FeatureConfig.lk_texture_sigma_px; with lk_specular_free, of
-        the frame less its smallest channel and of its grey image), or the frame as it is."""
-        sigma = self.config.lk_texture_sigma_px
-        if sigma == 0:
+    def _lk_image(self, rgb: np.ndarray, grey: np.ndarray) -> np.ndarray:
+        """The 8-bit image Lucas-Kanade tracks on, from a frame (H, W, 3) and its grey image (H, W):
+        the colour or the grey one (FeatureConfig.lk_colour), as it is or its texture, channel by
+        channel (lk_texture_sigma_px; with lk_specular_free, of the frame less its smallest channel
+        and of its grey image)."""
+        c = self.config
+        image = rgb if c.lk_colour else grey
+        if c.lk_texture_sigma_px == 0:
             return image
         if self._last_lk is not None and np.array_equal(self._last_lk[0], image):
             return self._last_lk[1]
         source = image
-        if self.config.lk_specular_free and image.ndim == 3:
-            source = np.concatenate([image - image.min(axis=2, keepdims=True),
-                                     cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)[..., None]], axis=2)
+        if c.lk_colour and c.lk_specular_free:
+            source = np.concatenate([rgb - rgb.min(axis=2, keepdims=True), grey[..., None]], axis=2)
         log = _LOG_GREY[source]
-        detail = log - cv2.GaussianBlur(log, (0, 0), sigma)
+        detail = log - cv2.GaussianBlur(log, (0, 0), c.lk_texture_sigma_px)
         texture = np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
         self._last_lk = (image, texture)
         return texture
