@@ -25,10 +25,13 @@ def test_flow_benchmark_target_is_registered():
     assert target.SPEED_CONFIGS[0][1] == FeatureConfig() and target.SPEED_CONFIGS[-2][2:] == ("lk+dense", "none")
     bins = np.array(target.SPEED_BINS_PX)
     assert bins[0] == target.MOVING_PX and np.all(np.diff(bins) > 0) and np.isinf(bins[-1])
-    # Lucas-Kanade on the grey images as they are, on their texture, and on the colour texture (the default).
-    assert {(f.lk_texture_sigma_px, f.lk_colour) for _, source, f, _ in target.NODE_CONFIGS if source == "lk"} == {
-        (0.0, False), (FeatureConfig().lk_texture_sigma_px, False), (FeatureConfig().lk_texture_sigma_px, True)}
-    assert FeatureConfig().lk_colour
+    # Lucas-Kanade on the grey images as they are, on their texture, on the colour texture, and on
+    # the specular-free colour and grey texture (the default).
+    sigma = FeatureConfig().lk_texture_sigma_px
+    assert {(f.lk_texture_sigma_px, f.lk_colour, f.lk_colour and f.lk_specular_free)
+            for _, source, f, _ in target.NODE_CONFIGS if source == "lk"} == {
+        (0.0, False, False), (sigma, False, False), (sigma, True, False), (sigma, True, True)}
+    assert FeatureConfig().lk_colour and FeatureConfig().lk_specular_free
 
 
 @pytest.mark.render

@@ -257,7 +257,7 @@ def test_point_tracks_hold_8_bit_frames_and_are_optional():
         assert got.dtype == np.uint8 and got_grey.dtype == np.uint8
         np.testing.assert_array_equal(got, img)
         np.testing.assert_array_equal(got_grey, cv2.cvtColor(img, cv2.COLOR_RGB2GRAY))
-    assert on.point_tracks.cur.dtype == np.uint8 and on.point_tracks.cur.shape == (SIZE[1], SIZE[0], 3)
+    assert on.point_tracks.cur.dtype == np.uint8 and on.point_tracks.cur.shape == (SIZE[1], SIZE[0], 4)
     assert grey.point_tracks.cur.shape == (SIZE[1], SIZE[0])
     assert FeatureExtractor(image_size=SIZE).extract(None, photo).point_tracks is None
     with pytest.raises(InputError, match="lk_texture_sigma_px"):

@@ -134,7 +134,8 @@ class FeatureConfig:
         +0.2 ± 2.1; from the clicks: ci-arm -12.6 ± 5.0 (5 of 6; tracked 0.74 -> 0.80), arm-clutter
         -18 ± 15 (0.57 -> 0.69), body-complex-dark -6.0 ± 1.6 (6 of 6), ci-body +0.9 ± 3.0,
         body-pivot-clutter +4.2 ± 2.5 (higher on 4 of 6). It costs a fourth channel in every
-        track. Not yet the default: bench flow and the results files are measured without it.
+        track. The default: lower on ci-arm and body-complex-dark both ways, within the spread
+        elsewhere (bench flow has the colour texture's rows beside it).
     intensity_sigma_px: Gaussian smoothing of the grey images the photometric motion term compares
         (its reach: a brightness residual linearises over about this many pixels). 3 px against 1,
         with motion_term flow+photometric: one-frame fits from perturbed true poses (ci-body /
@@ -210,7 +211,7 @@ class FeatureConfig:
     point_tracks: bool = True
     lk_texture_sigma_px: float = 2.0
     lk_colour: bool = True
-    lk_specular_free: bool = False
+    lk_specular_free: bool = True
     intensity: bool = True
     intensity_sigma_px: float = 3.0
     contrast_window_px: int = 15

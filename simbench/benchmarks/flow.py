@@ -91,6 +91,7 @@ DENSE_CONFIGS: tuple[tuple[str, FeatureConfig], ...] = (
 # otherwise; a guided row's guess from the true poses, see the module docstring).
 _NODE_FEATURES = FeatureConfig(grey=True, point_tracks=True)
 _GREY = dataclasses.replace(_NODE_FEATURES, lk_colour=False)
+_COLOUR = dataclasses.replace(_NODE_FEATURES, lk_specular_free=False)
 _AS_IS = dataclasses.replace(_GREY, lk_texture_sigma_px=0.0)
 _GUIDED_LABEL = ("the default, each node without a target tracked again from the true previous motion "
                  "(lk_guess 'velocity-fill' at the true poses t-2, t-1)")
@@ -103,8 +104,11 @@ NODE_CONFIGS: tuple[tuple[str, str, FeatureConfig, str], ...] = (
     (f"Lucas-Kanade at the nodes on the grey texture images (flow_source 'lk', lk_texture_sigma_px "
      f"{_NODE_FEATURES.lk_texture_sigma_px:g}, lk_colour off)", "lk", _GREY, "none"),
     ("the same, DIS default where it has none ('lk+dense', lk_colour off)", "lk+dense", _GREY, "none"),
-    ("Lucas-Kanade at the nodes on the colour texture images (flow_source 'lk', lk_colour)", "lk", _NODE_FEATURES,
-     "none"),
+    ("Lucas-Kanade at the nodes on the colour texture images (flow_source 'lk', lk_specular_free off)", "lk",
+     _COLOUR, "none"),
+    ("the same, DIS default where it has none ('lk+dense', lk_specular_free off)", "lk+dense", _COLOUR, "none"),
+    ("Lucas-Kanade at the nodes on the specular-free colour and the grey texture (flow_source 'lk', "
+     "lk_specular_free)", "lk", _NODE_FEATURES, "none"),
     ("the same, DIS default where it has none ('lk+dense', the default)", "lk+dense", _NODE_FEATURES, "none"),
     (_GUIDED_LABEL, "lk+dense", _NODE_FEATURES, "velocity-fill"),
 )
