@@ -48,6 +48,12 @@ class DynamicsConfig(Settings):
     typical speed / fps: rot_speed_rad_s for angles, trans_speed_m_s for translations.
     """
 
+    # css with 'constant_velocity' (damping 0.8), paired to the diffusion (sequence seeds 0-5, mm ± SE),
+    # from the truth: body-complex-dark -14.6 ± 11.7 (seeds 0-11: -9.9 ± 6.7, lower on 7 of 12;
+    # tracked 0.57 -> 0.70), arm-clutter +2.1 ± 11.0, ci-arm +1.0 ± 3.4, body-pivot-clutter
+    # +1.1 ± 2.7, ci-body -0.9 ± 1.5; from the clicks: arm-clutter +11.9 ± 17.5 (tracked 0.69 ->
+    # 0.60), body-complex-dark +3.5 ± 2.9, body-pivot-clutter +1.7 ± 1.4, ci-arm -1.4 ± 1.8, ci-body
+    # +0.7 ± 2.3. Within the spread, so css keeps the paper's diffusion.
     model: str = setting("diffusion", "dynamical model", choices=("diffusion", "constant_velocity"))
     # The generated motions' joint speeds have their 90th percentile at 0.5-2.2 rad/s (the moving
     # angles of the five CI and paper scenes, seeds 0-5, per scene). Twice 1.5 (wider proposals,
