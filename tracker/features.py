@@ -48,6 +48,16 @@ _DIS_PRESETS = {
 # arm-clutter +11.7 ± 8.2, body-complex-dark +11.7 ± 7.9 (higher on 5 of 6), ci-body -1.9 ± 1.3,
 # ci-arm -0.7 ± 3.0, body-pivot-clutter +0.1 ± 1.6: a measure of how far a perturbation that
 # should change nothing moves this chaotic tracker's six-seed means.
+# Not kept (no code): the log with an offset of c grey levels, 255 log((x + c) / c) / log((255 + c) / c)
+# (c = 1 is this table), whose slope at black, 46 levels a level here, is 3.6 with c = 32, so that
+# the specular-free channels of a desaturated pixel, near 0, do not swing with the pixel noise. On the
+# moving nodes (bench flow's protocol, the default features, seeds 0 / 1) the end-point error falls
+# on arm-clutter (frames 3-31) from 0.88 / 0.66 to 0.67 / 0.49 px and on body-complex-dark's turn
+# (frames 20-59) from 0.44 / 0.43 to 0.40 / 0.37, on ci-arm 0.75 / 0.56 -> 0.66 / 0.61; but css
+# paired to c = 1 (sequence seeds 0-5, mm ± SE), from the truth / from the clicks: ci-arm
+# +7.3 ± 2.9 / +6.9 ± 2.5 (higher on 5 and 6 of 6), arm-clutter +6.9 ± 12.6 / +29.5 ± 14.5 (5 of
+# 6; tracked 0.69 -> 0.52), body-complex-dark +6.5 ± 10.0 / -0.4 ± 1.1, body-pivot-clutter
+# +2.0 ± 3.9 / -1.1 ± 2.2, ci-body -3.2 ± 1.9 / -4.4 ± 1.3 (lower on 6 of 6 from the clicks).
 _LOG_GREY = (255.0 / np.log(256.0) * np.log1p(np.arange(256))).astype(np.float32)
 _TEXTURE_GAIN = 3.0
 
