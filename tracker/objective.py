@@ -283,6 +283,10 @@ class ObjectiveConfig(Settings):
     # of the gate formula; the gates are not loosened. With the colour Lucas-Kanade at flow_sigma
     # 0.5 (from the truth, seeds 0-5, paired): ci-arm -6.7 ± 2.5, body-pivot-clutter +3.8 ± 3.4
     # (higher on 5 of 6), arm-clutter +2.0 ± 8.6, ci-body -1.1 ± 1.5, body-complex-dark +0.4 ± 0.8.
+    # With the specular-free colour and grey texture (FeatureConfig.lk_specular_free), from the
+    # truth / from the clicks: ci-arm -2.5 ± 2.5 / -3.1 ± 3.3, arm-clutter -8.7 ± 11.0 / -0.6 ± 5.8,
+    # body-pivot-clutter -1.1 ± 2.0 / -2.1 ± 2.0, ci-body +1.3 ± 1.6 / -1.2 ± 1.5,
+    # body-complex-dark +1.4 ± 0.5 (higher on 5 of 6) / +0.4 ± 1.3: still within the spread.
     lk_guess: str = setting("none", "where Lucas-Kanade starts: 'none', at each node's previous projection; "
                             "'velocity', at its projection in the predicted pose (the tracker's last "
                             "motion carried on); 'velocity-fill', there only where the track from the previous "
