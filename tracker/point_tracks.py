@@ -19,7 +19,11 @@ import cv2
 import numpy as np
 
 # Pyramid levels above the image: Lucas-Kanade's reach is about (window / 2) 2^levels pixels.
-# 3 and 5 measured the same on the moving nodes of ci-arm, ci-body and arm-clutter (bench flow's protocol).
+# 3 and 5 measured the same on the moving nodes of ci-arm, ci-body and arm-clutter (bench flow's protocol);
+# again on the specular-free texture (FeatureConfig.lk_specular_free, frames 3-31, seeds 0-1, 7 px,
+# the 1 px round trip): 3 to 5 levels pass the same share of ci-arm's and arm-clutter's nodes at
+# 8-32 px a frame (within 0.02), 2 levels 0.06-0.09 fewer on arm-clutter; at 3-8 px on ci-arm
+# seed 1, 4 or 5 levels find 0.42 of the motion against 0.88 with 3.
 # Through the pyramid a fast thin limb is lost: at the coarse levels the window sees mostly the
 # still background. Started from a prediction at full resolution (track's guess, levels 0) it is
 # found. Node level (flow_source 'lk+dense', the true model at the true pose of t-1, frames 3-39 of
