@@ -221,6 +221,10 @@ class ObjectiveConfig(Settings):
     # ci-arm +3.5 ± 2.3, body-pivot-clutter -4.2 ± 2.0, ci-body -1.1 ± 1.9; a round trip of 0.5 px
     # arm-clutter +12 ± 5 (higher on 5 of 6), the others -0.7 to +4.3; of 2 px arm-clutter
     # +7.7 ± 12.7, body-complex-dark +8.5 ± 9.4, the others -1.6 to +1.9. Both stay.
+    # 5 px windows on the specular-free texture (FeatureConfig.lk_specular_free), from the truth /
+    # from the clicks: ci-arm +8.6 ± 2.9 / +7.8 ± 2.9 (higher on 6 and 5 of 6), body-complex-dark
+    # +11.4 ± 9.2 / +2.7 ± 1.9, arm-clutter +3.1 ± 9.5 / +10.5 ± 8.9 (tracked 0.69 -> 0.61),
+    # body-pivot-clutter +2.1 ± 1.9 / -1.1 ± 2.5, ci-body +0.4 ± 1.1 / -0.6 ± 2.8.
     lk_window_px: int = setting(7, "side of flow_source 'lk''s square windows, pixels", min=3, max=31)
     lk_fb_threshold_px: float = setting(1.0, "largest forward-backward error of an 'lk' vector under "
                                         "flow_outliers 'reject', pixels", min=1e-3)
