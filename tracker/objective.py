@@ -347,7 +347,11 @@ class ObjectiveConfig(Settings):
     # (seeds 0-1, bench flow's protocol). css from the truth (sequence seeds 0-5, paired, mm ± SE),
     # colour at 0.5 px against colour at 1 px: arm-clutter -11 ± 9, body-complex-dark -7 ± 10,
     # body-pivot-clutter -13.5 ± 5.0 (lower on 5 of 6), ci-body -5.2 ± 2.2 (5 of 6), ci-arm
-    # +0.7 ± 2.8; 0.35 px against 0.5: arm-clutter +10 ± 12, the others -1.5 to -0.6.
+    # +0.7 ± 2.8; 0.35 px against 0.5: arm-clutter +10 ± 12, the others -1.5 to -0.6. On the
+    # specular-free texture (FeatureConfig.lk_specular_free), 0.4 px against 0.5, from the truth /
+    # from the clicks: ci-arm +3.6 ± 2.2 / +1.1 ± 2.0, body-complex-dark -4.4 ± 15.7 / +4.4 ± 1.1
+    # (higher on 6 of 6), arm-clutter +1.1 ± 7.0 / +13.9 ± 12.7, ci-body -1.9 ± 2.8 / +0.8 ± 1.7,
+    # body-pivot-clutter +0.9 ± 3.4 / -1.6 ± 2.7.
     # Not kept (no code): edges from the colour structure tensor (Di Zenzo's largest eigenvalue over
     # the three channels, its eigenvector's direction) instead of the grey gradient, at 0.5 px:
     # arm-clutter +22 ± 16, body-complex-dark +8.6 ± 7.0, body-pivot-clutter +2.3 ± 1.4, ci-arm
