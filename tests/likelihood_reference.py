@@ -122,7 +122,13 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
     if lik.flow is not None:
         fpot = pot if prm.flow_sigma is None else dataclasses.replace(pot, sigma=prm.flow_sigma)
         vis = np.nonzero((labels == NodeLabel.VISIBLE) & lik.flow.valid & front)[0]
-        d = uv[vis] - lik.flow.target[vis]
+        # The whitened residual W r and its Jacobian W J (FlowTargets.whiten; none: W = I).
+        if lik.flow.whiten is None:
+            W = np.broadcast_to(np.eye(2), (len(vis), 2, 2))
+        else:
+            wv = lik.flow.whiten[vis]
+            W = np.stack([np.stack([wv[:, 0], wv[:, 1]], -1), np.stack([wv[:, 1], wv[:, 2]], -1)], -2)
+        d = np.einsum("nij,nj->ni", W, uv[vis] - lik.flow.target[vis])
         s = (d * d).sum(axis=1)
         # Each vector's own scale: sqrt(sigma^2 + extra_var).
         pots = [dataclasses.replace(fpot, sigma=float(np.sqrt(fpot.sigma**2 + v))) for v in lik.flow.extra_var[vis]]
@@ -133,7 +139,7 @@ def reference_observation(lik: ObservationLikelihood, state: NodeState, ancestor
         e = np.where(rn[:, None] > 0, d / np.where(rn > 0, rn, 1.0)[:, None], [1.0, 0.0])
         A = (w_par[:, None, None] * e[:, :, None] * e[:, None, :]
              + d1[:, None, None] * (np.eye(2)[None] - e[:, :, None] * e[:, None, :]))
-        Jv = J[vis]
+        Jv = np.einsum("nij,njd->nid", W, J[vis])
         cost += 0.5 * rho.sum()
         g += np.einsum("n,ni,nid->d", d1, d, Jv)
         H += np.einsum("nid,nij,nje->de", Jv, A, Jv)

@@ -14,7 +14,7 @@ from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.likelihood import (
     NodeState, ObservationLikelihood, ObservationParams, PhotometricTemplates, _AssociationMemo, dof_structure,
-    flow_targets, lk_flow_targets, node_state, part_flow_targets, photometric_templates,
+    flow_targets, lk_flow_targets, node_state, part_flow_targets, photometric_templates, with_aperture,
 )
 from tracker.robust import make_potential
 from tracker.skeleton import skeleton
@@ -48,13 +48,17 @@ def state_at(model, cam, q, labels=None):
     return st if labels is None else replace(st, labels=labels)
 
 
-def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", motion="flow", outliers="reject", **kw):
+def make_likelihood(model, cam, feats, q_prev=None, name="lorentzian", motion="flow", outliers="reject",
+                    aperture=0.0, **kw):
     params = ObservationParams(make_potential(name, 4.0, 1.0), **kw)
     flow = photometric = None
     if q_prev is not None:
         prev = state_at(model, cam, q_prev)
         if "flow" in motion:
             flow = flow_targets(cam, feats, prev.positions, prev.labels, outliers=outliers)
+            if aperture:
+                flow = with_aperture(flow, cam, feats, prev.positions, prev.labels, window_px=7, noise=aperture,
+                                     sigma_px=params.flow_sigma or 4.0)
         if "photometric" in motion:
             photometric = photometric_templates(cam, feats, prev.positions, prev.labels)
     return ObservationLikelihood(cam, feats, model.tree.ancestor, params, flow, photometric)
@@ -79,12 +83,13 @@ def test_dof_structure_of_a_chain_and_a_fork():
         dof_structure(np.array([[1, 0], [1, 1], [0, 1]], dtype=bool))
 
 
-@pytest.mark.parametrize("motion", ["flow", "photometric", "flow+photometric", "flow weighted"])
+@pytest.mark.parametrize("motion", ["flow", "photometric", "flow+photometric", "flow weighted", "flow aperture"])
 @pytest.mark.parametrize("name", ["lorentzian", "leclerc", "gaussian"])
 def test_gradient_matches_finite_differences_with_fixed_matches(scene, name, motion):
     model, cam, q, feats = scene
-    motion, _, outliers = motion.partition(" ")
-    lik = make_likelihood(model, cam, feats, q_prev=q - 0.01, name=name, motion=motion, outliers=outliers or "reject")
+    motion, _, rule = motion.partition(" ")
+    lik = make_likelihood(model, cam, feats, q_prev=q - 0.01, name=name, motion=motion,
+                          outliers="reject" if rule in ("", "aperture") else rule, aperture=40.0 if rule == "aperture" else 0.0)
     st0 = state_at(model, cam, q)
     assoc = lik.associate(st0)
     assert assoc.n_match.sum() > 50, "the photograph should give many edge matches"
@@ -142,9 +147,15 @@ def test_kernel_agrees_with_numpy_reference(scene):
                                            (q - 0.01, "lorentzian", "photometric", "reject"),
                                            (q - 0.02, "leclerc", "flow+photometric", "reject"),
                                            (q - 0.02, "lorentzian", "flow", "weighted"),
-                                           (q - 0.02, "leclerc", "flow", "weighted")):
-        lik = make_likelihood(model, cam, feats, q_prev=q_prev, name=name, motion=motion, outliers=outliers,
-                              second_order_hessian=name == "leclerc")
+                                           (q - 0.02, "leclerc", "flow", "weighted"),
+                                           (q - 0.02, "lorentzian", "flow", "aperture"),
+                                           (q - 0.02, "leclerc", "flow", "aperture")):
+        lik = make_likelihood(model, cam, feats, q_prev=q_prev, name=name, motion=motion,
+                              outliers="reject" if outliers == "aperture" else outliers,
+                              aperture=40.0 if outliers == "aperture" else 0.0, second_order_hessian=name == "leclerc")
+        if outliers == "aperture":
+            w = lik.flow.whiten[lik.flow.valid]
+            assert (np.abs(w[:, 1]) > 0.01).mean() > 0.5 and w[:, 0].min() < 0.9   # not the identity
         st = state_at(model, cam, q)
         f, g, H = lik.cost_grad_hess(st)
         fr, gr, Hr = reference_observation(lik, st, model.tree.ancestor)
@@ -334,6 +345,35 @@ def test_lk_flow_targets_follow_a_known_translation_and_need_the_point_tracks(sc
         lk_flow_targets(cam, no_tracks, prev.positions, prev.labels, outliers="reject", window_px=7, fb_threshold_px=1.0)
     with pytest.raises(ValueError, match="outliers"):
         lk_flow_targets(cam, grey, prev.positions, prev.labels, outliers="drop", window_px=7, fb_threshold_px=1.0)
+
+
+def test_aperture_weighting_frees_the_motion_along_stripes_only(scene):
+    """On horizontal stripes a window constrains only vertical motion: with_aperture's W is about
+    diag(0, 1) there; on the photograph both directions keep most of their weight; noise -> 0
+    gives back eq. 9's isotropic residual; targets without a valid measurement keep W = I."""
+    _, cam, _, feats = scene
+    y = np.arange(SIZE[1], dtype=float)[:, None]
+    grey = np.repeat(np.clip(128 + 60 * np.sin(2 * np.pi * y / 8), 0, 255).astype(np.uint8), SIZE[0], axis=1)
+    stripes = np.repeat(grey[..., None], 3, axis=2)
+    striped = _grey_pair(stripes, stripes)
+    rng = np.random.default_rng(3)
+    uv = rng.uniform([40, 40], [SIZE[0] - 40, SIZE[1] - 40], (200, 2))
+    pos, labels = _nodes_at(cam, uv)
+    base = lk_flow_targets(cam, striped, pos, labels, outliers="robust", window_px=7, fb_threshold_px=1.0)
+    targets = replace(base, valid=np.arange(200) % 4 != 0)
+    w = with_aperture(targets, cam, striped, pos, labels, window_px=7, noise=5.0, sigma_px=1.0).whiten
+    on = targets.valid
+    assert np.all(w[on, 0] < 0.05) and np.all(np.abs(w[on, 1]) < 0.05) and np.all(w[on, 2] > 0.7)
+    np.testing.assert_array_equal(w[~on], np.tile([1.0, 0.0, 1.0], ((~on).sum(), 1)))
+    photo = with_aperture(targets, cam, feats, pos, labels, window_px=7, noise=15.0, sigma_px=1.0).whiten
+    eig = np.linalg.eigvalsh(np.stack([np.stack([photo[:, 0], photo[:, 1]], -1),
+                                       np.stack([photo[:, 1], photo[:, 2]], -1)], -2)[on])
+    assert np.median(eig[:, 0]) > 0.3 and np.all(eig <= 1.0 + 1e-12)
+    faint = with_aperture(targets, cam, feats, pos, labels, window_px=7, noise=1e-6, sigma_px=1.0).whiten
+    np.testing.assert_allclose(faint[on][eig[:, 0] > 1e-3], np.tile([1.0, 0.0, 1.0], (int((eig[:, 0] > 1e-3).sum()), 1)),
+                               atol=1e-6)
+    with pytest.raises(ValueError, match="noise"):
+        with_aperture(targets, cam, feats, pos, labels, window_px=7, noise=0.0, sigma_px=1.0)
 
 
 def _strip_frames(rng, x0, shift, flat=None):

@@ -11,7 +11,7 @@ from tracker.camera import Camera, intrinsics_from_fovy, look_at
 from tracker.errors import InputError
 from tracker.features import FeatureConfig, FeatureExtractor
 from tracker.irls import fit_frame
-from tracker.likelihood import lk_flow_targets, part_flow_targets
+from tracker.likelihood import lk_flow_targets, part_flow_targets, with_aperture
 from tracker.objective import FrameObjective, ObjectiveConfig, measure_motion
 from tracker.optimizer import minimize
 import tracker.point_tracks as pt
@@ -164,6 +164,30 @@ def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
     with pytest.raises(ValueError, match="point_tracks"):
         FrameObjective(model, cam, FeatureExtractor(FeatureConfig(point_tracks=False), SIZE).extract(textured, moved), q,
                        cfg)
+
+
+def test_flow_residuals_are_weighted_by_their_window_s_aperture_when_asked(arm):
+    """flow_aperture_noise > 0: the flow term's targets (here 'lk+dense''s) carry with_aperture's
+    weights at the previous pose's nodes, with the residual's scale flow_sigma at this frame's
+    width (flow_sigma is given at 1280 px wide: 1 px there is 0.5 px in these 640 px frames);
+    the default 0 leaves eq. 9's isotropic residual (no weights)."""
+    model, cam, q, frame = arm
+    rng = np.random.default_rng(5)
+    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
+    moved = cv2.warpAffine(textured, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    feats = FeatureExtractor(FeatureConfig(point_tracks=True), SIZE).extract(textured, moved)
+    plain = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_aperture_noise=0.0,
+                            flow_sigma=1.0, reference_width_px=1280)
+    assert FrameObjective(model, cam, feats, q, plain).likelihood.flow.whiten is None
+    cfg = replace(plain, flow_aperture_noise=12.0)
+    obj = FrameObjective(model, cam, feats, q, cfg)
+    st = obj._state(q)[0]
+    expected = with_aperture(FrameObjective(model, cam, feats, q, plain).likelihood.flow, cam, feats, st.positions,
+                             st.labels, window_px=cfg.lk_window_px, noise=12.0, sigma_px=0.5)
+    np.testing.assert_array_equal(obj.likelihood.flow.whiten, expected.whiten)
+    np.testing.assert_array_equal(obj.likelihood.flow.target, expected.target)
+    assert not np.allclose(expected.whiten[expected.valid], [1.0, 0.0, 1.0])
 
 
 @pytest.mark.parametrize("source", ["lk+dense", "parts+lk", "dense"])

@@ -108,3 +108,27 @@ def test_colour_images_are_tracked_on_all_their_channels(pair):
     assert ok.mean() > 0.6
     gap = np.abs(as_colour[0][ok] - as_grey[0][ok]).max(axis=1)
     assert np.mean(gap < 0.01) > 0.9 and gap.max() < 0.1
+
+
+def test_structure_tensor_of_stripes_constrains_only_the_motion_across_them():
+    """Horizontal stripes, grey level 128 + 60 sin(2 pi y / 8), on three channels: gx = 0 and gy
+    about 60 sin(2 pi / 8) cos(.) per channel (Sobel's slope, a central difference), so over a
+    7 px window the channels' summed mean of gy^2 is near 3 x half its peak squared and gx^2,
+    gx gy are 0."""
+    y = np.arange(SIZE[1], dtype=float)[:, None]
+    grey = np.repeat(np.clip(128 + 60 * np.sin(2 * np.pi * y / 8), 0, 255).astype(np.uint8), SIZE[0], axis=1)
+    img = np.repeat(grey[..., None], 3, axis=2)
+    tensor = PointTracks(img, img).structure(7)
+    assert tensor.shape == (SIZE[1], SIZE[0], 3) and tensor.dtype == np.float32
+    inner = tensor[10:-10, 10:-10]
+    np.testing.assert_allclose(inner[..., :2], 0.0, atol=1e-3)
+    peak = 60 * np.sin(2 * np.pi / 8)          # the central difference's slope at the sine's steepest
+    assert 3 * 0.3 * peak**2 < inner[..., 2].mean() < 3 * 0.7 * peak**2
+    np.testing.assert_allclose(PointTracks(grey, grey).structure(7) * 3, tensor, rtol=1e-5, atol=1e-3)  # one channel
+    photo = PointTracks(*(np.asarray(p) for p in _photo_pair()))
+    assert photo.structure(7) is photo.structure(7)     # computed once per window side
+
+
+def _photo_pair():
+    grey = cv2.cvtColor(cv2.resize(skimage.data.astronaut(), SIZE), cv2.COLOR_RGB2GRAY)
+    return grey, grey

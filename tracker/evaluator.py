@@ -112,7 +112,8 @@ _FRAME_TYPE = _FrameDataType([
     ("R", _F2), ("t", _F1), ("K", _F2), ("node_body", _I1), ("node_local", _F2), ("node_normal", _F2),
     ("part_offset", _F2), ("part_rotation", _F3), ("unmoved", types.int64),
     # the observation kernel's frame arguments (tracker.likelihood_kernel.accumulate)
-    ("codes", _I1), ("flow_target", _F2), ("flow_valid", _B1), ("flow_extra2", _F1), ("template", _F1),
+    ("codes", _I1), ("flow_target", _F2), ("flow_valid", _B1), ("flow_extra2", _F1), ("flow_whiten", _F2),
+    ("template", _F1),
     ("photo_valid", _B1),
     ("intensity", types.float32[:, ::1]), ("dof_set", _I1), ("set_mask", _B2), ("pair_set", _I2), ("moved", _B1),
     ("potential", types.int64), ("sigma2", types.float64), ("flow_sigma2", types.float64),
@@ -143,8 +144,8 @@ _FROZEN_TYPE = _FrozenDataType([
 
 @numba.njit(cache=True)
 def _make_frame(parent, offset, dof_start, axis_local, is_hinge, R, t, K, node_body, node_local, node_normal,
-                part_offset, part_rotation, unmoved, codes, flow_target, flow_valid, flow_extra2, template, photo_valid,
-                intensity, dof_set, set_mask, pair_set, moved, potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ,
+                part_offset, part_rotation, unmoved, codes, flow_target, flow_valid, flow_extra2, flow_whiten, template,
+                photo_valid, intensity, dof_set, set_mask, pair_set, moved, potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ,
                 unmeasured, width, height, second_order, stab_index, stab_mean, stab_sigma, stab_weight, use_inter,
                 pairs, body_chunks, chunk_nodes, chunk_centre, chunk_radius, node_order, prm, depth_scale, radius,
                 reach, box, ellipsoid, ancestor, power, inter_norm):
@@ -156,6 +157,7 @@ def _make_frame(parent, offset, dof_start, axis_local, is_hinge, R, t, K, node_b
     s.R, s.t, s.K, s.node_body, s.node_local, s.node_normal = R, t, K, node_body, node_local, node_normal
     s.part_offset, s.part_rotation, s.unmoved = part_offset, part_rotation, unmoved
     s.codes, s.flow_target, s.flow_valid, s.flow_extra2 = codes, flow_target, flow_valid, flow_extra2
+    s.flow_whiten = flow_whiten
     s.template, s.photo_valid = template, photo_valid
     s.intensity, s.dof_set, s.set_mask, s.pair_set, s.moved = intensity, dof_set, set_mask, pair_set, moved
     s.potential, s.sigma2, s.flow_sigma2, s.photo_sigma2, s.nu = potential, sigma2, flow_sigma2, photo_sigma2, nu
@@ -218,7 +220,7 @@ def _frozen_evaluate(fr, fz, x, derivs, at_anchor, g, H):
     else:
         start, start_cost, split = 0, 0.0, fr.unmoved
     f, split_cost = accumulate(pos, fr.node_body, fz.labels, fr.codes, fr.K, fr.flow_target, fr.flow_valid,
-                               fr.flow_extra2, fr.template, fr.photo_valid, fr.intensity, fz.n_match, fz.fused_uv,
+                               fr.flow_extra2, fr.flow_whiten, fr.template, fr.photo_valid, fr.intensity, fz.n_match, fz.fused_uv,
                                fz.match_nrm, fz.fused_w, axes, anchors, fr.is_hinge, fr.dof_set, fr.set_mask,
                                fr.pair_set, fr.moved,
                                fr.potential, fr.sigma2, fr.flow_sigma2, fr.photo_sigma2, fr.nu, fr.k_occ,
@@ -317,7 +319,8 @@ class FrameEvaluator:
         tree, nb = model.tree, len(model.body_names)
         self.dim = model.ndof
         f8, i8, b1 = np.float64, np.int64, np.bool_
-        flow_target, flow_valid, flow_extra2, template, photo_valid, intensity = likelihood.motion_args(model.nnodes)
+        flow_target, flow_valid, flow_extra2, flow_whiten, template, photo_valid, intensity = \
+            likelihood.motion_args(model.nnodes)
         st = likelihood.structure
         if stabiliser is not None:
             stab = (_own(stabiliser.index, i8), _own(stabiliser.mean, f8), _own(stabiliser.sigma, f8),
@@ -344,7 +347,7 @@ class FrameEvaluator:
             _own(model.node_local, f8), _own(model.node_local_normal, f8), _own(model.part_offset, f8),
             _own(model.part_rotation, f8), unmoved,
             _own(likelihood.label_codes, i8), _own(flow_target, f8), _own(flow_valid, b1), _own(flow_extra2, f8),
-            _own(template, f8),
+            _own(flow_whiten, f8), _own(template, f8),
             _own(photo_valid, b1), _own(intensity, np.float32),
             _own(st.dof_set, i8), _own(st.set_mask, b1), _own(st.pair_set, i8), _own(st.moved, b1),
             *likelihood.kernel_scalars, *stab, *inter[:13], _own(tree.ancestor, b1), inter[13], inter[14])

@@ -27,8 +27,9 @@ costs k_unmeasured nu, by default nu like a back-facing node: an unmeasured node
 about the pose as a hidden one, so neither hiding nodes nor exposing unmeasured ones changes the
 cost. (Charging such nodes nothing, or more than a hidden node, makes the fit prefer poses that
 expose more, or less, surface; bench drift measures it.) Flow residuals have their own scale
-flow_sigma (eq. 9's rho_jf), since flow errors are not edge localisation errors; brightness
-residuals theirs, photometric_sigma in grey levels.
+flow_sigma (eq. 9's rho_jf), since flow errors are not edge localisation errors, and may be
+weighted by what the node's window can measure (with_aperture: a window on a stripe fixes only the
+motion across it); brightness residuals theirs, photometric_sigma in grey levels.
 
 Cost, gradient and Gauss-Newton Hessian come from the fused kernel in tracker.likelihood_kernel.
 `evaluate(state, assoc)` is the cost for fixed labels (those in `state`) and fixed associations:
@@ -41,6 +42,7 @@ arguments (`kernel_scalars`, `motion_args`, `structure`).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from typing import Sequence
@@ -168,11 +170,14 @@ class FlowTargets:
     """Where each node should project in this frame according to the flow: target (N, 2) pixels,
     valid (N,) bool (the node was visible at the previous pose, inside the image, and the flow
     there is defined and, where flagged vectors are rejected, passed the forward-backward check),
-    extra_var (N,) pixels^2 added to the flow residual's squared scale (0: the configured scale)."""
+    extra_var (N,) pixels^2 added to the flow residual's squared scale (0: the configured scale);
+    whiten (N, 3) or None: the symmetric square root W of each residual's 2x2 weight, as (W_uu,
+    W_uv, W_vv): the residual r enters as |W r| (None: W = I, eq. 9's isotropic residual)."""
 
     target: np.ndarray
     valid: np.ndarray
     extra_var: np.ndarray
+    whiten: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -313,6 +318,41 @@ def lk_flow_targets(camera: Camera, features: FrameFeatures, prev_positions_cam:
                        np.where(valid, extra_var, fill.extra_var))
 
 
+def with_aperture(targets: FlowTargets, camera: Camera, features: FrameFeatures, prev_positions_cam: np.ndarray,
+                  prev_labels: np.ndarray, *, window_px: int, noise: float, sigma_px: float) -> FlowTargets:
+    """`targets` with each residual weighted by what the node's window in the previous frame can
+    measure. A window of mean structure tensor G (tracker.point_tracks.PointTracks.structure, on
+    the images Lucas-Kanade tracks) fixes a motion along G's eigenvector k to about
+    noise / sqrt(lambda_k) pixels (noise: grey levels), so the residual's covariance is
+    sigma_px^2 I + noise^2 G^-1 (sigma_px: the flow residual's own scale, pixels) and its weight, in
+    units of sigma_px^-2, A = sigma_px^2 (sigma_px^2 I + noise^2 G^-1)^-1, with eigenvalues
+    lambda_k / (lambda_k + noise^2 / sigma_px^2): about 1 across a stripe, about 0 along it,
+    where the window sees no motion whatever the true one (the measured component there is about
+    none of it). W = A^(1/2)."""
+    if features.point_tracks is None:
+        raise ValueError("with_aperture needs features of a frame with a predecessor, with point_tracks on")
+    if noise <= 0.0 or sigma_px <= 0.0:
+        raise ValueError(f"with_aperture needs noise > 0 and sigma_px > 0, got {noise} and {sigma_px}")
+    n = len(targets.valid)
+    whiten = np.zeros((n, 3))
+    whiten[:, 0] = whiten[:, 2] = 1.0
+    uv, seen = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
+    idx = np.flatnonzero(targets.valid & seen)
+    if len(idx):
+        tensor = features.point_tracks.structure(window_px)
+        h, w = tensor.shape[:2]
+        xi = np.clip(np.rint(uv[idx, 0]).astype(np.int64), 0, w - 1)
+        yi = np.clip(np.rint(uv[idx, 1]).astype(np.int64), 0, h - 1)
+        t = tensor[yi, xi].astype(float)
+        G = np.stack([np.stack([t[:, 0], t[:, 1]], -1), np.stack([t[:, 1], t[:, 2]], -1)], -2)
+        lam, vec = np.linalg.eigh(G)
+        lam = np.maximum(lam, 0.0)
+        root = np.sqrt(lam / (lam + (noise / sigma_px) ** 2))
+        W = np.einsum("nik,nk,njk->nij", vec, root, vec)
+        whiten[idx, 0], whiten[idx, 1], whiten[idx, 2] = W[:, 0, 0], W[:, 0, 1], W[:, 1, 1]
+    return dataclasses.replace(targets, whiten=whiten)
+
+
 def track_seen_nodes(camera: Camera, features: FrameFeatures, previous: Sequence[tuple[np.ndarray, np.ndarray]],
                      window_px: int) -> None:
     """Track now, in one Lucas-Kanade run, the nodes seen at each of several previous poses
@@ -434,6 +474,15 @@ class CostBreakdown:
         return dict(zip(TERM_NAMES, (float(c) for c in self.cost)))
 
 
+def _whitening(flow: FlowTargets | None, n: int) -> np.ndarray:
+    """(n, 3) contiguous float64 (W_uu, W_uv, W_vv) of `flow` (FlowTargets.whiten), the identity where it has none."""
+    if flow is not None and flow.whiten is not None:
+        return np.ascontiguousarray(flow.whiten, dtype=float)
+    out = np.zeros((n, 3))
+    out[:, 0] = out[:, 2] = 1.0
+    return out
+
+
 class ObservationLikelihood:
     """The observation term f_o for one frame: `cost(state)` and `cost_grad_hess(state)` over the DOFs.
 
@@ -507,13 +556,14 @@ class ObservationLikelihood:
         return self._memo
 
     def motion_args(self, n: int) -> tuple:
-        """The kernel's motion arguments (flow target, flow valid, flow extra variance, template,
-        photometric valid, intensity) for N = n nodes; a term that is absent is all invalid."""
+        """The kernel's motion arguments (flow target, flow valid, flow extra variance, flow whitening,
+        template, photometric valid, intensity) for N = n nodes; a term that is absent is all invalid."""
         if self._motion_args is None or len(self._motion_args[1]) != n:
             flow, photo = self.flow, self.photometric
             self._motion_args = (flow.target if flow else np.zeros((n, 2)),
                                  flow.valid if flow else np.zeros(n, dtype=bool),
                                  flow.extra_var if flow else np.zeros(n),
+                                 _whitening(flow, n),
                                  photo.template if photo else np.zeros(n),
                                  photo.valid if photo else np.zeros(n, dtype=bool),
                                  self.features.intensity if photo else np.zeros((2, 2), np.float32))

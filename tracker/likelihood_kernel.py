@@ -221,7 +221,7 @@ def _add_rank1(M, g, b, p, q0, q1, q2, weight, force):
 
 
 @numba.njit(cache=True, nogil=True)
-def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_extra2, template, photo_valid,
+def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_extra2, flow_whiten, template, photo_valid,
                intensity, n_match, fused_uv, match_nrm, fused_w,
                axes, anchors, is_hinge, dof_set, set_mask, pair_set, moved,
                potential, sigma2, flow_sigma2, photo_sigma2, nu, k_occ, unmeasured_cost, width, height, second_order,
@@ -231,7 +231,8 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_ex
     codes: (4,) label values (visible, contour, back-facing, occluded). The motion term of a visible
     interior node is the sum of what it has: with flow_valid (N,), the flow residual u - flow_target
     (N, 2 pixels: the node's flow-transported previous position; squared scale flow_sigma2 plus the
-    vector's own flow_extra2 (N,) pixels^2); with
+    vector's own flow_extra2 (N,) pixels^2), whitened by flow_whiten (N, 3): (W_uu, W_uv, W_vv) of the
+    symmetric W, the residual entering as |W r| (the identity: eq. 9's residual); with
     photo_valid (N,), the brightness residual intensity(u) - template (N,) (grey levels; intensity
     (H, W) sampled bilinearly, with the exact derivative of that interpolant; scale photo_sigma2).
     Contour nodes with n_match > 0
@@ -292,19 +293,25 @@ def accumulate(pos, node_body, label, codes, K, flow_target, flow_valid, flow_ex
             c = 0.0
             node_term[i] = TERM_FLOW
             if flow_valid[i]:
-                du = u - flow_target[i, 0]
-                dv = v - flow_target[i, 1]
+                ru = u - flow_target[i, 0]
+                rv = v - flow_target[i, 1]
+                wuu, wuv, wvv = flow_whiten[i, 0], flow_whiten[i, 1], flow_whiten[i, 2]
+                du = wuu * ru + wuv * rv
+                dv = wuv * ru + wvv * rv
                 s = du * du + dv * dv
                 rho, d1, d2 = rho_terms(potential, s, flow_sigma2 + flow_extra2[i], nu)
                 c += 0.5 * rho
                 if want_derivs and moved[b]:
-                    # Split the 2x2 weight into the residual direction (curvature d1 + 2 s d2 when
-                    # second-order) and its perpendicular (d1): two rank-1 terms.
+                    # Split the 2x2 weight into the whitened residual's direction e (curvature
+                    # d1 + 2 s d2 when second-order) and its perpendicular (d1): two rank-1 terms,
+                    # each on the image-plane functional e^T W.
                     rn = np.sqrt(s)
                     ex, ey = (du / rn, dv / rn) if rn > 0.0 else (1.0, 0.0)
                     w_par = max(d1 + 2.0 * s * d2, 0.0) if second_order else d1
-                    _add_rank1(M, wb, b, pos[i], ex * a0, ex * a1 + ey * b1, ex * a2 + ey * b2, w_par, d1 * rn)
-                    _add_rank1(M, wb, b, pos[i], -ey * a0, -ey * a1 + ex * b1, -ey * a2 + ex * b2, d1, 0.0)
+                    pu, pv = ex * wuu + ey * wuv, ex * wuv + ey * wvv
+                    qu, qv = -ey * wuu + ex * wuv, -ey * wuv + ex * wvv
+                    _add_rank1(M, wb, b, pos[i], pu * a0, pu * a1 + pv * b1, pu * a2 + pv * b2, w_par, d1 * rn)
+                    _add_rank1(M, wb, b, pos[i], qu * a0, qu * a1 + qv * b1, qu * a2 + qv * b2, d1, 0.0)
             if photo_valid[i] and _inside(intensity, u, v):
                 value, gu, gv = _bilinear_and_gradient(intensity, u, v)
                 r = value - template[i]

@@ -37,7 +37,7 @@ from tracker.features import FrameFeatures
 from tracker.interpenetration import InterpenetrationTerm
 from tracker.likelihood import (FLOW_OUTLIER_RULES, FLOW_SOURCES, Associations, CostBreakdown, FlowTargets,
                                 NodeState, ObservationLikelihood, ObservationParams, flow_targets, lk_flow_targets,
-                                part_flow_targets, photometric_templates, track_seen_nodes)
+                                part_flow_targets, photometric_templates, track_seen_nodes, with_aperture)
 from tracker.priors import PriorTerm, stabiliser_prior
 from tracker.robust import POTENTIALS, make_potential
 from tracker.settings import Settings, setting
@@ -226,6 +226,29 @@ class ObjectiveConfig(Settings):
     # +11.4 ± 9.2 / +2.7 ± 1.9, arm-clutter +3.1 ± 9.5 / +10.5 ± 8.9 (tracked 0.69 -> 0.61),
     # body-pivot-clutter +2.1 ± 1.9 / -1.1 ± 2.5, ci-body +0.4 ± 1.1 / -0.6 ± 2.8.
     lk_window_px: int = setting(7, "side of flow_source 'lk''s square windows, pixels", min=3, max=31)
+    # A window fixes the motion across its strongest gradient and barely the motion along a stripe
+    # (the aperture problem), so each flow residual is weighted by its window's structure tensor G
+    # on the images Lucas-Kanade tracks: covariance flow_sigma^2 I + noise^2 G^-1 (tracker.likelihood.
+    # with_aperture; G summed over the channels as Lucas-Kanade sums them). Measured on the moving
+    # nodes (the true model at the true pose of t-1, frames 3-31 of seed 0, tracks passing the 1 px
+    # round trip): the error along G's weak eigenvector is 3-10 times that along the strong one
+    # (median 0.25-0.60 px against 0.06-0.15 below 8 px a frame on ci-arm and arm-clutter), and
+    # grows as that eigenvalue falls, as noise / sqrt(lambda) with noise 15-35 grey levels across
+    # the bins; end to end 12 did better than 6 or 25 (below). css, paired to the isotropic residual (mm ± SE), 12 grey levels, from the truth:
+    # body-complex-dark -48 ± 7 (sequence seeds 0-11, lower on 12 of 12; tracked 0.57 -> 0.95),
+    # ci-body +3.7 ± 0.7 (seeds 0-11, higher on 10 of 12), arm-clutter -2.6 ± 7.7 (seeds 0-11),
+    # ci-arm -1.2 ± 2.6, body-pivot-clutter +1.6 ± 2.9 (seeds 0-5); from the clicks (seeds 0-5)
+    # body-complex-dark -13.5 ± 13.2 (tracked 0.51 -> 0.62), arm-clutter +3.3 ± 14.5, ci-arm
+    # -1.4 ± 2.4, ci-body +0.7 ± 1.7, body-pivot-clutter +1.0 ± 2.0. 6 grey levels, from the truth
+    # (seeds 0-5): body-complex-dark -31 ± 12, ci-body +3.5 ± 2.6, the others -2.5 to +0; 25:
+    # body-complex-dark -31 ± 17 (seeds 0-3), ci-body +6.7 ± 1.8, arm-clutter +10 ± 13. Weights
+    # relative to each window's strongest direction instead (the anisotropy alone, the flow's overall
+    # weight kept), at 12: body-complex-dark -6.5 ± 8.4, ci-body -2.2 ± 2.4: most of the gain is the
+    # lower weight of faint windows, which the dark scene's torso has.
+    flow_aperture_noise: float = setting(12.0, "brightness noise (grey levels) behind the aperture weighting of each "
+                                         "flow residual (tracker.likelihood.with_aperture: along a direction "
+                                         "its lk_window_px window barely constrains, the residual counts "
+                                         "little); 0: eq. 9's isotropic residual", min=0.0)
     lk_fb_threshold_px: float = setting(1.0, "largest forward-backward error of an 'lk' vector under "
                                         "flow_outliers 'reject', pixels", min=1e-3)
     # The flow residual's inlier scale is the motion measurement's own error. With Lucas-Kanade on
@@ -455,7 +478,8 @@ def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatu
                    prev_labels: np.ndarray, node_body: np.ndarray, guess_positions_cam: np.ndarray | None = None
                    ) -> FlowTargets:
     """Eq. 9's targets of the nodes seen at the previous pose (prev_positions_cam (N, 3), prev_labels
-    (N,), node_body (N,)), measured as config.flow_source says, under config.flow_outliers."""
+    (N,), node_body (N,)), measured as config.flow_source says, under config.flow_outliers, each
+    residual weighted by its window's aperture where config.flow_aperture_noise > 0."""
     def dense(outliers: str) -> FlowTargets:
         return flow_targets(camera, features, prev_positions_cam, prev_labels, outliers=outliers)
 
@@ -466,18 +490,26 @@ def motion_targets(config: ObjectiveConfig, camera: Camera, features: FrameFeatu
                                guess_positions_cam=guess_positions_cam, guess_min_px=config.lk_guess_min_px * scale,
                                guess_levels=config.lk_guess_levels, guess_fill_only=config.lk_guess == "velocity-fill")
 
-    source = config.flow_source
-    if source in ("lk", "lk+dense"):
-        return lk(config.flow_outliers, source == "lk+dense")
-    if source == "parts":
-        return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body)
-    if source == "parts+dense":
-        fallback = (dense("robust"), dense(config.flow_outliers))
-    elif source == "parts+lk":
-        fallback = (lk("robust", True), lk(config.flow_outliers, True))
-    else:
-        return dense(config.flow_outliers)
-    return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body, fallback=fallback)
+    def measured() -> FlowTargets:
+        source = config.flow_source
+        if source in ("lk", "lk+dense"):
+            return lk(config.flow_outliers, source == "lk+dense")
+        if source == "parts":
+            return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body)
+        if source == "parts+dense":
+            fallback = (dense("robust"), dense(config.flow_outliers))
+        elif source == "parts+lk":
+            fallback = (lk("robust", True), lk(config.flow_outliers, True))
+        else:
+            return dense(config.flow_outliers)
+        return part_flow_targets(camera, features, prev_positions_cam, prev_labels, node_body, fallback=fallback)
+
+    targets = measured()
+    if config.flow_aperture_noise > 0.0 and features.point_tracks is not None:
+        targets = with_aperture(targets, camera, features, prev_positions_cam, prev_labels,
+                                window_px=config.lk_window_px, noise=config.flow_aperture_noise,
+                                sigma_px=config.flow_sigma * config.pixel_scale(features.image_size[0]))
+    return targets
 
 
 def _node_labels(model: BodyModel, state: NodeState, parts: PartFrames, semi_axes: np.ndarray,
