@@ -132,7 +132,10 @@ class ObjectiveConfig(Settings):
     # +2.5 ± 2.4 / +2.3 ± 1.9; 'robust' on body-complex-dark (diagnostic runs, the same protocols)
     # +10.8 ± 4.8 (higher on 6 of 6) / -0.6 ± 4.4, and from the truth on seeds 6-11 arm-clutter
     # +5.1 ± 22.0 (its gain on 0-5 does not repeat), ci-arm -29 ± 26, body-complex-dark +9.1 ± 6.6,
-    # ci-body +0.6 ± 1.1. Every full-body scene pays, so 'reject' stays. lk_fb_threshold_px 3
+    # ci-body +0.6 ± 1.1. Every full-body scene pays, so 'reject' stays. 'weighted' under the
+    # aperture-weighted residual (flow_aperture_noise 12), from the truth (seeds 0-5): arm-clutter
+    # +10.2 ± 6.8, body-complex-dark +11.5 ± 8.3 (tracked 1.00 -> 0.92), body-pivot-clutter
+    # -3.6 ± 3.0, ci-arm +0.6 ± 4.9, ci-body -0.9 ± 0.9. lk_fb_threshold_px 3
     # instead of 1 (from the truth, seeds 0-5): every scene within its spread (arm-clutter -8 ± 19,
     # body-complex-dark +5 ± 7, ci-arm -3.8 ± 3.0, ci-body +1.8 ± 2.0, body-pivot-clutter -1 ± 3).
     # Not kept (no code): a node's motion target dropped where its colour at the anchor in the

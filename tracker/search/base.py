@@ -53,7 +53,10 @@ class DynamicsConfig(Settings):
     # tracked 0.57 -> 0.70), arm-clutter +2.1 ± 11.0, ci-arm +1.0 ± 3.4, body-pivot-clutter
     # +1.1 ± 2.7, ci-body -0.9 ± 1.5; from the clicks: arm-clutter +11.9 ± 17.5 (tracked 0.69 ->
     # 0.60), body-complex-dark +3.5 ± 2.9, body-pivot-clutter +1.7 ± 1.4, ci-arm -1.4 ± 1.8, ci-body
-    # +0.7 ± 2.3. Within the spread, so css keeps the paper's diffusion.
+    # +0.7 ± 2.3. Within the spread, so css keeps the paper's diffusion. Under the aperture-weighted
+    # flow residual (ObjectiveConfig.flow_aperture_noise 12), from the truth (seeds 0-5): ci-arm
+    # -4.4 ± 2.5 (lower on 5 of 6), arm-clutter -12.3 ± 11.7, body-complex-dark +4.1 ± 2.4,
+    # body-pivot-clutter +1.7 ± 1.3, ci-body -0.1 ± 1.5: within the spread again.
     model: str = setting("diffusion", "dynamical model", choices=("diffusion", "constant_velocity"))
     # The generated motions' joint speeds have their 90th percentile at 0.5-2.2 rad/s (the moving
     # angles of the five CI and paper scenes, seeds 0-5, per scene). Twice 1.5 (wider proposals,
