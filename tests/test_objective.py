@@ -44,6 +44,17 @@ def arm():
     return model, cam, q, frame
 
 
+def _textured_pair(frame, seed, shift):
+    """`frame` with uniform noise of +-40 grey levels (from default_rng(seed)), blurred by 1 px, and
+    that image moved by shift (dx, dy) px; and the generator, for further draws."""
+    rng = np.random.default_rng(seed)
+    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
+    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
+    moved = cv2.warpAffine(textured, np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]), SIZE,
+                           borderMode=cv2.BORDER_REFLECT)
+    return textured, moved, rng
+
+
 def keypoint_error_mm(model, x, q):
     return 1000 * np.linalg.norm(model.keypoints(model.forward(x)) - model.keypoints(model.forward(q)), axis=1).mean()
 
@@ -144,10 +155,7 @@ def test_lucas_kanade_supplies_the_flow_targets_when_asked(arm):
     """flow_source = 'lk': the flow term's targets are lk_flow_targets' from the previous pose under
     the config's outlier rule, window and threshold (here a textured frame moved by (1.5, -1) px)."""
     model, cam, q, frame = arm
-    rng = np.random.default_rng(2)
-    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
-    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
-    moved = cv2.warpAffine(textured, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    textured, moved, _ = _textured_pair(frame, 2, (1.5, -1.0))
     feats = FeatureExtractor(FeatureConfig(point_tracks=True), SIZE).extract(textured, moved)
     cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="lk", lk_window_px=9,
                           flow_outliers="weighted")
@@ -172,10 +180,7 @@ def test_flow_residuals_are_weighted_by_their_window_s_aperture_when_asked(arm):
     width (flow_sigma is given at 1280 px wide: 1 px there is 0.5 px in these 640 px frames);
     the default 0 leaves eq. 9's isotropic residual (no weights)."""
     model, cam, q, frame = arm
-    rng = np.random.default_rng(5)
-    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
-    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
-    moved = cv2.warpAffine(textured, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    textured, moved, _ = _textured_pair(frame, 5, (1.5, -1.0))
     feats = FeatureExtractor(FeatureConfig(point_tracks=True), SIZE).extract(textured, moved)
     plain = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_aperture_noise=0.0,
                             flow_sigma=1.0, reference_width_px=1280)
@@ -197,10 +202,7 @@ def test_measuring_a_frame_s_anchors_at_once_changes_no_objective(arm, source, m
     and their targets are those of objectives built on the same frame pair without it. A flow source
     without Lucas-Kanade measures nothing ahead."""
     model, cam, q, frame = arm
-    rng = np.random.default_rng(4)
-    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
-    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
-    moved = cv2.warpAffine(textured, np.float32([[1, 0, 2.0], [0, 1, 1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    textured, moved, _ = _textured_pair(frame, 4, (2.0, 1.0))
     extract = lambda: FeatureExtractor(FeatureConfig(grey=True, point_tracks=True), SIZE).extract(textured, moved)
     cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source=source)
     anchors = np.stack([q, np.clip(q + 0.08, model.lower, model.upper), np.clip(q - 0.1, model.lower, model.upper)])
@@ -226,10 +228,7 @@ def test_lucas_kanade_starts_at_the_predicted_pose_only_when_asked(arm, rule):
     term's targets are lk_flow_targets' with that pose's nodes as the guess, guess_min_px scaled to
     the frame's width (given at 1280 px wide here: 4 px there is 2 in these 640 px frames)."""
     model, cam, q, frame = arm
-    rng = np.random.default_rng(3)
-    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
-    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
-    moved = cv2.warpAffine(textured, np.float32([[1, 0, 4.0], [0, 1, 0.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    textured, moved, _ = _textured_pair(frame, 3, (4.0, 0.0))
     feats = FeatureExtractor(FeatureConfig(point_tracks=True), SIZE).extract(textured, moved)
     cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="lk", lk_guess=rule,
                           lk_guess_min_px=4.0, reference_width_px=1280)
@@ -255,10 +254,7 @@ def test_part_matching_beside_lucas_kanade_keeps_its_targets_on_every_unmatched_
     match, so its targets stay; with fresh noise on the moved frame its windows err and the parts'
     rigid matches replace them."""
     model, cam, q, frame = arm
-    rng = np.random.default_rng(3)
-    textured = np.clip(frame.astype(int) + rng.integers(-40, 40, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
-    textured = cv2.GaussianBlur(textured, (0, 0), 1.0)
-    moved = cv2.warpAffine(textured, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), SIZE, borderMode=cv2.BORDER_REFLECT)
+    textured, moved, rng = _textured_pair(frame, 3, (1.5, -1.0))
     noisy = np.clip(moved.astype(int) + rng.integers(-60, 60, frame.shape[:2])[..., None], 0, 255).astype(np.uint8)
     cfg = ObjectiveConfig(use_interpenetration=False, use_stabiliser=False, flow_source="parts+lk")
     uv = cam.project(model.nodes_world(model.forward(q))[0])
