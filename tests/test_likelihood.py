@@ -366,6 +366,14 @@ def test_aperture_weighting_frees_the_motion_along_stripes_only(scene):
     assert np.all(w[on, 0] < 0.05) and np.all(np.abs(w[on, 1]) < 0.05) and np.all(w[on, 2] > 0.7)
     np.testing.assert_array_equal(w[~on], np.tile([1.0, 0.0, 1.0], ((~on).sum(), 1)))
     photo = with_aperture(targets, cam, feats, pos, labels, window_px=7, noise=15.0, sigma_px=1.0).whiten
+    # Each pixel's weight is memoised on the frame pair: weights asked for part of the nodes first
+    # leave the later full answer as a fresh pair's.
+    rgb = cv2.resize(skimage.data.astronaut(), SIZE)
+    first, fresh = _grey_pair(rgb, rgb), _grey_pair(rgb, rgb)
+    kw = dict(window_px=7, noise=15.0, sigma_px=1.0)
+    with_aperture(replace(targets, valid=on & (np.arange(200) < 100)), cam, first, pos, labels, **kw)
+    np.testing.assert_array_equal(with_aperture(targets, cam, first, pos, labels, **kw).whiten,
+                                  with_aperture(targets, cam, fresh, pos, labels, **kw).whiten)
     eig = np.linalg.eigvalsh(np.stack([np.stack([photo[:, 0], photo[:, 1]], -1),
                                        np.stack([photo[:, 1], photo[:, 2]], -1)], -2)[on])
     assert np.median(eig[:, 0]) > 0.3 and np.all(eig <= 1.0 + 1e-12)

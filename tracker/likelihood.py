@@ -339,17 +339,28 @@ def with_aperture(targets: FlowTargets, camera: Camera, features: FrameFeatures,
     uv, seen = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     idx = np.flatnonzero(targets.valid & seen)
     if len(idx):
-        tensor = features.point_tracks.structure(window_px)
+        tracks = features.point_tracks
+        tensor = tracks.structure(window_px)
         h, w = tensor.shape[:2]
         xi = np.clip(np.rint(uv[idx, 0]).astype(np.int64), 0, w - 1)
         yi = np.clip(np.rint(uv[idx, 1]).astype(np.int64), 0, h - 1)
-        t = tensor[yi, xi].astype(float)
-        G = np.stack([np.stack([t[:, 0], t[:, 1]], -1), np.stack([t[:, 1], t[:, 2]], -1)], -2)
-        lam, vec = np.linalg.eigh(G)
-        lam = np.maximum(lam, 0.0)
-        root = np.sqrt(lam / (lam + (noise / sigma_px) ** 2))
-        W = np.einsum("nik,nk,njk->nij", vec, root, vec)
-        whiten[idx, 0], whiten[idx, 1], whiten[idx, 2] = W[:, 0, 0], W[:, 0, 1], W[:, 1, 1]
+        # A pixel's weight depends on the pixel alone: the frame's objectives (one per mode) share
+        # most of their nodes' pixels, so each is computed once per frame pair.
+        kappa = (noise / sigma_px) ** 2
+        known, done = tracks.derived.setdefault(("aperture", int(window_px), kappa),
+                                                (np.empty((h * w, 3)), np.zeros(h * w, dtype=bool)))
+        pixel = yi * w + xi
+        new = np.unique(pixel[~done[pixel]])
+        if len(new):
+            t = tensor.reshape(-1, 3)[new].astype(float)
+            G = np.stack([np.stack([t[:, 0], t[:, 1]], -1), np.stack([t[:, 1], t[:, 2]], -1)], -2)
+            lam, vec = np.linalg.eigh(G)
+            lam = np.maximum(lam, 0.0)
+            root = np.sqrt(lam / (lam + kappa))
+            W = np.einsum("nik,nk,njk->nij", vec, root, vec)
+            known[new, 0], known[new, 1], known[new, 2] = W[:, 0, 0], W[:, 0, 1], W[:, 1, 1]
+            done[new] = True
+        whiten[idx] = known[pixel]
     return dataclasses.replace(targets, whiten=whiten)
 
 

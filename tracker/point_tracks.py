@@ -56,6 +56,9 @@ class PointTracks:
         # integer, paired with its guess's when guided.
         self._known: dict[tuple, tuple[dict, np.ndarray]] = {}
         self._structure: dict[int, np.ndarray] = {}
+        self.derived: dict = {}
+        """Per-pixel results other modules derive from this pair and memoise here (likelihood.
+        with_aperture's weights), so a frame's objectives compute each pixel's once."""
 
     def structure(self, window_px: int) -> np.ndarray:
         """(H, W, 3) float32: the structure tensor of `prev` averaged over each pixel's window_px
