@@ -333,9 +333,7 @@ def with_aperture(targets: FlowTargets, camera: Camera, features: FrameFeatures,
         raise ValueError("with_aperture needs features of a frame with a predecessor, with point_tracks on")
     if noise <= 0.0 or sigma_px <= 0.0:
         raise ValueError(f"with_aperture needs noise > 0 and sigma_px > 0, got {noise} and {sigma_px}")
-    n = len(targets.valid)
-    whiten = np.zeros((n, 3))
-    whiten[:, 0] = whiten[:, 2] = 1.0
+    whiten = _whitening(None, len(targets.valid))
     uv, seen = _seen_projections(camera, features.image_size, prev_positions_cam, prev_labels)
     idx = np.flatnonzero(targets.valid & seen)
     if len(idx):
