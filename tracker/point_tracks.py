@@ -55,10 +55,9 @@ class PointTracks:
         # (x', y', round-trip error, converged)). A point's key: its float32 (x, y) bits as an
         # integer, paired with its guess's when guided.
         self._known: dict[tuple, tuple[dict, np.ndarray]] = {}
-        self._structure: dict[int, np.ndarray] = {}
         self.derived: dict = {}
-        """Per-pixel results other modules derive from this pair and memoise here (likelihood.
-        with_aperture's weights), so a frame's objectives compute each pixel's once."""
+        """Per-pixel results derived from this pair and memoised here (the structure tensor,
+        likelihood.with_aperture's weights), so a frame's objectives compute each pixel's once."""
 
     def structure(self, window_px: int) -> np.ndarray:
         """(H, W, 3) float32: the structure tensor of `prev` averaged over each pixel's window_px
@@ -67,15 +66,16 @@ class PointTracks:
         constrains a motion along each eigenvector: a window on a stripe constrains only the motion
         across it (the aperture problem). Computed once per window side."""
         window = int(window_px)
-        if window not in self._structure:
+        key = ("structure", window)
+        if key not in self.derived:
             # Sobel's 3x3 kernels sum to 8 times the central difference's slope.
             gx = cv2.Sobel(self.prev, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
             gy = cv2.Sobel(self.prev, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
             channels = 1 if self.prev.ndim == 2 else self.prev.shape[2]
             total = np.ones((1, channels), np.float32)
             tensor = cv2.merge([cv2.transform(p, total) if channels > 1 else p for p in (gx * gx, gx * gy, gy * gy)])
-            self._structure[window] = cv2.boxFilter(tensor, -1, (window, window), normalize=True)
-        return self._structure[window]
+            self.derived[key] = cv2.boxFilter(tensor, -1, (window, window), normalize=True)
+        return self.derived[key]
 
     def track(self, uv: np.ndarray, window_px: int, guess: np.ndarray | None = None,
               levels: int = LK_LEVELS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
