@@ -160,6 +160,7 @@ def test_previous_frame_must_match_size_without_a_fixed_size():
     (dict(flow_patch_stride=9), "flow_patch_stride"),
     (dict(flow_descent_iterations=0), "flow_descent_iterations"),
     (dict(backward_preset="exact"), "backward_preset"),
+    (dict(structure_window_px=2), "structure_window_px"),
 ])
 def test_bad_config_raises_input_error(kwargs, field):
     with pytest.raises(InputError, match=field):
@@ -238,6 +239,25 @@ def test_grey_images_are_the_edge_smoothed_frames_and_optional():
         np.testing.assert_allclose(got, cv2.GaussianBlur(grey, (0, 0), FeatureConfig().smooth_sigma_px), atol=1e-4)
     first = FeatureExtractor(FeatureConfig(grey=True), SIZE).extract(None, photo)
     assert first.grey is not None and first.prev_grey is None
+
+
+def test_texture_is_each_channels_log_detail_and_the_structure_can_come_with_it():
+    """The four-channel texture (colour less its smallest channel, and grey) equals the log image
+    less its blur at lk_texture_sigma_px, times the gain, about 128, as numpy computes it from the
+    definition; and an extraction asked for the structure tensor (structure_window_px) holds the
+    same tensor PointTracks computes when first asked."""
+    photo = cv2.resize(skimage.data.astronaut(), SIZE)
+    moved = np.roll(photo, 2, axis=1)
+    feats = FeatureExtractor(FeatureConfig(structure_window_px=7), SIZE).extract(photo, moved)
+    grey = cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY)
+    source = np.concatenate([photo - photo.min(axis=2, keepdims=True), grey[..., None]], axis=2)
+    log = (255.0 / np.log(256.0) * np.log1p(np.arange(256))).astype(np.float32)[source]
+    detail = log - cv2.GaussianBlur(log, (0, 0), FeatureConfig().lk_texture_sigma_px)
+    np.testing.assert_array_equal(feats.point_tracks.prev, np.clip(np.rint(128.0 + 3.0 * detail), 0, 255).astype(np.uint8))
+    assert ("structure", 7) in feats.point_tracks.derived
+    later = FeatureExtractor(image_size=SIZE).extract(photo, moved).point_tracks
+    assert ("structure", 7) not in later.derived
+    np.testing.assert_array_equal(feats.point_tracks.structure(7), later.structure(7))
 
 
 def test_point_tracks_hold_8_bit_frames_and_are_optional():

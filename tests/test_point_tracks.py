@@ -129,6 +129,21 @@ def test_structure_tensor_of_stripes_constrains_only_the_motion_across_them():
     assert photo.structure(7) is photo.structure(7)     # computed once per window side
 
 
+def test_structure_tensor_equals_the_channel_summed_gradient_products_box_filtered():
+    """The fused product kernel against numpy's products summed over the channels (exact in
+    float32 for 8-bit images, so equal bit for bit), on a photograph's four-channel texture-like
+    image and on its grey image, at two window sides."""
+    rgb = cv2.resize(skimage.data.astronaut(), SIZE)
+    four = np.dstack([rgb, cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)])
+    for img in (four, four[..., 3].copy()):
+        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, scale=0.125).reshape(SIZE[1], SIZE[0], -1)
+        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, scale=0.125).reshape(SIZE[1], SIZE[0], -1)
+        products = np.stack([(gx * gx).sum(-1), (gx * gy).sum(-1), (gy * gy).sum(-1)], -1)
+        for window in (5, 7):
+            expected = cv2.boxFilter(products, -1, (window, window), normalize=True)
+            np.testing.assert_array_equal(PointTracks(img, img).structure(window), expected)
+
+
 def _photo_pair():
     grey = cv2.cvtColor(cv2.resize(skimage.data.astronaut(), SIZE), cv2.COLOR_RGB2GRAY)
     return grey, grey

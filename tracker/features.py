@@ -77,6 +77,11 @@ class FeatureConfig:
         tracker.likelihood.lk_flow_targets), unsmoothed: on the moving nodes of ci-arm, ci-body and
         arm-clutter its end-point error is 0.05-0.4 px lower on the grey images as they are than on
         the smoothed ones rounded back to 8 bits.
+    structure_window_px: with point_tracks, the window side (pixels) whose structure tensor
+        (PointTracks.structure, which likelihood.with_aperture reads) the extraction computes
+        beside the tracks, in the feature thread, so that the search does not wait for it; 0: none
+        (computed when first asked for). tracker.image_problem.feature_stream sets it from the
+        objective's aperture weighting. The results are the same either way.
     lk_texture_sigma_px: what Lucas-Kanade tracks (point_tracks): with 0, the images as they
         are (the colour or the grey ones, lk_colour); with sigma > 0, their texture, the log image
         less its Gaussian blur at sigma pixels (each channel's). The measurements below are on the
@@ -219,6 +224,7 @@ class FeatureConfig:
     smooth_sigma_px: float = 1.0
     grey: bool = False
     point_tracks: bool = True
+    structure_window_px: int = 0
     lk_texture_sigma_px: float = 2.0
     lk_colour: bool = True
     lk_specular_free: bool = True
@@ -255,6 +261,9 @@ class FeatureConfig:
         w = self.contrast_window_px
         if not (isinstance(w, int) and w >= 3 and w % 2 == 1):
             raise InputError(src, "contrast_window_px", f"an odd integer >= 3, got {w!r}")
+        w = self.structure_window_px
+        if not (isinstance(w, int) and (w == 0 or w >= 3)):
+            raise InputError(src, "structure_window_px", f"0 (none) or an integer >= 3, got {w!r}")
         # A stride above the patch size (the presets' 8 pixels) would leave pixels in no patch.
         for name, lowest, highest in (("flow_descent_iterations", 1, 100), ("flow_refinement_iterations", 0, 100),
                                       ("flow_patch_stride", 1, 8)):
@@ -405,6 +414,8 @@ class FeatureExtractor:
         keep = self.config.grey
         tracks = (PointTracks(self._lk_image(prev, prev_grey), self._lk_image(rgb, grey))
                   if self.config.point_tracks else None)
+        if tracks is not None and self.config.structure_window_px:
+            tracks.structure(self.config.structure_window_px)
         return FrameFeatures(edge, edge_dir, flow, outlier_prev, self._motion_potential(outlier_cur, (w, h)),
                              self._intensity(grey), self._intensity(prev_grey), fb_error,
                              smooth if keep else None, self._smooth(prev_grey) if keep else None,
@@ -430,10 +441,18 @@ class FeatureExtractor:
             return self._last_lk[1]
         source = image
         if c.lk_colour and c.lk_specular_free:
-            source = np.concatenate([rgb - rgb.min(axis=2, keepdims=True), grey[..., None]], axis=2)
-        log = _LOG_GREY[source]
-        detail = log - cv2.GaussianBlur(log, (0, 0), c.lk_texture_sigma_px)
-        texture = np.clip(np.rint(128.0 + _TEXTURE_GAIN * detail), 0, 255).astype(np.uint8)
+            # (numpy's min over a 3-long last axis is four times slower than the pairwise minimum)
+            least = cv2.min(cv2.min(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+            source = cv2.merge([rgb[..., 0] - least, rgb[..., 1] - least, rgb[..., 2] - least, grey])
+        log = cv2.LUT(source, _LOG_GREY)
+        # In place, the same float32 operations as 128 + gain (log - blur), rounded and clipped.
+        detail = cv2.GaussianBlur(log, (0, 0), c.lk_texture_sigma_px)
+        np.subtract(log, detail, out=detail)
+        np.multiply(detail, np.float32(_TEXTURE_GAIN), out=detail)
+        np.add(detail, np.float32(128.0), out=detail)
+        np.rint(detail, out=detail)
+        np.clip(detail, 0, 255, out=detail)
+        texture = detail.astype(np.uint8)
         self._last_lk = (image, texture)
         return texture
 

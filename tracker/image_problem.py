@@ -39,14 +39,17 @@ def feature_stream(sequence: SequenceInput, config: ObjectiveConfig, *, prefetch
     """The features of `sequence`'s frames, computed once each, in order, the next frame's ahead when
     `prefetch` (the results are the same either way). oracle: ground-truth stand-ins for diagnostic
     runs (None: every feature measured). features: the extraction settings (None: FeatureConfig's
-    defaults; benchmarks compare others); `intensity`, `grey` and `point_tracks` always follow `config`."""
+    defaults; benchmarks compare others); `intensity`, `grey`, `point_tracks` and
+    `structure_window_px` always follow `config`."""
     # The brightness images are only read by the photometric motion term, both frames' smoothed grey
     # images only by part matching, the 8-bit ones (or their texture) only by Lucas-Kanade at the nodes.
     intensity = "photometric" in config.motion_terms
     flow = "flow" in config.motion_terms
+    tracks = flow and "lk" in config.flow_source
     features = dataclasses.replace(features if features is not None else FeatureConfig(), intensity=intensity,
-                                   grey=flow and config.flow_source.startswith("parts"),
-                                   point_tracks=flow and "lk" in config.flow_source)
+                                   grey=flow and config.flow_source.startswith("parts"), point_tracks=tracks,
+                                   structure_window_px=config.lk_window_px
+                                   if tracks and config.flow_aperture_noise > 0 else 0)
     extractor = FeatureExtractor(features, sequence.camera.image_size)
     return FeatureStream(sequence.frame, sequence.num_frames, extractor, prefetch=prefetch, oracle=oracle)
 

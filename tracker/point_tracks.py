@@ -16,6 +16,7 @@ points shared its call, nor on the order in which the objectives ask.
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 
 # Pyramid levels above the image: Lucas-Kanade's reach is about (window / 2) 2^levels pixels.
@@ -71,9 +72,9 @@ class PointTracks:
             # Sobel's 3x3 kernels sum to 8 times the central difference's slope.
             gx = cv2.Sobel(self.prev, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
             gy = cv2.Sobel(self.prev, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-            channels = 1 if self.prev.ndim == 2 else self.prev.shape[2]
-            total = np.ones((1, channels), np.float32)
-            tensor = cv2.merge([cv2.transform(p, total) if channels > 1 else p for p in (gx * gx, gx * gy, gy * gy)])
+            h, w = self.prev.shape[:2]
+            tensor = np.empty((h, w, 3), np.float32)
+            _gradient_products(gx.reshape(h * w, -1), gy.reshape(h * w, -1), tensor.reshape(h * w, 3))
             self.derived[key] = cv2.boxFilter(tensor, -1, (window, window), normalize=True)
         return self.derived[key]
 
@@ -117,3 +118,19 @@ class PointTracks:
             self._known[kind] = (row_of, data)
         out = data[np.fromiter((row_of[k] for k in keys), dtype=np.int64, count=len(keys))]
         return out[:, :2].copy(), out[:, 2].copy(), out[:, 3] > 0.5
+
+
+@numba.njit(cache=True, nogil=True, boundscheck=False)
+def _gradient_products(gx, gy, out) -> None:
+    """out[i] <- (sum_c gx[i, c]^2, sum_c gx[i, c] gy[i, c], sum_c gy[i, c]^2), float32 (n, C) in,
+    (n, 3) out, in one pass. Every value is exact in float32 (the Sobel slopes of 8-bit images are
+    multiples of 1/8 below 128 in magnitude, so their products and a few channels' sums need at most
+    23 significant bits): the same numbers as numpy's products summed in any order."""
+    for i in range(gx.shape[0]):
+        xx = xy = yy = np.float32(0.0)
+        for c in range(gx.shape[1]):
+            a, b = gx[i, c], gy[i, c]
+            xx += a * a
+            xy += a * b
+            yy += b * b
+        out[i, 0], out[i, 1], out[i, 2] = xx, xy, yy
