@@ -307,6 +307,11 @@ class ObjectiveConfig(Settings):
     # -8 ± 3, arm-clutter +6 ± 31. 'velocity-fill' at 0.5 px: ci-arm +26 ± 33, ci-body +3 ± 2;
     # at 4 px: from the clicks ci-body -0 ± 1, arm-clutter -7 ± 7, from the truth arm-clutter
     # +7 ± 26 (seeds 0-8). A particle filter predicts nothing and tracks as with 'none'.
+    # 'velocity' again under the aperture-weighted flow (flow_aperture_noise 12; sequence seeds
+    # 0-5, paired, from the truth / from the clicks): ci-arm -8.9 ± 8.1 / -8.1 ± 6.2, arm-clutter
+    # +13.5 ± 9.9 / +11.7 ± 9.1 (tracked 0.64 -> 0.57 / 0.65 -> 0.63), body-complex-dark
+    # -3.6 ± 2.2 / -0.3 ± 1.7, body-pivot-clutter -1.4 ± 2.7 / -2.1 ± 3.4, ci-body -0.2 ± 1.2 /
+    # -0.4 ± 1.5: still not kept.
     # Not the default: the CI suite's ci-body css (from the clicks, seeds 0-5) goes 51.5 -> 58.8 mm
     # (pa_mpjpe 40.1 -> 46.6) and varies by 6.4 mm (5.8) across OpenCV's dispatch (bench ci-spread,
     # cv-unoptimized: 52.4 / 40.8), so its gates (63 / 49 mm) would no longer hold with the margin
