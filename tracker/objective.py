@@ -387,7 +387,18 @@ class ObjectiveConfig(Settings):
     # the three channels, its eigenvector's direction) instead of the grey gradient, at 0.5 px:
     # arm-clutter +22 ± 16, body-complex-dark +8.6 ± 7.0, body-pivot-clutter +2.3 ± 1.4, ci-arm
     # -2.6 ± 3.9, ci-body -0.2 ± 2.5.
-    flow_sigma: float = setting(0.5, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
+    # 0.35 px since the aperture weighting (flow_aperture_noise 12), whose weights depend on
+    # flow_sigma (kappa = (noise / flow_sigma)^2: at a smaller scale a faint window counts for less
+    # beside a textured one). css paired to 0.5 (mm ± SE), from the clicks: body-complex-dark
+    # -21.6 ± 6.9 over sequence seeds 0-11 (lower on 12 of 12; tracked 0.77 -> 0.89; seeds 0-5
+    # -26.9 ± 12.8, 6-11 -16.3 ± 5.9), arm-clutter -7.2 ± 9.2 over 0-11 (+8.9 ± 5.7 on 0-5,
+    # -23.3 ± 15.4 on 6-11), body-pivot-clutter -4.8 ± 3.0 (seeds 0-5, lower on 5 of 6), ci-arm
+    # -0.8 ± 0.7, ci-body -1.0 ± 1.7; from the truth: arm-clutter +3.4 ± 4.9, body-complex-dark
+    # -2.4 ± 2.6, ci-body -1.3 ± 1.1 (seeds 0-11), body-pivot-clutter -1.9 ± 2.3, ci-arm
+    # +0.5 ± 2.1 (seeds 0-5). 0.75 px: body-complex-dark from the truth +44.8 ± 9.2 (higher on 6
+    # of 6; tracked 1.00 -> 0.76), from the clicks +3.7 ± 1.8, arm-clutter from the clicks
+    # +9.1 ± 7.5, the others within 2.5.
+    flow_sigma: float = setting(0.35, "inlier scale of the flow residuals, pixels at reference_width_px", min=1e-3)
     # Wider searches do not follow a fast arm: css from the truth, sequence seeds 0-5, paired to 15
     # (mm ± SE), 25 / 40 px: ci-arm -1 ± 2 / -5 ± 2, arm-clutter +22 ± 23 / +6 ± 7,
     # body-pivot-clutter +7 ± 4 / +7 ± 4, body-complex-dark and ci-body within 3.
